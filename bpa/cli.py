@@ -1,0 +1,69 @@
+"""The ``bpa`` command line: one front door for every stage of the scan-to-mesh chain.
+
+Each sub-command lives in its own module under :mod:`bpa._commands` and exposes
+``register(subparsers)``; the heavy packages (``averaging``, ``triangulation``,
+``hardware``) are imported only inside the command that needs them, so that
+``bpa --help`` stays instant and the core never imports the front door.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Order is the order shown by ``bpa --help``. A module missing here is a bug, not an option.
+_COMMAND_MODULES = (
+    "bpa._commands.reconstruct",
+    "bpa._commands.average",
+    "bpa._commands.scan",
+    "bpa._commands.devices",
+    "bpa._commands.demo",
+    "bpa._commands.experiment",
+    "bpa._commands.bench",
+)
+
+
+class CommandError(Exception):
+    """A user-facing failure: printed as ``bpa: error: ...`` with exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from bpa import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="bpa",
+        description="Laser-line turntable scanning to triangle meshes (Ball-Pivoting).",
+    )
+    parser.add_argument("--version", action="version", version=f"bpa {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:  # a command whose module is not written yet
+            if exc.name != name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 1
+    try:
+        return int(args.func(args) or 0)
+    except (CommandError, ValueError, FileNotFoundError, FileExistsError, OSError) as exc:
+        # Only errors that describe bad input or a bad environment reach here as messages;
+        # anything else is a bug and keeps its traceback.
+        print(f"bpa: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("bpa: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
