@@ -3,13 +3,34 @@
 This package is the bottom floor of the project: it imports nothing from ``averaging``,
 ``triangulation`` or ``hardware``. The scan-to-mesh pipeline (:mod:`bpa.pipeline`) and the CLI
 (:mod:`bpa.cli`) import those lazily.
+
+Public names: :func:`reconstruct`, :func:`estimate_normals`, :class:`Mesh`,
+:class:`ReconstructionStats`. They are imported on first use so that ``import bpa`` (and
+``bpa --help``) do not pay for Numba and SciPy until a reconstruction is asked for.
 """
 from __future__ import annotations
 
+import importlib
+
 __version__ = "0.1.0"
 
-from bpa._mesh import Mesh, ReconstructionStats  # noqa: E402
-from bpa.reconstruct import reconstruct, estimate_normals  # noqa: E402
+_LAZY = {
+    "reconstruct": "bpa.pivoting",
+    "estimate_normals": "bpa.normals",
+    "Mesh": "bpa._mesh",
+    "ReconstructionStats": "bpa._mesh",
+}
 
-__all__ = ["Mesh", "ReconstructionStats", "reconstruct", "estimate_normals",
-           "__version__"]
+__all__ = sorted(_LAZY) + ["__version__"]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'bpa' has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__
