@@ -1,0 +1,117 @@
+"""Fixed return types of the profiler and the triangulator."""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["LaserLine", "CameraPoints"]
+
+
+class LaserLine(NamedTuple):
+    """The laser stripe found in one image: one entry per scan line where a stripe was found.
+
+    For the default ``axis="rows"`` (upright camera, stripe running top to bottom) ``rows`` are
+    integer image rows and ``cols`` the sub-pixel column of the stripe centre on that row. For
+    ``axis="cols"`` the scan runs over columns: ``rows`` then holds the integer image *column*
+    and ``cols`` the sub-pixel image *row* (the dtypes stay fixed); :attr:`pixels` always gives
+    ``(u, v)`` image coordinates. Rows without a stripe are absent (never NaN); a frame without a
+    stripe gives empty arrays.
+
+    Attributes
+    ----------
+    rows : (k,) int64
+    cols : (k,) float64
+    width : (k,) float64
+        Stripe width as a Gaussian σ in pixels.
+    peak : (k,) float64
+        Peak height above the local baseline, in the image's units (after background subtraction).
+    quality : (k,) float64
+        Peak over the estimated noise σ of the scan line (a per-row SNR); larger is better.
+    axis : str
+        ``"rows"`` or ``"cols"``.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    width: np.ndarray
+    peak: np.ndarray
+    quality: np.ndarray
+    axis: str = "rows"
+
+    def __len__(self):  # NamedTuple length would be the field count; the line's length is useful
+        return int(self.rows.shape[0])
+
+    @property
+    def pixels(self):
+        """(k, 2) float64 ``(u, v)`` = (column, row) image coordinates of the stripe centres."""
+        if self.axis == "cols":
+            return np.column_stack([self.rows.astype(np.float64), self.cols])
+        return np.column_stack([self.cols, self.rows.astype(np.float64)])
+
+    @classmethod
+    def empty(cls, axis="rows"):
+        z = np.empty(0, dtype=np.float64)
+        return cls(np.empty(0, dtype=np.int64), z, z.copy(), z.copy(), z.copy(), axis)
+
+    def select(self, mask):
+        """The entries where ``mask`` (k,) bool is true."""
+        m = np.asarray(mask, dtype=bool)
+        return LaserLine(self.rows[m], self.cols[m], self.width[m], self.peak[m],
+                         self.quality[m], self.axis)
+
+
+class CameraPoints(NamedTuple):
+    """Triangulated stripe points with their provenance.
+
+    Attributes
+    ----------
+    points : (n, 3) float64
+        Object-frame coordinates (platform rotated back to angle 0).
+    view_dirs : (n, 3) float64
+        Unit vectors from each point toward the centre of the camera that saw it, object frame.
+    camera : (n,) int64
+        Camera index.
+    frame : (n,) int64
+        Frame (platform step) index.
+    row : (n,) int64
+        Image row of the stripe sample (the scan index of :class:`LaserLine`).
+    col : (n,) float64
+        Sub-pixel image column.
+    """
+
+    points: np.ndarray
+    view_dirs: np.ndarray
+    camera: np.ndarray
+    frame: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+
+    def __len__(self):
+        return int(self.points.shape[0])
+
+    @classmethod
+    def empty(cls):
+        return cls(np.empty((0, 3)), np.empty((0, 3)), np.empty(0, np.int64),
+                   np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0))
+
+    @classmethod
+    def concatenate(cls, parts):
+        """Concatenate a sequence of :class:`CameraPoints` (an empty sequence gives empty arrays)."""
+        parts = list(parts)
+        for i, p in enumerate(parts):
+            if not isinstance(p, CameraPoints):
+                raise TypeError(f"parts[{i}] must be CameraPoints, got {type(p).__name__}")
+        if not parts:
+            return cls.empty()
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in cls._fields))
+
+    def select(self, mask):
+        m = np.asarray(mask)
+        return CameraPoints(*(getattr(self, f)[m] for f in self._fields))
+
+    def normals(self, k=16):
+        """(n, 3) float64 PCA normals oriented toward the camera; see :func:`estimate_normals_toward`."""
+        from .triangulator import estimate_normals_toward
+
+        return estimate_normals_toward(self.points, self.view_dirs, k=k)

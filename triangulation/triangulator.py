@@ -1,0 +1,169 @@
+"""Stripe pixels -> rays -> laser-plane intersections -> object frame, plus oriented normals.
+
+For a stripe centre ``(u, v)`` seen by ``camera`` at platform angle ``θ``:
+
+1. undistort (Newton inverse of the lens model) and back-project to a world ray
+   ``X(s) = C + s d``;
+2. intersect with the laser plane ``n·X = offset``: ``s = (offset - n·C) / (n·d)``, kept when
+   ``s > 0`` (in front of the camera) and the ray is not parallel to the plane;
+3. rotate back by the platform angle about the turntable axis:
+   ``X_obj = a + R(θ)ᵀ (X - a)``;
+4. the view direction ``(C - X) / |C - X|`` is rotated the same way, so each point knows where
+   the camera that saw it was (for normal orientation and for per-camera clouds).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._config import PARALLEL_TOL
+from ._types import CameraPoints, LaserLine
+from ._validate import as_int, as_points, as_scalar
+from .camera import Camera
+from .geometry import LaserPlane, Turntable
+
+__all__ = ["triangulate", "intersect_plane", "estimate_normals_toward"]
+
+
+def intersect_plane(origin, directions, plane):
+    """Intersect rays ``origin + s d`` with a plane.
+
+    Parameters
+    ----------
+    origin : (3,) float64
+    directions : (n, 3) float64
+    plane : LaserPlane
+
+    Returns
+    -------
+    points : (n, 3) float64
+        Intersections; NaN rows where the ray is parallel to the plane or meets it behind the
+        origin (``s <= 0``).
+    """
+    if not isinstance(plane, LaserPlane):
+        raise TypeError(f"plane must be a LaserPlane, got {type(plane).__name__}")
+    o = np.asarray(origin, dtype=np.float64).reshape(3)
+    d = np.ascontiguousarray(directions, dtype=np.float64)
+    if d.ndim != 2 or d.shape[1] != 3:
+        raise ValueError(f"directions must have shape (n, 3), got {d.shape}")
+    denom = d @ plane.normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (plane.offset - plane.normal @ o) / denom
+    bad = ~(np.abs(denom) > PARALLEL_TOL) | ~(s > 0) | ~np.isfinite(s)
+    out = o + s[:, None] * d
+    out[bad] = np.nan
+    return out
+
+
+def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=0):
+    """Triangulate one profiled stripe into object-frame points.
+
+    Parameters
+    ----------
+    line : LaserLine
+        From :func:`find_laser_line` on an image of ``camera``.
+    camera : Camera
+    plane : LaserPlane
+        Laser plane in the world frame.
+    turntable : Turntable
+    angle : float
+        Platform angle of this frame in radians.
+    camera_index, frame : int
+        Provenance stored with every point.
+
+    Returns
+    -------
+    CameraPoints
+        One point per stripe sample whose ray meets the plane in front of the camera (samples whose
+        ray is parallel to the plane or undistortion fails are dropped, so ``len`` may be less than
+        ``len(line)``).
+
+    Raises
+    ------
+    TypeError
+        Arguments of the wrong type.
+
+    Examples
+    --------
+    >>> from triangulation import Camera, LaserPlane, Turntable, LaserLine
+    >>> cam = Camera.look_at((200, 0, 400), (0, 0, 0), fx=1000, width=640, height=480)
+    >>> line = LaserLine(np.array([239]), np.array([300.0]), np.ones(1), np.ones(1), np.ones(1))
+    >>> pts = triangulate(line, cam, LaserPlane((1, 0, 0), 0.0), Turntable(), 0.0)
+    >>> bool(abs(pts.points[0, 0]) < 1e-9)
+    True
+    """
+    if not isinstance(line, LaserLine):
+        raise TypeError(f"line must be a LaserLine, got {type(line).__name__}")
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a Camera, got {type(camera).__name__}")
+    if not isinstance(plane, LaserPlane):
+        raise TypeError(f"plane must be a LaserPlane, got {type(plane).__name__}")
+    if not isinstance(turntable, Turntable):
+        raise TypeError(f"turntable must be a Turntable, got {type(turntable).__name__}")
+    angle = as_scalar(angle, "angle")
+    camera_index = as_int(camera_index, "camera_index", minimum=0)
+    frame = as_int(frame, "frame", minimum=0)
+    if len(line) == 0:
+        return CameraPoints.empty()
+    pixels = line.pixels
+    dirs = camera.pixel_rays(pixels)
+    center = camera.center
+    world = intersect_plane(center, dirs, plane)
+    ok = np.isfinite(world).all(axis=1) & np.isfinite(dirs).all(axis=1)
+    world = world[ok]
+    view = center - world
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    rot = turntable.rotation(angle)
+    a = turntable.axis_point
+    obj = a + (world - a) @ rot          # Rᵀ (X - a) row-wise
+    view_obj = view @ rot
+    n = obj.shape[0]
+    return CameraPoints(np.ascontiguousarray(obj), np.ascontiguousarray(view_obj),
+                        np.full(n, camera_index, dtype=np.int64),
+                        np.full(n, frame, dtype=np.int64),
+                        line.rows[ok].astype(np.int64), line.cols[ok].astype(np.float64))
+
+
+def estimate_normals_toward(points, view_dirs, k=16):
+    """PCA normals from the ``k`` nearest neighbours, flipped to face the camera.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    view_dirs : (n, 3) float64
+        Directions from each point toward the camera that saw it (need not be unit).
+    k : int
+        Neighbourhood size including the point itself, ``3 <= k``; clipped to ``n``.
+
+    Returns
+    -------
+    (n, 3) float64
+        Unit normals with ``normal · view_dir >= 0``; the eigenvector of the smallest eigenvalue of
+        the neighbourhood covariance.
+
+    Raises
+    ------
+    ValueError
+        Shapes differ, fewer than 3 points, ``k < 3``, zero view directions.
+    """
+    from scipy.spatial import cKDTree
+
+    p = as_points(points, "points")
+    v = as_points(view_dirs, "view_dirs")
+    if v.shape != p.shape:
+        raise ValueError(f"view_dirs must have the shape of points {p.shape}, got {v.shape}")
+    k = as_int(k, "k", minimum=3)
+    n = p.shape[0]
+    if n < 3:
+        raise ValueError(f"points: need at least 3 points for PCA normals, got {n}")
+    if np.any(np.linalg.norm(v, axis=1) == 0):
+        raise ValueError("view_dirs contains zero-length vectors")
+    k = min(k, n)
+    _, idx = cKDTree(p).query(p, k=k)
+    nb = p[idx]                                    # (n, k, 3)
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", centred, centred)
+    _, vecs = np.linalg.eigh(cov)
+    normals = np.ascontiguousarray(vecs[:, :, 0])
+    flip = np.einsum("ij,ij->i", normals, v) < 0
+    normals[flip] *= -1.0
+    return normals
