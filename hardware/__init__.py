@@ -1,0 +1,49 @@
+"""hardware: device Protocols, real serial/OpenCV back ends, firmware emulators, a virtual rig,
+and the scan loop.
+
+Imports :mod:`triangulation` (camera model, profiler, triangulator) and :mod:`bpa.io` (PLY
+writing), nothing else of the project. Public names load on first use, so ``import hardware``
+stays cheap and does not need OpenCV.
+"""
+from __future__ import annotations
+
+import importlib
+
+_LAZY = {
+    "Camera": "hardware.protocols",
+    "Laser": "hardware.protocols",
+    "Turntable": "hardware.protocols",
+    "Rig": "hardware.protocols",
+    "RigCalibration": "hardware.protocols",
+    "has_capability": "hardware.protocols",
+    "HorusBoard": "hardware.horus",
+    "FabScanBoard": "hardware.fabscan",
+    "OpenCVCamera": "hardware.opencv_camera",
+    "HorusEmulator": "hardware.emulators",
+    "FabScanEmulator": "hardware.emulators",
+    "list_serial_ports": "hardware.devices",
+    "list_cameras": "hardware.devices",
+    "pencil_holder": "hardware.objects",
+    "sphere": "hardware.objects",
+    "load_object": "hardware.objects",
+    "VirtualRig": "hardware.virtual",
+    "virtual_rig": "hardware.virtual",
+    "RigGeometry": "hardware.virtual",
+    "scan": "hardware.scan",
+    "ScanResult": "hardware.scan",
+    "load_scan": "hardware.scan",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'hardware' has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__

@@ -1,0 +1,197 @@
+"""A line-oriented serial link with timeouts, bounded retries and errors that say what to check.
+
+Shared by the Horus and FabScan drivers. pyserial is imported here (it is a core dependency).
+"""
+from __future__ import annotations
+
+import errno
+import time
+
+from .errors import BoardDisconnectedError, BoardReplyError, BoardTimeoutError, PortError
+
+__all__ = ["SerialLink", "open_serial"]
+
+try:  # pyserial's POSIX back end lets termios.error escape from reset_input_buffer()
+    from termios import error as _TermiosError
+except ImportError:  # pragma: no cover - Windows
+    class _TermiosError(Exception):
+        pass
+
+_CHECK_LINK = ("check that the board is powered, that the USB cable is plugged in, and that no "
+               "other program (Horus, FabScanPi, a serial monitor) holds the port")
+
+
+def open_serial(port, *, baudrate: int, timeout: float, serial_factory=None):
+    """Open ``port`` exclusively; map every failure to a :class:`PortError` that says what to check.
+
+    Parameters
+    ----------
+    port : str
+        Device path (``/dev/ttyUSB0``, ``/dev/ttyACM0``, ``COM3``) or pyserial URL.
+    baudrate : int
+    timeout : float
+        Read timeout in seconds for one line.
+    serial_factory : callable, optional
+        Replaces ``serial.Serial`` (tests inject fakes); called with the same keyword arguments.
+    """
+    import serial
+
+    if not isinstance(port, str) or not port:
+        raise PortError(f"port must be a non-empty string such as '/dev/ttyUSB0', got {port!r}")
+    factory = serial_factory or serial.serial_for_url
+    kwargs = dict(baudrate=int(baudrate), timeout=float(timeout), write_timeout=float(timeout))
+    try:
+        try:
+            return factory(port, exclusive=True, **kwargs)
+        except (TypeError, ValueError) as exc:
+            if "exclusive" not in str(exc):
+                raise
+            return factory(port, **kwargs)  # a back end without exclusive locking
+    except serial.SerialException as exc:
+        code = getattr(exc, "errno", None)
+        text = str(exc)
+        if code == errno.ENOENT or "No such file" in text or "FileNotFoundError" in text:
+            raise PortError(f"port {port!r} does not exist: check the USB cable and run "
+                            f"`bpa devices` to list the serial ports") from exc
+        if code in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY) or "exclusively lock" in text \
+                or "busy" in text.lower():
+            raise PortError(f"port {port!r} is busy: close the other program that uses it "
+                            f"(Horus, FabScanPi, a serial monitor, another bpa scan)") from exc
+        if code == errno.EACCES or "Permission denied" in text:
+            raise PortError(f"port {port!r}: permission denied: add your user to the 'dialout' "
+                            f"(or 'uucp') group, then log in again") from exc
+        raise PortError(f"port {port!r} cannot be opened ({text}): {_CHECK_LINK}") from exc
+
+
+class SerialLink:
+    """Send one command line, read reply lines, with a read timeout and a bounded retry.
+
+    Parameters
+    ----------
+    ser : serial.Serial-like
+        An open port (``write``, ``readline``, ``reset_input_buffer``, ``close``).
+    name : str
+        Used in error messages (``"Horus board on /dev/ttyUSB0"``).
+    eol : bytes
+        Line terminator sent after each command.
+    timeout : float
+        Seconds to wait for one reply line.
+    retries : int
+        How many times a command that got no reply at all is sent again (only idempotent
+        commands are retried; the drivers only send idempotent commands: absolute moves,
+        on/off, settings). ``error`` replies are never retried: the board has answered.
+    """
+
+    def __init__(self, ser, *, name: str, eol: bytes = b"\n", timeout: float = 2.0, retries: int = 2):
+        if retries < 0:
+            raise ValueError(f"retries must be >= 0, got {retries}")
+        if not timeout > 0:
+            raise ValueError(f"timeout must be > 0 seconds, got {timeout}")
+        self.ser = ser
+        self.name = name
+        self.eol = eol
+        self.timeout = float(timeout)
+        self.retries = int(retries)
+        self.log: list[tuple[str, str]] = []  # (">"/"<", line), the whole conversation
+        try:  # poll in short slices so that the overall deadline is honoured
+            self.ser.timeout = min(0.05, self.timeout)
+        except Exception:  # noqa: BLE001 - fakes may not allow it
+            pass
+
+    # -- raw I/O ------------------------------------------------------------------------------
+    def _io_failed(self, exc) -> BoardDisconnectedError:
+        return BoardDisconnectedError(f"{self.name}: the serial link failed ({exc}); the board "
+                                      f"was disconnected or reset: {_CHECK_LINK}")
+
+    def write_raw(self, data: bytes) -> None:
+        import serial
+
+        try:
+            self.ser.write(data)
+            flush = getattr(self.ser, "flush", None)
+            if flush is not None:
+                flush()
+        except (serial.SerialException, OSError, _TermiosError) as exc:
+            raise self._io_failed(exc) from exc
+
+    def discard_input(self) -> None:
+        import serial
+
+        try:
+            self.ser.reset_input_buffer()
+        except (serial.SerialException, OSError, _TermiosError) as exc:
+            raise self._io_failed(exc) from exc
+
+    def read_line(self, timeout: float | None = None) -> str | None:
+        """One reply line without its terminator, or ``None`` when nothing complete came in time.
+
+        Empty lines (GRBL prints ``\\r\\n`` before its banner) are skipped.
+        """
+        import serial
+
+        deadline = time.monotonic() + (self.timeout if timeout is None else float(timeout))
+        buf = b""
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            try:
+                chunk = self.ser.readline()
+            except (serial.SerialException, OSError, _TermiosError) as exc:
+                raise self._io_failed(exc) from exc
+            if not chunk:
+                continue
+            buf += chunk
+            if not buf.endswith(b"\n"):
+                continue
+            line = buf.decode("ascii", "replace").strip()
+            buf = b""
+            if line:
+                self.log.append(("<", line))
+                return line
+
+    # -- commands -----------------------------------------------------------------------------
+    def command(self, cmd: str, *, timeout: float | None = None, expect_lines: int = 0,
+                ok: str = "ok") -> list[str]:
+        """Send ``cmd`` and read until the ``ok`` line.
+
+        Returns the lines that came before ``ok`` (a value the board reports); with
+        ``expect_lines=n`` and ``ok=""`` the command instead ends after ``n`` lines.
+
+        Raises
+        ------
+        BoardReplyError
+            The board answered ``error...`` (or ``ALARM``).
+        BoardTimeoutError
+            No complete reply after ``1 + retries`` attempts.
+        BoardDisconnectedError
+            The port failed.
+        """
+        attempts = self.retries + 1
+        for attempt in range(attempts):
+            self.discard_input()
+            self.log.append((">", cmd))
+            self.write_raw(cmd.encode("ascii") + self.eol)
+            lines: list[str] = []
+            while True:
+                line = self.read_line(timeout)
+                if line is None:
+                    break
+                low = line.lower()
+                if low.startswith("error") or low.startswith("alarm"):
+                    raise BoardReplyError(f"{self.name} rejected {cmd!r} with {line!r}: check the "
+                                          f"command is supported by this firmware version")
+                if ok and low == ok:
+                    return lines
+                lines.append(line)
+                if not ok and len(lines) >= expect_lines:
+                    return lines
+        raise BoardTimeoutError(f"{self.name} did not answer {cmd!r} within {timeout or self.timeout:g} s "
+                                f"({attempts} attempts): {_CHECK_LINK}, and that the baud rate "
+                                f"matches the firmware")
+
+    def close(self) -> None:
+        try:
+            self.ser.close()
+        except Exception:  # noqa: BLE001 - closing a dead port must not raise
+            pass

@@ -1,0 +1,185 @@
+"""Driver for FabScan / FabScanPi boards (Arduino firmware), over pyserial.
+
+Protocol (lines end in ``\\n``; every command is answered by one line, ``ok`` or ``error...``,
+except ``M200`` which answers with the version line):
+
+========================  ==================================================
+``M200``                  firmware version, e.g. ``FabScanPi v.20240101``
+``M17`` / ``M18``         turntable motor enable / disable
+``G02 T<steps> F<feed>``  relative turntable move of ``steps`` micro-steps at ``feed`` steps/s;
+                          blocking: ``ok`` comes once the move is done
+``M19`` / ``M20``         laser 1 on / off
+``M21`` / ``M22``         laser 0 on / off
+========================  ==================================================
+
+FabScanPi's own server calls ``sys.exit`` when the port fails; here every failure raises an
+exception (:mod:`hardware.errors`) that says what to check.
+"""
+from __future__ import annotations
+
+import math
+
+from ._serial import SerialLink, open_serial
+from .errors import BoardTimeoutError, HandshakeError
+from .horus import BoardLaser
+
+__all__ = ["FabScanBoard"]
+
+_LASER_CODES = {0: ("M21", "M22"), 1: ("M19", "M20")}
+
+
+class FabScanBoard:
+    """A FabScan turntable + laser board.
+
+    Parameters
+    ----------
+    port : str
+    baudrate : int
+        115200 for FabScanPi firmware.
+    timeout : float
+        Seconds to wait for one reply line.
+    move_timeout : float
+        Seconds to wait for the ``ok`` of a blocking move.
+    retries : int
+    steps_per_revolution : int
+        Micro-steps per platform revolution (3200 = 200 full steps × 16).
+    feed : float
+        Speed of moves in steps/s (the ``F`` of ``G02``).
+    n_lasers : {1, 2}
+    direction : {1, -1}
+        Sign between the calibration's platform angle and the firmware's step direction.
+    serial_factory : callable, optional
+
+    Notes
+    -----
+    Moves are relative in the firmware; the driver keeps the absolute position in whole
+    micro-steps, so rounding never accumulates: ``move_to(a)`` goes to the step nearest to
+    ``a`` and :attr:`angle_deg` reports that step's angle.
+    """
+
+    banner_prefix = "FabScan"
+    firmware = "fabscan"
+
+    def __init__(self, port: str, *, baudrate: int = 115200, timeout: float = 2.0,
+                 move_timeout: float = 60.0, retries: int = 2, steps_per_revolution: int = 3200,
+                 feed: float = 1000.0, n_lasers: int = 1, direction: int = 1, serial_factory=None):
+        if n_lasers not in (1, 2):
+            raise ValueError(f"n_lasers must be 1 or 2 for FabScan boards, got {n_lasers}")
+        if int(steps_per_revolution) <= 0:
+            raise ValueError(f"steps_per_revolution must be > 0, got {steps_per_revolution}")
+        if not feed > 0:
+            raise ValueError(f"feed must be > 0 steps/s, got {feed}")
+        if direction not in (1, -1):
+            raise ValueError(f"direction must be 1 or -1, got {direction!r}")
+        self.port = port
+        self.steps_per_revolution = int(steps_per_revolution)
+        self.feed = float(feed)
+        self.move_timeout = float(move_timeout)
+        self.direction = int(direction)
+        self.laser_state = [False] * int(n_lasers)
+        self.enabled = False
+        self._steps = 0
+        self.version = None
+        ser = open_serial(port, baudrate=baudrate, timeout=timeout, serial_factory=serial_factory)
+        self.link = SerialLink(ser, name=f"FabScan board on {port}", timeout=timeout, retries=retries)
+        self.lasers = [BoardLaser(self, i) for i in range(int(n_lasers))]
+        try:
+            self.handshake()
+        except BaseException:
+            self.link.close()
+            raise
+
+    def handshake(self) -> str:
+        """Ask for the firmware version (``M200``) and check that a FabScan firmware answered."""
+        try:
+            lines = self.link.command("M200", ok="", expect_lines=1)
+        except BoardTimeoutError as exc:
+            raise BoardTimeoutError(f"{self.link.name} did not answer M200 (version): check that the "
+                                    f"board is powered and plugged in, that it runs the FabScan "
+                                    f"firmware and the baud rate is 115200") from exc
+        line = lines[0]
+        if not line.startswith(self.banner_prefix):
+            raise HandshakeError(f"{self.link.name} answered M200 with {line!r} instead of a FabScan "
+                                 f"version: check that the board runs the FabScan firmware and that "
+                                 f"the baud rate is 115200")
+        self.version = line
+        return line
+
+    def command(self, cmd: str, *, timeout: float | None = None) -> list[str]:
+        return self.link.command(cmd, timeout=timeout)
+
+    def close(self) -> None:
+        for i, state in enumerate(self.laser_state):
+            if state:
+                try:
+                    self.laser_off(i)
+                except Exception:  # noqa: BLE001
+                    pass
+        if self.enabled:
+            try:
+                self.disable()
+            except Exception:  # noqa: BLE001
+                pass
+        self.link.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __repr__(self):
+        return f"FabScanBoard({self.port!r})"
+
+    # -- turntable ----------------------------------------------------------------------------
+    def enable(self) -> None:
+        self.command("M17")
+        self.enabled = True
+
+    def disable(self) -> None:
+        self.command("M18")
+        self.enabled = False
+
+    def move_to(self, angle_deg: float) -> None:
+        """Move to the absolute platform angle ``angle_deg`` (nearest micro-step), blocking.
+
+        A relative ``G02`` is not idempotent, so a move that times out is *not* re-sent: the
+        driver raises and the position is unknown (re-home before continuing).
+        """
+        angle_deg = float(angle_deg)
+        if not math.isfinite(angle_deg):
+            raise ValueError(f"angle_deg must be finite, got {angle_deg}")
+        target = int(round(angle_deg * self.steps_per_revolution / 360.0))
+        delta = target - self._steps
+        if delta == 0:
+            return
+        retries, self.link.retries = self.link.retries, 0
+        try:
+            self.command(f"G02 T{self.direction * delta} F{self.feed:g}", timeout=self.move_timeout)
+        finally:
+            self.link.retries = retries
+        self._steps = target
+
+    def reset_origin(self) -> None:
+        """Make the current position angle 0 (driver side; the firmware has no absolute frame)."""
+        self._steps = 0
+
+    @property
+    def angle_deg(self) -> float:
+        return self._steps * 360.0 / self.steps_per_revolution
+
+    # -- lasers -------------------------------------------------------------------------------
+    def _check_laser(self, index: int) -> int:
+        if not 0 <= int(index) < len(self.laser_state):
+            raise ValueError(f"laser index must be in 0..{len(self.laser_state) - 1}, got {index}")
+        return int(index)
+
+    def laser_on(self, index: int = 0) -> None:
+        i = self._check_laser(index)
+        self.command(_LASER_CODES[i][0])
+        self.laser_state[i] = True
+
+    def laser_off(self, index: int = 0) -> None:
+        i = self._check_laser(index)
+        self.command(_LASER_CODES[i][1])
+        self.laser_state[i] = False
