@@ -1,0 +1,124 @@
+"""Result types of :func:`bpa.reconstruct`."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class ReconstructionStats:
+    """What the reconstruction did, so that holes and empty results are explainable.
+
+    Attributes
+    ----------
+    radii : tuple of float
+        Ball radii used, in the order of the passes.
+    radius_rule : str
+        How the radii were chosen (given by the caller, or ``c·d`` with the values).
+    seeds : int
+        Seed triangles found.
+    pivots : int
+        Successful pivots (faces added by pivoting).
+    seed_candidates : int
+        Points tried as seeds.
+    reactivated : int
+        Boundary edges re-opened by a larger radius.
+    boundary_edges : int
+        Directed edges used by exactly one face at the end.
+    rejections : dict of str -> int
+        Failed pivots by reason: ``no_hit`` (the ball found no point, or only came back to the
+        edge's opposite vertex), ``normal`` (the landed triangle disagrees with a vertex normal),
+        ``interior_vertex`` (the landed point is already surrounded by faces),
+        ``non_manifold`` (a directed edge of the new face exists already) and ``degenerate``.
+    normals_estimated : bool
+        True when normals were estimated from the points (PCA, oriented by MST or viewpoints).
+    timings : dict of str -> float
+        Seconds per phase (``validate``, ``normals``, ``grid``, ``pivot_and_seed``, ``total``).
+    reason : str
+        Why the mesh is empty or small, when it is; "" otherwise.
+    """
+
+    radii: tuple = ()
+    radius_rule: str = ""
+    seeds: int = 0
+    pivots: int = 0
+    seed_candidates: int = 0
+    reactivated: int = 0
+    boundary_edges: int = 0
+    rejections: dict = field(default_factory=dict)
+    normals_estimated: bool = False
+    timings: dict = field(default_factory=dict)
+    reason: str = ""
+
+    def as_dict(self) -> dict:
+        return {
+            "radii": [float(r) for r in self.radii], "radius_rule": self.radius_rule,
+            "seeds": self.seeds, "pivots": self.pivots, "seed_candidates": self.seed_candidates,
+            "reactivated": self.reactivated, "boundary_edges": self.boundary_edges,
+            "rejections": dict(self.rejections), "normals_estimated": self.normals_estimated,
+            "timings": {k: float(v) for k, v in self.timings.items()}, "reason": self.reason,
+        }
+
+
+@dataclass
+class Mesh:
+    """A triangle mesh over the caller's points.
+
+    Attributes
+    ----------
+    vertices : (n, 3) ndarray
+        The caller's points, unchanged and in the caller's order (unused points included).
+    faces : (m, 3) int64
+        Indices into ``vertices``, counter-clockwise seen from the normal side.
+    normals : (n, 3) float64
+        The unit vertex normals used (given by the caller or estimated).
+    stats : ReconstructionStats
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    stats: ReconstructionStats
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+    def edge_counts(self):
+        """Undirected edges (e, 2) int64 (sorted pairs) and how many faces use each."""
+        f = self.faces
+        if len(f) == 0:
+            return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        edges, counts = np.unique(e, axis=0, return_counts=True)
+        return edges, counts
+
+    def boundary_edges(self) -> np.ndarray:
+        """(b, 2) int64 undirected edges used by exactly one face."""
+        edges, counts = self.edge_counts()
+        return edges[counts == 1]
+
+    def to_trimesh(self, *, drop_unused: bool = False):
+        """A :class:`trimesh.Trimesh` (``process=False``: vertices keep the caller's order).
+
+        With ``drop_unused=True`` points that no face uses are removed (indices are remapped).
+        """
+        import trimesh
+
+        vertices = np.asarray(self.vertices, dtype=np.float64)
+        faces = self.faces
+        normals = self.normals
+        if drop_unused and len(faces):
+            used = np.unique(faces)
+            remap = np.full(len(vertices), -1, dtype=np.int64)
+            remap[used] = np.arange(len(used))
+            vertices, normals, faces = vertices[used], normals[used], remap[faces]
+        return trimesh.Trimesh(vertices=vertices, faces=faces, vertex_normals=normals,
+                               process=False, validate=False)
+
+    def save(self, path, *, force: bool = False):
+        """Write the mesh (PLY, OBJ, STL or OFF by suffix); refuses to overwrite without force."""
+        from bpa.io import write_mesh
+
+        return write_mesh(path, self.vertices, self.faces, vertex_normals=self.normals, force=force)

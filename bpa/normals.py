@@ -1,0 +1,147 @@
+"""Normal estimation for clouds that come without normals.
+
+PCA over the k nearest neighbours gives each point an unoriented normal (the direction of least
+variance). Orientation then comes from the caller's viewpoints (a scanner knows where each camera
+was) or, failing that, from propagation along a minimum spanning tree of the neighbour graph
+(Hoppe et al. 1992), with each connected component's root pointed away from its centroid.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.spatial import cKDTree
+
+from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
+from bpa._validate import as_points
+
+__all__ = ["estimate_normals"]
+
+
+def _pca_normals(points, neighbours):
+    n = len(points)
+    normals = np.empty((n, 3))
+    chunk = 65536
+    for s in range(0, n, chunk):
+        idx = neighbours[s:s + chunk]
+        nbh = points[idx]                                # (c, k, 3)
+        centred = nbh - nbh.mean(axis=1, keepdims=True)
+        cov = np.einsum("cki,ckj->cij", centred, centred)
+        _, vecs = np.linalg.eigh(cov)                    # ascending eigenvalues
+        normals[s:s + chunk] = vecs[:, :, 0]
+    return normals
+
+
+@nb.njit(**NUMBA_OPTS)
+def _propagate_signs(indptr, indices, normals, roots, sign):
+    """Breadth-first over the (symmetric) tree from each root, flipping to agree with the parent."""
+    n = normals.shape[0]
+    visited = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    for r in roots:
+        if visited[r]:
+            continue
+        visited[r] = True
+        head = 0
+        tail = 0
+        queue[tail] = r
+        tail += 1
+        while head < tail:
+            u = queue[head]
+            head += 1
+            for p in range(indptr[u], indptr[u + 1]):
+                w = indices[p]
+                if visited[w]:
+                    continue
+                visited[w] = True
+                d = (normals[u, 0] * normals[w, 0] + normals[u, 1] * normals[w, 1]
+                     + normals[u, 2] * normals[w, 2])
+                sign[w] = sign[u] if d >= 0.0 else -sign[u]
+                queue[tail] = w
+                tail += 1
+
+
+def _orient_mst(points, normals, neighbours):
+    n, k = neighbours.shape
+    rows = np.repeat(np.arange(n), k - 1)
+    cols = neighbours[:, 1:].ravel()
+    dots = np.abs(np.einsum("ij,ij->i", normals[rows], normals[cols]))
+    # 1 - |cos| is 0 for parallel normals, and scipy drops explicit zeros: keep a floor
+    weights = 1.0 - dots + 1e-9
+    graph = coo_matrix((weights, (rows, cols)), shape=(n, n)).tocsr()
+    graph = graph.maximum(graph.T)
+    tree = minimum_spanning_tree(graph)
+    tree = (tree + tree.T).tocsr()
+    ncomp, labels = connected_components(tree, directed=False)
+    # root of each component: its point farthest from the component's centroid, whose outward
+    # normal points away from that centroid
+    counts = np.bincount(labels, minlength=ncomp).astype(np.float64)
+    centroid = np.stack([np.bincount(labels, points[:, a], ncomp) for a in range(3)], 1) / counts[:, None]
+    dist = np.linalg.norm(points - centroid[labels], axis=1)
+    order = np.lexsort((-dist, labels))
+    first = np.searchsorted(labels[order], np.arange(ncomp))
+    roots = order[first]
+    sign = np.ones(n)
+    out_dir = points[roots] - centroid[labels[roots]]
+    root_dot = np.einsum("ij,ij->i", normals[roots], out_dir)
+    sign[roots] = np.where(root_dot < 0, -1.0, 1.0)
+    _propagate_signs(tree.indptr.astype(np.int64), tree.indices.astype(np.int64),
+                     np.ascontiguousarray(normals), roots.astype(np.int64), sign)
+    return normals * sign[:, None]
+
+
+def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None) -> np.ndarray:
+    """Estimate unit normals by PCA and orient them consistently.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like of float
+        The cloud; n >= 3. Not modified.
+    k : int
+        Neighbours per PCA fit (including the point itself), at least 3.
+    viewpoints : (3,) or (n, 3) array_like of float, optional
+        Where the point was seen from (a camera centre). Normals are turned toward it. Without
+        viewpoints, signs propagate along a minimum spanning tree of the k-nearest-neighbour
+        graph, each component's root pointing away from the component's centroid (outward on
+        closed surfaces).
+
+    Returns
+    -------
+    normals : (n, 3) float64
+        Unit normals.
+
+    Raises
+    ------
+    ValueError
+        Bad ``points``, ``k`` < 3, or ``viewpoints`` of the wrong shape or not finite.
+
+    Examples
+    --------
+    >>> import numpy as np, bpa
+    >>> rng = np.random.default_rng(0)
+    >>> p = rng.normal(size=(500, 3)); p /= np.linalg.norm(p, axis=1, keepdims=True)
+    >>> n = bpa.estimate_normals(p)
+    >>> bool((np.einsum('ij,ij->i', n, p) > 0.9).mean() > 0.95)
+    True
+    """
+    pts = as_points(points)
+    n = len(pts)
+    if not isinstance(k, (int, np.integer)) or k < 3:
+        raise ValueError(f"k must be an integer >= 3, got {k!r}")
+    k = int(min(k, n))
+    _, neighbours = cKDTree(pts).query(pts, k=k, workers=-1)
+    neighbours = np.asarray(neighbours, dtype=np.int64).reshape(n, k)
+    normals = _pca_normals(pts, neighbours)
+    if viewpoints is not None:
+        vp = np.asarray(viewpoints, dtype=np.float64)
+        if vp.shape not in ((3,), (n, 3)):
+            raise ValueError(f"viewpoints must have shape (3,) or ({n}, 3), got {vp.shape}")
+        if not np.isfinite(vp).all():
+            raise ValueError("viewpoints contain NaN or infinite values")
+        toward = np.broadcast_to(vp, pts.shape) - pts
+        flip = np.einsum("ij,ij->i", normals, toward) < 0
+        normals[flip] *= -1.0
+    else:
+        normals = _orient_mst(pts, normals, neighbours)
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
