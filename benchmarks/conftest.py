@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 FULL = os.environ.get("BPA_BENCH_FULL", "") not in ("", "0")
-MESHES = Path(__file__).resolve().parent.parent / "tests" / "data" / "meshes"
+MESHES = Path(__file__).resolve().parent.parent / "bpa" / "data" / "meshes"
 
 
 def sizes(small, full):

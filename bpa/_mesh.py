@@ -37,6 +37,8 @@ class ReconstructionStats:
         Seconds per phase (``validate``, ``normals``, ``grid``, ``pivot_and_seed``, ``total``).
     reason : str
         Why the mesh is empty or small, when it is; "" otherwise.
+    faces_per_radius : tuple of int
+        Faces added by each radius pass.
     """
 
     radii: tuple = ()
@@ -50,6 +52,7 @@ class ReconstructionStats:
     normals_estimated: bool = False
     timings: dict = field(default_factory=dict)
     reason: str = ""
+    faces_per_radius: tuple = ()
 
     def as_dict(self) -> dict:
         return {
@@ -58,6 +61,7 @@ class ReconstructionStats:
             "reactivated": self.reactivated, "boundary_edges": self.boundary_edges,
             "rejections": dict(self.rejections), "normals_estimated": self.normals_estimated,
             "timings": {k: float(v) for k, v in self.timings.items()}, "reason": self.reason,
+            "faces_per_radius": list(self.faces_per_radius),
         }
 
 
@@ -74,12 +78,15 @@ class Mesh:
     normals : (n, 3) float64
         The unit vertex normals used (given by the caller or estimated).
     stats : ReconstructionStats
+    face_radius : (m,) float64
+        The ball radius of the pass that made each face: its empty ball has that radius.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     normals: np.ndarray
     stats: ReconstructionStats
+    face_radius: np.ndarray
 
     @property
     def n_faces(self) -> int:

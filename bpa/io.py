@@ -178,8 +178,14 @@ def read_points(path) -> PointData:
             out = _read_ply(path)
         elif suffix in (".xyz", ".txt", ".pts", ".csv", ".asc"):
             delim = "," if suffix == ".csv" else None
-            arr = np.loadtxt(path, delimiter=delim, ndmin=2, comments="#")
-            if arr.shape[1] not in (3, 6) and arr.shape[1] < 3:
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
+                arr = np.loadtxt(path, delimiter=delim, ndmin=2, comments="#")
+            if arr.size == 0:
+                raise ValueError(f"{str(path)!r} holds no points")
+            if arr.shape[1] < 3:
                 raise ValueError(f"{str(path)!r}: expected 3 or 6 columns, found {arr.shape[1]}")
             out = PointData(points=np.ascontiguousarray(arr[:, :3], dtype=np.float64),
                             normals=np.ascontiguousarray(arr[:, 3:6]) if arr.shape[1] >= 6 else None)

@@ -158,8 +158,8 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     """
     t_start = time.perf_counter()
     timings = {}
-    caller_points = points if isinstance(points, np.ndarray) else np.asarray(points)
     pts = as_points(points)
+    caller_points = points if isinstance(points, np.ndarray) else pts
     n = len(pts)
     if not (np.isfinite(radius_factor) and radius_factor > 0):
         raise ValueError(f"radius_factor must be a positive number, got {radius_factor!r}")
@@ -185,7 +185,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
             stats = ReconstructionStats(radius_rule=rule, normals_estimated=estimated,
                                         reason="all points coincide: d(P) = 0, no ball radius can be chosen",
                                         timings=timings)
-            return Mesh(caller_points, np.zeros((0, 3), np.int64), nrm, stats)
+            return Mesh(caller_points, np.zeros((0, 3), np.int64), nrm, stats, np.zeros(0))
         radii = (radius_factor * spacing,)
     else:
         rule = "given"
@@ -193,6 +193,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     state = _State(n)
     bar, update = _progress_bar(progress, n)
     t_grid = t_pivot = 0.0
+    faces_after_pass = []
     try:
         for i, rho in enumerate(radii):
             t = time.perf_counter()
@@ -208,6 +209,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
                              state.queue, state.sc, state.counters)
             state.sc[K.SC_CURSOR] = 0
             state.run(pts, nrm, rho, grid, update)
+            faces_after_pass.append(int(state.sc[K.SC_NFACES]))
             t_pivot += time.perf_counter() - t
     finally:
         if bar is not None:
@@ -217,6 +219,8 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
 
     nf = int(state.sc[K.SC_NFACES])
     faces = state.faces[:nf].copy()
+    face_radius = np.repeat(np.asarray(radii, dtype=np.float64),
+                            np.diff(np.concatenate(([0], faces_after_pass))))
     c = state.counters
     stats = ReconstructionStats(
         radii=tuple(radii), radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
@@ -226,6 +230,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
                     "interior_vertex": int(c[K.C_INTERIOR]),
                     "non_manifold": int(c[K.C_NONMANIFOLD]), "degenerate": int(c[K.C_DEGENERATE])},
         normals_estimated=estimated, timings=timings,
+        faces_per_radius=tuple(int(x) for x in np.diff(np.concatenate(([0], faces_after_pass)))),
     )
     if nf == 0:
         spacing = mean_spacing(pts) if spacing is None else spacing
@@ -239,4 +244,4 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
                             f"(d(P) = {spacing:.6g}): the points may be collinear, their normals may "
                             "disagree with every candidate triangle, or the radius is too small")
     stats.timings["total"] = time.perf_counter() - t_start
-    return Mesh(caller_points, faces, nrm, stats)
+    return Mesh(caller_points, faces, nrm, stats, face_radius)

@@ -6,8 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-DATA = Path(__file__).parent / "data"
-MESHES = DATA / "meshes"
+MESHES = Path(__file__).resolve().parent.parent / "bpa" / "data" / "meshes"
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,67 @@
+"""``bpa reconstruct IN -o OUT``: a point file (or a built-in sample) to a mesh file."""
+from __future__ import annotations
+
+import json
+import sys
+
+
+def register(sub):
+    p = sub.add_parser(
+        "reconstruct", help="point cloud -> triangle mesh (Ball-Pivoting)",
+        description="Reconstruct a mesh from a point cloud with the Ball-Pivoting Algorithm. "
+                    "Input: PLY (with or without normals), XYZ text (3 or 6 columns) or the "
+                    "vertices of a mesh file. Output: PLY, OBJ, STL or OFF by suffix.")
+    p.add_argument("input", nargs="?", help="point file; omit it and pass --sample to use a built-in cloud")
+    p.add_argument("-o", "--output", required=True, help="mesh file to write (.ply, .obj, .stl, .off)")
+    p.add_argument("--radius", "-r", type=float, action="append", metavar="R",
+                   help="ball radius; repeat for several passes in increasing order "
+                        "(default: r = c * d(P), the paper's rule)")
+    p.add_argument("--radius-factor", "-c", type=float, default=2.5, metavar="C",
+                   help="c in r = c * d(P) when no --radius is given (default 2.5)")
+    p.add_argument("--estimate-normals", action="store_true",
+                   help="ignore normals in the file and estimate them (PCA + MST orientation)")
+    p.add_argument("--sample", choices=["bunny", "spot", "fandisk"],
+                   help="use a built-in cloud sampled from a bundled mesh instead of INPUT")
+    p.add_argument("--sample-points", type=int, default=100_000, metavar="N",
+                   help="points to sample with --sample (default 100000)")
+    p.add_argument("--stats", metavar="JSON", help="also write the reconstruction statistics as JSON")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from pathlib import Path
+
+    import bpa
+    from bpa.cli import CommandError
+    from bpa.io import check_output_path, read_points
+
+    if (args.input is None) == (args.sample is None):
+        raise CommandError("give exactly one of INPUT or --sample")
+    out = check_output_path(args.output, args.force)
+    if args.stats:
+        check_output_path(args.stats, args.force)
+    if args.sample:
+        from bpa.samples import sample_cloud
+
+        points, normals = sample_cloud(args.sample, args.sample_points, seed=0)
+    else:
+        data = read_points(args.input)
+        points, normals = data.points, data.normals
+    if args.estimate_normals:
+        normals = None
+    radii = sorted(args.radius) if args.radius else None
+    mesh = bpa.reconstruct(points, radii, normals=normals, radius_factor=args.radius_factor,
+                           progress=not args.quiet and len(points) >= 50_000)
+    mesh.save(out, force=args.force)
+    if args.stats:
+        Path(args.stats).write_text(json.dumps(mesh.stats.as_dict(), indent=2))
+    if not args.quiet:
+        s = mesh.stats
+        print(f"{len(points)} points -> {mesh.n_faces} faces, {s.boundary_edges} boundary edges, "
+              f"radii {', '.join(f'{r:.6g}' for r in s.radii)} ({s.radius_rule}), "
+              f"{s.timings['total']:.2f} s -> {out}", file=sys.stderr)
+        if s.reason:
+            print(f"note: {s.reason}", file=sys.stderr)
+    return 0
