@@ -88,3 +88,24 @@ def naive_triangulate(cam_dict, pixels_undistorted_xy, plane_n, plane_d):
         b = np.concatenate([-t, [plane_d]])
         out.append(np.linalg.solve(a, b)[:3])
     return np.array(out)
+
+
+def naive_three_point(image, method, baseline=0.0):
+    """Per-row argmax + the textbook 3-point formula (parabolic or log-parabolic).
+
+    ``baseline`` is subtracted first (the parabola does not depend on it, the log-parabola does).
+    Returns (rows, cols) for rows whose argmax is not on the border.
+    """
+    img = np.asarray(image, dtype=np.float64)
+    rows, cols = [], []
+    for r in range(img.shape[0]):
+        p = img[r] - baseline
+        m = int(np.argmax(p))
+        if m == 0 or m == len(p) - 1:
+            continue
+        a, b, c = p[m - 1], p[m], p[m + 1]
+        if method == "gaussian":
+            a, b, c = math.log(a), math.log(b), math.log(c)
+        rows.append(r)
+        cols.append(m + 0.5 * (a - c) / (a - 2 * b + c))
+    return np.array(rows), np.array(cols)

@@ -48,8 +48,8 @@ def intersect_plane(origin, directions, plane):
     denom = d @ plane.normal
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (plane.offset - plane.normal @ o) / denom
-    bad = ~(np.abs(denom) > PARALLEL_TOL) | ~(s > 0) | ~np.isfinite(s)
-    out = o + s[:, None] * d
+        bad = ~(np.abs(denom) > PARALLEL_TOL) | ~(s > 0) | ~np.isfinite(s)
+        out = o + s[:, None] * d
     out[bad] = np.nan
     return out
 

@@ -1,0 +1,488 @@
+"""Numba kernels of the laser-line profiler: one scan line (image row) per loop iteration.
+
+Contiguous 3-D images ``(H, W, C)`` of one dtype (uint8, uint16, float32, float64), optional
+background of the same shape and dtype. The per-line work (:func:`_process_line`) sees only a
+float64 profile, so it compiles once; the outer loop compiles per image dtype.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ._config import NUMBA_FLAGS
+
+COG, PARABOLIC, GAUSSIAN, BLAIS_RIOUX, STEGER, FIT = 0, 1, 2, 3, 4, 5
+_SQRT_PI_2 = math.sqrt(math.pi) / 2.0
+_FWHM_TO_SIGMA = 1.0 / (2.0 * math.sqrt(2.0 * math.log(2.0)))
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _solve4(a, b, n):
+    """Solve the n x n (n <= 4) system a x = b in place by Gaussian elimination; False if singular."""
+    for k in range(n):
+        piv = k
+        best = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > best:
+                best = abs(a[i, k])
+                piv = i
+        if best == 0.0 or not np.isfinite(best):
+            return False
+        if piv != k:
+            for j in range(n):
+                tmp = a[k, j]
+                a[k, j] = a[piv, j]
+                a[piv, j] = tmp
+            tmp = b[k]
+            b[k] = b[piv]
+            b[piv] = tmp
+        for i in range(k + 1, n):
+            f = a[i, k] / a[k, k]
+            for j in range(k, n):
+                a[i, j] -= f * a[k, j]
+            b[i] -= f * b[k]
+    for k in range(n - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, n):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+    return True
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _fit_cost(p, sat, lo, hi, q):
+    c = 0.0
+    inv = 1.0 / (2.0 * q[2] * q[2])
+    for i in range(lo, hi):
+        if sat[i]:
+            continue
+        d = i - q[1]
+        r = p[i] - (q[3] + q[0] * math.exp(-d * d * inv))
+        c += r * r
+    return c
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, out, wk):
+    """Levenberg-Marquardt fit of b + A exp(-(x-mu)^2 / 2 s^2) to p[lo:hi], skipping saturated px.
+
+    out <- (A, mu, s, b, rms); wk is a (12, 4) float64 work array (no allocation per call).
+    Returns False when the fit fails or leaves the window.
+    """
+    n_used = 0
+    for i in range(lo, hi):
+        if not sat[i]:
+            n_used += 1
+    if n_used < 5:
+        return False
+    prm = wk[0]
+    jtr = wk[1]
+    trial = wk[2]
+    jtj = wk[3:7]
+    a_ = wk[7:11]
+    b_ = wk[11]
+    prm[0] = a0
+    prm[1] = mu0
+    prm[2] = s0
+    prm[3] = b0
+    lam = 1e-3
+
+    c_old = _fit_cost(p, sat, lo, hi, prm)
+    step = 0.0
+    rel = 0.0
+    for _ in range(40):
+        for r_ in range(4):
+            jtr[r_] = 0.0
+            for c_ in range(4):
+                jtj[r_, c_] = 0.0
+        amp = prm[0]
+        mu = prm[1]
+        s = prm[2]
+        inv_s2 = 1.0 / (s * s)
+        for i in range(lo, hi):
+            if sat[i]:
+                continue
+            d = i - mu
+            e = math.exp(-0.5 * d * d * inv_s2)
+            res = p[i] - (prm[3] + amp * e)
+            j0 = e
+            j1 = amp * e * d * inv_s2
+            j2 = amp * e * d * d * inv_s2 / s
+            j3 = 1.0
+            jj = (j0, j1, j2, j3)
+            for r_ in range(4):
+                jtr[r_] += jj[r_] * res
+                for c_ in range(r_, 4):
+                    jtj[r_, c_] += jj[r_] * jj[c_]
+        for r_ in range(4):
+            for c_ in range(r_):
+                jtj[r_, c_] = jtj[c_, r_]
+        improved = False
+        for _try in range(8):
+            for r_ in range(4):
+                b_[r_] = jtr[r_]
+                for c_ in range(4):
+                    a_[r_, c_] = jtj[r_, c_]
+                a_[r_, r_] *= 1.0 + lam
+            if not _solve4(a_, b_, 4):
+                lam *= 10.0
+                continue
+            for r_ in range(4):
+                trial[r_] = prm[r_] + b_[r_]
+            if trial[2] <= 0.05 or not np.isfinite(trial[1]):
+                lam *= 10.0
+                continue
+            c_new = _fit_cost(p, sat, lo, hi, trial)
+            if c_new <= c_old:
+                step = max(abs(trial[1] - prm[1]), abs(trial[2] - prm[2]))
+                for r_ in range(4):
+                    prm[r_] = trial[r_]
+                rel = (c_old - c_new) / (c_old + 1e-300)
+                c_old = c_new
+                lam = max(lam * 0.3, 1e-9)
+                improved = True
+                break
+            lam *= 10.0
+        if not improved:
+            break
+        if step < 1e-7 or rel < 1e-10:
+            break
+    if not (prm[1] >= lo - 0.5 and prm[1] <= hi - 0.5) or prm[0] <= 0.0:
+        return False
+    out[0] = prm[0]
+    out[1] = prm[1]
+    out[2] = prm[2]
+    out[3] = prm[3]
+    out[4] = math.sqrt(c_old / max(n_used - 4, 1))
+    return True
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _steger(p, n, m, sig, out):
+    """Newton search for the zero of the Gaussian-derivative response near m; out <- (x, width)."""
+    half = int(math.ceil(4.0 * sig))
+    inv2 = 1.0 / (sig * sig)
+    norm = 1.0 / (math.sqrt(2.0 * math.pi) * sig)
+    x = float(m)
+    r0 = 0.0
+    r2 = 0.0
+    for _ in range(30):
+        lo = max(0, int(math.floor(x)) - half)
+        hi = min(n, int(math.floor(x)) + half + 2)
+        r0 = 0.0
+        r1 = 0.0
+        r2 = 0.0
+        for i in range(lo, hi):
+            t = x - i
+            g = norm * math.exp(-0.5 * t * t * inv2)
+            r0 += p[i] * g
+            r1 += p[i] * (-t * inv2) * g
+            r2 += p[i] * (t * t * inv2 * inv2 - inv2) * g
+        if not r2 < 0.0:
+            return False
+        step = -r1 / r2
+        if step > 1.0:
+            step = 1.0
+        elif step < -1.0:
+            step = -1.0
+        x += step
+        if abs(step) < 1e-10:
+            break
+    if abs(x - m) > 2.0 * sig + 2.0:
+        return False
+    w2 = -r0 / r2 - sig * sig
+    out[0] = x
+    out[1] = math.sqrt(w2) if w2 > 0 else 0.0
+    return True
+
+
+_BLOCK = 16
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _line_stats(p, n, bmax):
+    """(sum, sum |p[j+1] - p[j]|, max) of p[:n], and bmax[b] = max of block b of 16 pixels.
+
+    Four independent accumulators break the add-latency chain without fastmath (the order of the
+    additions is fixed, so results are deterministic).
+    """
+    t0 = t1 = t2 = t3 = 0.0
+    d0 = d1 = d2 = d3 = 0.0
+    vmax = -np.inf
+    nb_full = (n - 1) // _BLOCK
+    for blk in range(nb_full):
+        j0 = blk * _BLOCK
+        m0 = m1 = m2 = m3 = -np.inf
+        for j in range(j0, j0 + _BLOCK, 4):
+            a = p[j]
+            b = p[j + 1]
+            c = p[j + 2]
+            d = p[j + 3]
+            e = p[j + 4]
+            t0 += a
+            t1 += b
+            t2 += c
+            t3 += d
+            d0 += abs(b - a)
+            d1 += abs(c - b)
+            d2 += abs(d - c)
+            d3 += abs(e - d)
+            m0 = max(m0, a)
+            m1 = max(m1, b)
+            m2 = max(m2, c)
+            m3 = max(m3, d)
+        bm = max(max(m0, m1), max(m2, m3))
+        bmax[blk] = bm
+        vmax = max(vmax, bm)
+    total = (t0 + t1) + (t2 + t3)
+    diff = (d0 + d1) + (d2 + d3)
+    j = nb_full * _BLOCK
+    bm = -np.inf
+    while j < n:
+        total += p[j]
+        if j + 1 < n:
+            diff += abs(p[j + 1] - p[j])
+        bm = max(bm, p[j])
+        j += 1
+    bmax[nb_full] = bm
+    vmax = max(vmax, bm)
+    return total, diff, vmax
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_width,
+                  max_width, window, steger_sigma, res):
+    """Find and measure the stripe on one profile p[:n]; res <- (x, width, peak, quality).
+
+    Compiled once (float64 profile), whatever the image dtype. Returns False when the line has
+    no stripe.
+    """
+    if n < 3:
+        return False
+    total, diff, vmax = _line_stats(p, n, bmax)
+    base = total / n
+    # mean |x_i - x_{i+1}| = 2 s / sqrt(pi) for white noise of std s
+    noise = diff / (n - 1) * _SQRT_PI_2
+    height = vmax - base
+    floor_ = max(noise_k * noise, min_peak)
+    if not height > floor_:
+        return False
+    thr = base + max(floor_, rel_k * height)
+    # --- choose the run of bright pixels: width gate, then energy / width²
+    # only blocks whose maximum exceeds the threshold can start a run
+    best = -1.0
+    ba = -1
+    bb = -1
+    n_blocks = (n - 1) // _BLOCK + 1
+    j = 0
+    for blk in range(n_blocks):
+        if not bmax[blk] > thr:
+            continue
+        j = max(j, blk * _BLOCK)
+        stop = min(n, (blk + 1) * _BLOCK)
+        while j < stop:
+            if p[j] > thr:
+                a = j
+                e = 0.0
+                while j < n and p[j] > thr:
+                    e += p[j] - thr
+                    j += 1
+                w = j - a
+                if w >= min_width and w <= max_width:
+                    score = e / (w * w)
+                    if score > best:
+                        best = score
+                        ba = a
+                        bb = j
+            else:
+                j += 1
+    if ba < 0:
+        return False
+    # --- peak pixel in the run (centre of a saturated plateau when there is one)
+    m = ba
+    for i in range(ba, bb):
+        if p[i] > p[m]:
+            m = i
+    plateau_lo = m
+    plateau_hi = m
+    if sat[m]:
+        while plateau_lo > ba and sat[plateau_lo - 1]:
+            plateau_lo -= 1
+        while plateau_hi < bb - 1 and sat[plateau_hi + 1]:
+            plateau_hi += 1
+    saturated = plateau_hi > plateau_lo
+    mid = 0.5 * (plateau_lo + plateau_hi)
+    m = int(math.floor(mid + 0.5)) if saturated else m
+    pk = p[m] - base
+    # --- rough width from the half-maximum crossings
+    half = base + 0.5 * (p[m] - base)
+    left = float(m)
+    i = m
+    while i > 0 and p[i] > half:
+        i -= 1
+    if p[i] <= half and p[i + 1] > half:
+        left = i + (half - p[i]) / (p[i + 1] - p[i])
+    right = float(m)
+    i = m
+    while i < n - 1 and p[i] > half:
+        i += 1
+    if p[i] <= half and p[i - 1] > half:
+        right = i - (half - p[i]) / (p[i - 1] - p[i])
+    sig0 = max((right - left) * _FWHM_TO_SIGMA, 0.5)
+    hw = window if window > 0 else max(2, int(math.ceil(3.0 * sig0)))
+    # local baseline: three pixels beyond each end of the window (the row mean is raised by the
+    # stripe itself and by ambient light elsewhere on the row)
+    lb_sum = 0.0
+    lb_n = 0
+    for i in range(max(0, m - hw - 3), max(0, m - hw)):
+        lb_sum += p[i]
+        lb_n += 1
+    for i in range(min(n, m + hw + 1), min(n, m + hw + 4)):
+        lb_sum += p[i]
+        lb_n += 1
+    if lb_n > 0:
+        base = lb_sum / lb_n
+    pk = p[m] - base
+    x = np.nan
+    wid = sig0
+    amp = pk
+    if method == COG:
+        lo = max(0, m - hw)
+        hi = min(n, m + hw + 1)
+        s0 = 0.0
+        s1 = 0.0
+        for i in range(lo, hi):
+            q = p[i] - base
+            s0 += q
+            s1 += q * i
+        if s0 > 0:
+            x = s1 / s0
+    elif method == PARABOLIC or method == GAUSSIAN:
+        if saturated:
+            x = mid
+        elif m >= 1 and m <= n - 2:
+            a_ = p[m - 1] - base
+            b_ = p[m] - base
+            c_ = p[m + 1] - base
+            if method == GAUSSIAN and a_ > 0 and b_ > 0 and c_ > 0:
+                la = math.log(a_)
+                lb = math.log(b_)
+                lc = math.log(c_)
+                den = la - 2.0 * lb + lc
+                if den < 0:
+                    x = m + 0.5 * (la - lc) / den
+                    wid = math.sqrt(-1.0 / den)
+            else:
+                den = a_ - 2.0 * b_ + c_
+                if den < 0:
+                    x = m + 0.5 * (a_ - c_) / den
+    elif method == BLAIS_RIOUX:
+        if m >= 3 and m <= n - 4:
+            # g(i) = p[i+1] + p[i+2] - p[i-2] - p[i-1]: > 0 rising, < 0 falling
+            g0 = p[m + 1] + p[m + 2] - p[m - 2] - p[m - 1]
+            if g0 >= 0:
+                g1 = p[m + 2] + p[m + 3] - p[m - 1] - p[m]
+                if g1 < 0:
+                    x = m + g0 / (g0 - g1)
+                else:
+                    x = float(m)
+            else:
+                gm = p[m] + p[m + 1] - p[m - 3] - p[m - 2]
+                if gm >= 0:
+                    x = m - 1 + gm / (gm - g0)
+                else:
+                    x = float(m)
+    elif method == STEGER:
+        sg = steger_sigma if steger_sigma > 0 else max(sig0 / math.sqrt(3.0), 1.0)
+        q = np.empty(n)
+        for i in range(n):
+            q[i] = p[i] - base
+        sr = np.empty(2)
+        if _steger(q, n, m, sg, sr):
+            x = sr[0]
+            wid = sr[1]
+    else:  # FIT
+        fr = work[0, :5]
+        wk = work[1:13, :4]
+        mc = m
+        ok = False
+        mu0 = mid if saturated else float(m)
+        for _pass in range(3):
+            lo = max(0, mc - hw)
+            hi = min(n, mc + hw + 1)
+            b0 = min(p[lo], p[hi - 1])
+            a0 = max(p[m] - b0, 1e-12)
+            if _gauss_fit(p, sat, lo, hi, mu0, sig0, a0, b0, fr, wk):
+                ok = True
+                new_c = int(math.floor(fr[1] + 0.5))
+                mu0 = fr[1]
+                sig0 = fr[2]
+                if new_c == mc:
+                    break
+                mc = new_c
+            else:
+                ok = False
+                break
+        if ok:
+            x = fr[1]
+            wid = fr[2]
+            amp = fr[0]
+    if not np.isfinite(x) or x < -0.5 or x > n - 0.5:
+        return False
+    res[0] = x
+    res[1] = wid
+    res[2] = amp
+    res[3] = amp / noise if noise > 0 else np.inf
+    return True
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, min_peak,
+                  noise_k, rel_k, min_width, max_width, window, steger_sigma,
+                  found, centre, width, peak, quality):
+    """Profile rows r0..r1-1 over columns c0..c1-1; outputs are indexed by row - r0.
+
+    Serial on purpose: on a shared 2-core machine a prange over rows measured 5-7x slower than
+    this loop (thread wake-up dominates a ~1 µs row).
+    """
+    n_ch = img.shape[2]
+    n = c1 - c0
+    p = np.empty(max(n, 1))
+    sat = np.zeros(max(n, 1), dtype=np.bool_)
+    res = np.empty(4)
+    bmax = np.empty(max(n, 1) // _BLOCK + 2)
+    work = np.empty((13, 5))
+    check_sat = sat_level < np.inf
+    mono = n_ch == 1 and not has_bg
+    for rr in range(r1 - r0):
+        r = r0 + rr
+        found[rr] = False
+        if mono:
+            for j in range(n):
+                raw = float(img[r, c0 + j, 0])
+                p[j] = raw
+                sat[j] = raw >= sat_level
+        else:
+            for j in range(n):
+                c = c0 + j
+                v = 0.0
+                s_ = False
+                for ch in range(n_ch):
+                    raw = float(img[r, c, ch])
+                    if check_sat and raw >= sat_level:
+                        s_ = True
+                    if has_bg:
+                        v += weights[ch] * (raw - float(bg[r, c, ch]))
+                    else:
+                        v += weights[ch] * raw
+                p[j] = v
+                sat[j] = s_
+        if _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_width, max_width,
+                         window, steger_sigma, res):
+            found[rr] = True
+            centre[rr] = res[0] + c0
+            width[rr] = res[1]
+            peak[rr] = res[2]
+            quality[rr] = res[3]
