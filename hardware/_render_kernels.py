@@ -1,0 +1,367 @@
+"""Numba kernels of the virtual rig's renderer (private; see :mod:`hardware.virtual`).
+
+Every kernel takes contiguous arrays and scalars only, allocates nothing it does not return,
+and never writes to its inputs except the output buffers it is given.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ._config import NUMBA_FLAGS, NUMBA_PARALLEL_FLAGS
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _slice_plane(verts, faces, normal, offset, out_a, out_b, out_face):
+    """Intersect every triangle with the plane ``normal · X = offset``.
+
+    verts (n, 3) f8, faces (m, 3) i4, out_a/out_b (m, 3) f8, out_face (m,) i4.
+    A vertex exactly on the plane counts as on the positive side, so a segment is produced only
+    by triangles with vertices strictly on both sides or touching from the negative side (no
+    segment is emitted twice). Returns the number of segments written.
+    """
+    k = 0
+    d = np.empty(3)
+    for f in range(faces.shape[0]):
+        for j in range(3):
+            v = faces[f, j]
+            d[j] = (verts[v, 0] * normal[0] + verts[v, 1] * normal[1] + verts[v, 2] * normal[2]
+                    - offset)
+        s0 = d[0] >= 0.0
+        s1 = d[1] >= 0.0
+        s2 = d[2] >= 0.0
+        if s0 == s1 and s1 == s2:
+            continue
+        found = 0
+        for e in range(3):
+            p = e
+            q = (e + 1) % 3
+            if (d[p] >= 0.0) != (d[q] >= 0.0):
+                t = d[p] / (d[p] - d[q])
+                vp = faces[f, p]
+                vq = faces[f, q]
+                for c in range(3):
+                    x = verts[vp, c] + t * (verts[vq, c] - verts[vp, c])
+                    if found == 0:
+                        out_a[k, c] = x
+                    else:
+                        out_b[k, c] = x
+                found += 1
+        if found == 2:
+            out_face[k] = f
+            k += 1
+    return k
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _laser_lit(a2, b2, samples2, sample_seg, nbins, tol_rel, fan_half, lit):
+    """In-plane occlusion test from the laser source (the 2-D origin).
+
+    a2, b2 (k, 2) f8: segment ends in the plane's 2-D frame (origin = source, x = fan centre).
+    samples2 (s, 2) f8, sample_seg (s,) i4: sample points on those segments.
+    A sample is lit when it lies inside the fan (|angle| <= fan_half) and no other segment crosses
+    the open ray from the source to it. Writes lit (s,) bool.
+    """
+    k = a2.shape[0]
+    s = samples2.shape[0]
+    if k == 0 or s == 0:
+        return
+    lo = np.empty(k)
+    hi = np.empty(k)
+    wrap = np.zeros(k, dtype=np.bool_)
+    tmin = np.inf
+    tmax = -np.inf
+    for j in range(k):
+        ta = math.atan2(a2[j, 1], a2[j, 0])
+        tb = math.atan2(b2[j, 1], b2[j, 0])
+        if ta > tb:
+            ta, tb = tb, ta
+        if tb - ta > math.pi:  # straddles the direction behind the source
+            wrap[j] = True
+        lo[j] = ta
+        hi[j] = tb
+        if not wrap[j]:
+            tmin = min(tmin, ta)
+            tmax = max(tmax, tb)
+    if not tmax > tmin:
+        tmin = -math.pi
+        tmax = math.pi
+    width = (tmax - tmin) / nbins
+    counts = np.zeros(nbins + 1, dtype=np.int64)
+    for j in range(k):
+        if wrap[j]:
+            b0 = 0
+            b1 = nbins - 1
+        else:
+            b0 = min(max(int((lo[j] - tmin) / width), 0), nbins - 1)
+            b1 = min(max(int((hi[j] - tmin) / width), 0), nbins - 1)
+        for b in range(b0, b1 + 1):
+            counts[b + 1] += 1
+    for b in range(nbins):
+        counts[b + 1] += counts[b]
+    fill = counts[:-1].copy()
+    index = np.empty(counts[nbins], dtype=np.int32)
+    for j in range(k):
+        if wrap[j]:
+            b0 = 0
+            b1 = nbins - 1
+        else:
+            b0 = min(max(int((lo[j] - tmin) / width), 0), nbins - 1)
+            b1 = min(max(int((hi[j] - tmin) / width), 0), nbins - 1)
+        for b in range(b0, b1 + 1):
+            index[fill[b]] = j
+            fill[b] += 1
+    for i in range(s):
+        px = samples2[i, 0]
+        py = samples2[i, 1]
+        r = math.sqrt(px * px + py * py)
+        if r == 0.0:
+            lit[i] = False
+            continue
+        th = math.atan2(py, px)
+        if abs(th) > fan_half:
+            lit[i] = False
+            continue
+        ux = px / r
+        uy = py / r
+        b = min(max(int((th - tmin) / width), 0), nbins - 1)
+        own = sample_seg[i]
+        limit = r - tol_rel * r
+        ok = True
+        for q in range(counts[b], counts[b + 1]):
+            j = index[q]
+            if j == own:
+                continue
+            ex = b2[j, 0] - a2[j, 0]
+            ey = b2[j, 1] - a2[j, 1]
+            den = ux * ey - uy * ex
+            if den == 0.0:
+                continue
+            t = (a2[j, 0] * ey - a2[j, 1] * ex) / den
+            w = (a2[j, 0] * uy - a2[j, 1] * ux) / den
+            if t > tol_rel * r and t < limit and w >= 0.0 and w <= 1.0:
+                ok = False
+                break
+        lit[i] = ok
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _project_pinhole(points, rot, trans, fx, fy, cx, cy, mx, my, uv, depth):
+    """Undistorted pinhole projection into the z-buffer's frame (shifted by margins mx, my)."""
+    for i in range(points.shape[0]):
+        x = rot[0, 0] * points[i, 0] + rot[0, 1] * points[i, 1] + rot[0, 2] * points[i, 2] + trans[0]
+        y = rot[1, 0] * points[i, 0] + rot[1, 1] * points[i, 1] + rot[1, 2] * points[i, 2] + trans[1]
+        z = rot[2, 0] * points[i, 0] + rot[2, 1] * points[i, 1] + rot[2, 2] * points[i, 2] + trans[2]
+        depth[i] = z
+        if z > 0.0:
+            uv[i, 0] = fx * x / z + cx + mx
+            uv[i, 1] = fy * y / z + cy + my
+        else:
+            uv[i, 0] = np.nan
+            uv[i, 1] = np.nan
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _rasterize(uv, depth, faces, near, cull, ibuf, fid):
+    """Inverse-depth buffer rasterisation of triangles at pixel centres (perspective-correct).
+
+    uv (n, 2) f8 buffer pixel coordinates, depth (n,) f8, faces (m, 3) i4; ibuf (H, W) f4 holds
+    1/depth, filled with 0 by the caller, and fid (H, W) i4 the face drawn, filled with -1.
+    ``cull`` drops faces turned away from the camera (correct for closed, outward-oriented
+    meshes seen from outside; open meshes must be drawn from both sides).
+    """
+    H, W = ibuf.shape
+    for f in range(faces.shape[0]):
+        i0 = faces[f, 0]
+        i1 = faces[f, 1]
+        i2 = faces[f, 2]
+        z0 = depth[i0]
+        z1 = depth[i1]
+        z2 = depth[i2]
+        if not (z0 > near and z1 > near and z2 > near):
+            continue
+        x0 = uv[i0, 0]
+        y0 = uv[i0, 1]
+        x1 = uv[i1, 0]
+        y1 = uv[i1, 1]
+        x2 = uv[i2, 0]
+        y2 = uv[i2, 1]
+        area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+        if area == 0.0 or not math.isfinite(area):
+            continue
+        if cull and area < 0.0:  # counter-clockwise on screen (y down) = facing away
+            continue
+        xa = max(int(math.ceil(min(x0, min(x1, x2)))), 0)
+        xb = min(int(math.floor(max(x0, max(x1, x2)))), W - 1)
+        ya = max(int(math.ceil(min(y0, min(y1, y2)))), 0)
+        yb = min(int(math.floor(max(y0, max(y1, y2)))), H - 1)
+        if xa > xb or ya > yb:
+            continue
+        inv = 1.0 / area
+        # Barycentric weights are affine in (px, py): w = a + b px + c py.
+        a0 = (-(x2 - x1) * y1 + (y2 - y1) * x1) * inv
+        b0 = -(y2 - y1) * inv
+        c0 = (x2 - x1) * inv
+        a1 = (-(x0 - x2) * y2 + (y0 - y2) * x2) * inv
+        b1 = -(y0 - y2) * inv
+        c1 = (x0 - x2) * inv
+        iz0 = 1.0 / z0
+        iz1 = 1.0 / z1
+        iz2 = 1.0 / z2
+        for py in range(ya, yb + 1):
+            r0 = a0 + c0 * py
+            r1 = a1 + c1 * py
+            for px in range(xa, xb + 1):
+                w0 = r0 + b0 * px
+                w1 = r1 + b1 * px
+                w2 = 1.0 - w0 - w1
+                if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
+                    continue
+                iz = w0 * iz0 + w1 * iz1 + w2 * iz2
+                if iz > ibuf[py, px]:
+                    ibuf[py, px] = iz
+                    fid[py, px] = f
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _visible_from_camera(uv, depth, sample_face, face_cos, fx, ibuf, fid, tol_mm, tan_max, tol_px,
+                         visible):
+    """Camera visibility of lit samples against the z-buffer.
+
+    uv (s, 2), depth (s,) from :func:`_project_pinhole`; sample_face (s,) i4; face_cos (m,) f8 =
+    |cos| between each face normal and the viewing direction. A sample is visible when the face
+    drawn at its nearest pixel is its own, or when it is no deeper than the buffer there by more
+    than the slope-aware tolerance. ibuf (H, W) f4 is the inverse-depth buffer of
+    :func:`_rasterize`. Writes visible (s,) bool.
+    """
+    H, W = ibuf.shape
+    for i in range(uv.shape[0]):
+        z = depth[i]
+        u = uv[i, 0]
+        v = uv[i, 1]
+        if not (z > 0.0) or not math.isfinite(u) or not math.isfinite(v):
+            visible[i] = False
+            continue
+        iu = int(math.floor(u + 0.5))
+        iv = int(math.floor(v + 0.5))
+        if iu < 0 or iv < 0 or iu >= W or iv >= H:
+            visible[i] = False
+            continue
+        f = sample_face[i]
+        if fid[iv, iu] == f:
+            visible[i] = True
+            continue
+        c = face_cos[f]
+        tan = tan_max
+        if c > 0.0:
+            tan = min(math.sqrt(max(1.0 - c * c, 0.0)) / c, tan_max)
+        tol = tol_mm + tan * tol_px * z / fx
+        ib = ibuf[iv, iu]
+        visible[i] = ib <= 0.0 or z <= 1.0 / ib + tol
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _splat(uv, weight, sigma, nsig, img):
+    """Add a 2-D Gaussian of σ = ``sigma`` px and integral ``weight`` at each sample into img.
+
+    uv (s, 2) f8 distorted pixel coordinates (NaN rows skipped), weight (s,) f8, img (h, w) f4.
+    """
+    h, w = img.shape
+    rad = int(math.ceil(nsig * sigma))
+    inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    norm = 1.0 / (2.0 * math.pi * sigma * sigma)
+    gx = np.empty(2 * rad + 2)
+    gy = np.empty(2 * rad + 2)
+    for i in range(uv.shape[0]):
+        u = uv[i, 0]
+        v = uv[i, 1]
+        if not math.isfinite(u) or not math.isfinite(v):
+            continue
+        cu = int(math.floor(u))
+        cv = int(math.floor(v))
+        u0 = cu - rad
+        v0 = cv - rad
+        n = 2 * rad + 2
+        if u0 + n <= 0 or v0 + n <= 0 or u0 >= w or v0 >= h:
+            continue
+        for a in range(n):
+            du = u0 + a - u
+            gx[a] = math.exp(-du * du * inv2s2)
+            dv = v0 + a - v
+            gy[a] = math.exp(-dv * dv * inv2s2)
+        amp = weight[i] * norm
+        for b in range(n):
+            py = v0 + b
+            if py < 0 or py >= h:
+                continue
+            ry = amp * gy[b]
+            for a in range(n):
+                px = u0 + a
+                if px < 0 or px >= w:
+                    continue
+                img[py, px] += ry * gx[a]
+
+
+@nb.njit(**NUMBA_PARALLEL_FLAGS)
+def _compose(remap, fid_flat, face_shade, background, stripe, use_stripe, noise, offset, sd_lut,
+             full_scale, out):
+    """Final image: ambient (through the distortion remap) + stripe + sensor noise, clipped to uint8.
+
+    remap (h*w,) i4: flat index into the z-buffer per output pixel, -1 outside it;
+    fid_flat (H*W,) i4; face_shade (m,) f4 ambient brightness per face (DN); stripe (h, w) f4 (DN);
+    noise (L,) f4 standard normals, L a power of two; offset i8 where this frame reads them;
+    sd_lut (k,) f4 noise σ for a signal of i DN (read + shot noise; clamped at k - 1);
+    full_scale: saturation level (255). Writes out (h, w) u1.
+    """
+    h, w = out.shape
+    mask = noise.shape[0] - 1
+    top = sd_lut.shape[0] - 1
+    for r in nb.prange(h):
+        for c in range(w):
+            i = r * w + c
+            j = remap[i]
+            val = background
+            if j >= 0:
+                f = fid_flat[j]
+                if f >= 0:
+                    val = face_shade[f]
+            if use_stripe:
+                val += stripe[r, c]
+            level = int(val)
+            if level > top:
+                level = top
+            elif level < 0:
+                level = 0
+            val += sd_lut[level] * noise[(offset + i) & mask]
+            if val < 0.0:
+                val = 0.0
+            elif val > full_scale:
+                val = full_scale
+            out[r, c] = np.uint8(int(val + np.float32(0.5)))
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _face_shading(verts, faces, normals, light, eye, floor, top, shade, face_cos):
+    """Per face: ambient brightness ``floor + (top - floor) max(0, n·light)`` (DN) into shade (m,)
+    f4, and |cos| between the normal and the direction to ``eye`` into face_cos (m,) f8."""
+    for f in range(faces.shape[0]):
+        nx = normals[f, 0]
+        ny = normals[f, 1]
+        nz = normals[f, 2]
+        d = nx * light[0] + ny * light[1] + nz * light[2]
+        shade[f] = floor + (top - floor) * max(d, 0.0)
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for j in range(3):
+            v = faces[f, j]
+            cx += verts[v, 0]
+            cy += verts[v, 1]
+            cz += verts[v, 2]
+        vx = eye[0] - cx / 3.0
+        vy = eye[1] - cy / 3.0
+        vz = eye[2] - cz / 3.0
+        ln = math.sqrt(vx * vx + vy * vy + vz * vz)
+        face_cos[f] = abs(nx * vx + ny * vy + nz * vz) / ln if ln > 0.0 else 1.0

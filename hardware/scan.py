@@ -1,0 +1,427 @@
+"""The scan loop: turntable steps × cameras × (laser off, laser on) → profiler → triangulator → disk.
+
+Layout of the output folder ``out``::
+
+    out/scan.json              sidecar: settings, calibration, angles, library version, state
+    out/frames/step_0000.npz   one file per step, written atomically as soon as the step is done
+    out/camera1.ply, ...       one cloud per camera (normals + provenance), written at the end
+
+An interrupted scan loses at most the step in progress: ``resume=True`` (``bpa scan --resume``)
+checks that the settings match and continues with the missing steps. A folder that holds a
+finished scan is refused unless ``force=True``; nothing is deleted before that check.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScanExistsError
+from .protocols import Rig
+
+__all__ = ["scan", "load_scan", "ScanResult", "ScanTimings", "FORMAT"]
+
+FORMAT = "bpa-scan/1"
+_SIDECAR = "scan.json"
+_FRAMES = "frames"
+
+
+@dataclass
+class ScanTimings:
+    """Seconds spent in each part of the loop (the steps done in this call only).
+
+    ``capture_s`` is the cameras' time; on the virtual rig that is the rendering.
+    """
+
+    capture_s: float = 0.0
+    profiling_s: float = 0.0
+    triangulation_s: float = 0.0
+    motion_s: float = 0.0
+    io_s: float = 0.0
+    normals_s: float = 0.0
+    total_s: float = 0.0
+
+    @property
+    def rendering_s(self) -> float:
+        """Alias of :attr:`capture_s` for the virtual rig."""
+        return self.capture_s
+
+
+@dataclass
+class ScanResult:
+    """What :func:`scan` returns.
+
+    Attributes
+    ----------
+    clouds : list of triangulation.CameraPoints
+        One per camera, object frame, ordered by step.
+    normals : list of (n_c, 3) float64
+        Unit normals per cloud, oriented toward the camera that saw each point.
+    paths : list of Path
+        ``out/camera1.ply``, ``out/camera2.ply``, ...
+    out : Path
+    sidecar : Path
+        ``out/scan.json``.
+    angles_deg : (steps,) float64
+        Platform angle of every step, as the turntable reported it.
+    steps : int
+    steps_scanned : int
+        Steps captured by this call (``steps - steps_scanned`` came from disk on resume).
+    timings : ScanTimings
+    render_times : dict
+        Breakdown of the virtual rig's rendering (empty for real rigs).
+    """
+
+    clouds: list
+    normals: list
+    paths: list
+    out: Path
+    sidecar: Path
+    angles_deg: np.ndarray
+    steps: int
+    steps_scanned: int
+    timings: ScanTimings
+    render_times: dict = field(default_factory=dict)
+
+    @property
+    def n_points(self) -> list:
+        return [len(c) for c in self.clouds]
+
+
+def _check_steps(steps) -> int:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)):
+        raise TypeError(f"steps must be an integer, got {type(steps).__name__}")
+    if steps <= 0:
+        raise ValueError(f"steps must be > 0, got {steps}")
+    return int(steps)
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    _atomic_write_bytes(path, (json.dumps(data, indent=1, sort_keys=True) + "\n").encode("utf-8"))
+
+
+def _frame_path(out: Path, k: int) -> Path:
+    return out / _FRAMES / f"step_{k:04d}.npz"
+
+
+def _save_frame(path: Path, k: int, angle_deg: float, parts: list) -> None:
+    import io
+
+    arrays = {"step": np.int64(k), "angle_deg": np.float64(angle_deg), "n_cameras": np.int64(len(parts))}
+    for c, p in enumerate(parts):
+        arrays[f"c{c}_points"] = p.points
+        arrays[f"c{c}_view_dirs"] = p.view_dirs
+        arrays[f"c{c}_row"] = p.row
+        arrays[f"c{c}_col"] = p.col
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    _atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_frame(path: Path, n_cameras: int):
+    from triangulation import CameraPoints
+
+    try:
+        with np.load(path) as z:
+            k = int(z["step"])
+            angle = float(z["angle_deg"])
+            parts = []
+            for c in range(n_cameras):
+                pts = np.asarray(z[f"c{c}_points"], dtype=np.float64).reshape(-1, 3)
+                n = pts.shape[0]
+                parts.append(CameraPoints(pts, np.asarray(z[f"c{c}_view_dirs"], np.float64).reshape(-1, 3),
+                                          np.full(n, c, np.int64), np.full(n, k, np.int64),
+                                          np.asarray(z[f"c{c}_row"], np.int64),
+                                          np.asarray(z[f"c{c}_col"], np.float64)))
+    except (OSError, KeyError, ValueError) as exc:
+        raise ValueError(f"frame file {str(path)!r} is damaged ({exc}); delete it and resume to "
+                         f"scan that step again") from exc
+    return k, angle, parts
+
+
+def _settings(rig, steps, laser, start_deg, profiler_options) -> dict:
+    return {"steps": steps, "laser": laser, "start_deg": float(start_deg),
+            "n_cameras": len(rig.cameras), "profiler": dict(profiler_options),
+            "calibration": rig.calibration.to_dict(), "rig": rig.name}
+
+
+def _our_files(out: Path, n_cameras: int):
+    files = [out / _SIDECAR] + [out / f"camera{c + 1}.ply" for c in range(n_cameras)]
+    frames = sorted((out / _FRAMES).glob("step_*.npz")) if (out / _FRAMES).is_dir() else []
+    return [f for f in files if f.exists()], frames
+
+
+def _prepare_out(out: Path, settings: dict, resume: bool, force: bool) -> dict | None:
+    """Check ``out`` before anything is written; returns the sidecar to resume from, or None."""
+    n_cam = settings["n_cameras"]
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out {str(out)!r} is a file, not a folder")
+    sidecar = out / _SIDECAR
+    previous = None
+    if sidecar.exists():
+        try:
+            previous = json.loads(sidecar.read_text())
+        except (OSError, ValueError) as exc:
+            if not force:
+                raise ValueError(f"out {str(out)!r}: {_SIDECAR} is unreadable ({exc}); pass "
+                                 f"force=True (--force) to start over") from exc
+    files, frames = _our_files(out, n_cam)
+    if force:
+        for f in files + frames:
+            f.unlink()
+        return None
+    if previous is not None and previous.get("finished"):
+        raise ScanExistsError(f"out {str(out)!r} already holds a finished scan "
+                              f"({previous.get('settings', {}).get('steps')} steps); pass force=True (--force) to "
+                              f"overwrite it, or choose another folder")
+    if resume:
+        if previous is None:
+            if frames or files:
+                raise ValueError(f"out {str(out)!r} has scan files but no {_SIDECAR}: cannot resume; "
+                                 f"pass force=True (--force) to start over")
+            return None
+        for key in ("steps", "laser", "start_deg", "n_cameras", "calibration", "profiler"):
+            if previous.get("settings", {}).get(key) != json.loads(json.dumps(settings[key])):
+                raise ValueError(f"cannot resume the scan in {str(out)!r}: its {key!r} differs from "
+                                 f"this call's; use the same settings, or force=True (--force) to "
+                                 f"start over")
+        return previous
+    if previous is not None or frames or files:
+        raise ScanExistsError(f"out {str(out)!r} holds an unfinished scan: pass resume=True "
+                              f"(--resume) to continue it, or force=True (--force) to start over")
+    return None
+
+
+def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
+         progress: bool = True, laser: int = 0, start_deg: float = 0.0,
+         profiler_options: dict | None = None, normals_k: int = 16) -> ScanResult:
+    """Scan the object on ``rig``'s turntable through a full turn of ``steps`` equal steps.
+
+    For every step the platform moves to ``start_deg + 360 k / steps``; then, with the laser
+    off and then on, every camera captures a frame (cameras that have ``flush()`` are flushed
+    after every move and laser switch); :func:`triangulation.find_laser_line` finds the stripe
+    in ``on`` with ``off`` as background, and :func:`triangulation.triangulate` turns it into
+    object-frame points with ``rig.calibration``. Each step is written to
+    ``out/frames/step_XXXX.npz`` before the next one starts.
+
+    Parameters
+    ----------
+    rig : hardware.protocols.Rig
+        E.g. :func:`hardware.virtual.virtual_rig`, or a Rig of real devices.
+    steps : int
+        Steps per turn, > 0.
+    out : str or Path
+        Output folder (created).
+    resume : bool
+        Continue an interrupted scan in ``out`` (the settings must match).
+    force : bool
+        Start over even if ``out`` holds a (finished or unfinished) scan; deletes only this
+        function's own files there.
+    progress : bool
+        Show a tqdm progress bar (steps, points).
+    laser : int
+        Which of ``rig.lasers`` to use (its plane is ``rig.calibration.planes[laser]``).
+    start_deg : float
+        Angle of step 0.
+    profiler_options : dict, optional
+        Extra keyword arguments of :func:`triangulation.find_laser_line` (``method``, ``roi`` ...).
+    normals_k : int
+        Neighbourhood of the PCA normals written to the PLY files.
+
+    Returns
+    -------
+    ScanResult
+
+    Raises
+    ------
+    TypeError
+        ``rig`` is not a Rig, ``steps`` not an integer.
+    ValueError
+        ``steps <= 0``, a bad ``laser`` index, settings that differ from the scan to resume.
+    ScanExistsError
+        ``out`` holds a finished scan (or an unfinished one without ``resume``) and ``force``
+        is false. It is both a ``FileExistsError`` and a ``ValueError``.
+    hardware.errors.BoardError, hardware.errors.CameraError
+        A device failed; every step already done is on disk, so ``resume=True`` continues.
+
+    Examples
+    --------
+    >>> from hardware import virtual_rig, scan                # doctest: +SKIP
+    >>> result = scan(virtual_rig(width=640, height=480), steps=90, out="holder-scan")
+    >>> result.paths                                          # doctest: +SKIP
+    [PosixPath('holder-scan/camera1.ply'), PosixPath('holder-scan/camera2.ply')]
+    """
+    from triangulation import CameraPoints, estimate_normals_toward, find_laser_line, triangulate
+
+    if not isinstance(rig, Rig):
+        raise TypeError(f"rig must be a hardware.Rig, got {type(rig).__name__}")
+    steps = _check_steps(steps)
+    if isinstance(laser, bool) or not isinstance(laser, (int, np.integer)) \
+            or not 0 <= laser < len(rig.lasers):
+        raise ValueError(f"laser must be an index in 0..{len(rig.lasers) - 1}, got {laser!r}")
+    start_deg = float(start_deg)
+    if not math.isfinite(start_deg):
+        raise ValueError(f"start_deg must be finite, got {start_deg}")
+    profiler_options = dict(profiler_options or {})
+    out = Path(out)
+    settings = _settings(rig, steps, int(laser), start_deg, profiler_options)
+    previous = _prepare_out(out, settings, resume, force)
+    (out / _FRAMES).mkdir(parents=True, exist_ok=True)
+
+    from bpa import __version__
+
+    n_cam = len(rig.cameras)
+    cal = rig.calibration
+    plane = cal.planes[laser]
+    sidecar = out / _SIDECAR
+    meta = previous or {
+        "format": FORMAT, "library_version": __version__, "finished": False,
+        "settings": json.loads(json.dumps(settings)), "rig_info": json.loads(json.dumps(rig.info, default=str)),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "angles_deg": [None] * steps,
+    }
+    meta["library_version"] = __version__
+    _write_json(sidecar, meta)
+
+    done = {}
+    for path in sorted((out / _FRAMES).glob("step_*.npz")):
+        k, angle, parts = _load_frame(path, n_cam)
+        if 0 <= k < steps:
+            done[k] = (angle, parts)
+    todo = [k for k in range(steps) if k not in done]
+
+    timings = ScanTimings()
+    t_start = time.perf_counter()
+    scene = getattr(rig, "scene", None)
+    render0 = asdict(scene.times) if scene is not None else {}
+    lasers = rig.lasers
+    n_points = sum(len(p) for _, parts in done.values() for p in parts)
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=steps, initial=steps - len(todo), unit="step", desc="scan",
+                   dynamic_ncols=True)
+        bar.set_postfix(points=n_points)
+
+    def _flush():
+        for cam in rig.cameras:
+            flush = getattr(cam, "flush", None)
+            if flush is not None:
+                flush()
+
+    def _capture_all():
+        t0 = time.perf_counter()
+        frames = [cam.capture() for cam in rig.cameras]
+        timings.capture_s += time.perf_counter() - t0
+        return frames
+
+    try:
+        t0 = time.perf_counter()
+        for las in lasers:
+            las.off()
+        rig.turntable.enable()
+        timings.motion_s += time.perf_counter() - t0
+        for k in todo:
+            target = start_deg + 360.0 * k / steps
+            t0 = time.perf_counter()
+            rig.turntable.move_to(target)
+            angle_deg = float(rig.turntable.angle_deg)
+            _flush()
+            timings.motion_s += time.perf_counter() - t0
+            off = _capture_all()
+            t0 = time.perf_counter()
+            lasers[laser].on()
+            _flush()
+            timings.motion_s += time.perf_counter() - t0
+            on = _capture_all()
+            t0 = time.perf_counter()
+            lasers[laser].off()
+            timings.motion_s += time.perf_counter() - t0
+            parts = []
+            angle = math.radians(angle_deg)
+            for c in range(n_cam):
+                t0 = time.perf_counter()
+                line = find_laser_line(on[c], background=off[c], **profiler_options)
+                t1 = time.perf_counter()
+                parts.append(triangulate(line, cal.cameras[c], plane, cal.turntable, angle,
+                                         camera_index=c, frame=k))
+                t2 = time.perf_counter()
+                timings.profiling_s += t1 - t0
+                timings.triangulation_s += t2 - t1
+            t0 = time.perf_counter()
+            _save_frame(_frame_path(out, k), k, angle_deg, parts)
+            timings.io_s += time.perf_counter() - t0
+            done[k] = (angle_deg, parts)
+            n_points += sum(len(p) for p in parts)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(points=n_points)
+    finally:
+        for las in lasers:
+            try:
+                las.off()
+            except Exception:  # noqa: BLE001 - do not hide the original failure
+                pass
+        if bar is not None:
+            bar.close()
+
+    t0 = time.perf_counter()
+    angles = np.array([done[k][0] for k in range(steps)], dtype=np.float64)
+    clouds = [CameraPoints.concatenate([done[k][1][c] for k in range(steps)]) for c in range(n_cam)]
+    t1 = time.perf_counter()
+    normals = []
+    for cloud in clouds:
+        if len(cloud) >= 3:
+            normals.append(estimate_normals_toward(cloud.points, cloud.view_dirs, k=normals_k))
+        else:
+            normals.append(np.zeros((len(cloud), 3)))
+    t2 = time.perf_counter()
+    timings.normals_s += t2 - t1
+    from bpa.io import write_points
+
+    paths = []
+    for c, (cloud, nrm) in enumerate(zip(clouds, normals)):
+        path = out / f"camera{c + 1}.ply"
+        write_points(path, cloud.points, nrm, {
+            "camera": cloud.camera.astype(np.int32), "frame": cloud.frame.astype(np.int32),
+            "row": cloud.row.astype(np.int32), "col": cloud.col.astype(np.float32)}, force=True)
+        paths.append(path)
+    timings.io_s += (t1 - t0) + (time.perf_counter() - t2)
+    timings.total_s = time.perf_counter() - t_start
+    render_times = {}
+    if scene is not None:
+        now = asdict(scene.times)
+        render_times = {k: now[k] - render0.get(k, 0.0) for k in now}
+    meta.update({"finished": True, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                 "angles_deg": angles.tolist(), "points": [len(c) for c in clouds],
+                 "files": [p.name for p in paths], "timings": asdict(timings),
+                 "render_times": render_times})
+    _write_json(sidecar, meta)
+    return ScanResult(clouds, normals, paths, out, sidecar, angles, steps, len(todo), timings,
+                      render_times)
+
+
+def load_scan(out) -> dict:
+    """Read ``out/scan.json`` (raises ``FileNotFoundError`` / ``ValueError`` with the reason)."""
+    path = Path(out) / _SIDECAR
+    if not path.exists():
+        raise FileNotFoundError(f"{str(path)!r} does not exist: {str(out)!r} is not a scan folder")
+    try:
+        return json.loads(path.read_text())
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from exc

@@ -1,0 +1,539 @@
+"""A physically honest virtual rig: what two cameras see of a mesh on the turntable under a line laser.
+
+Geometry (the paper's frame, millimetres): origin at the platform centre, platform = xz plane,
+y up = rotation axis, the laser a point source at ``(0, laser_height, laser_distance)`` fanning
+in the plane ``x = 0``, the cameras at ``x = ±D sin α, z = D cos α`` either side of the laser,
+looking at the object.
+
+How a frame is rendered (per platform angle, then per camera):
+
+1. the mesh is rotated by the platform angle (:meth:`triangulation.Turntable.to_world`);
+2. the laser-lit curve is the mesh's section by the laser plane (exact, per triangle); samples
+   along it are kept where the laser source sees them: no other part of the section crosses
+   the ray from the source (an exact 2-D test inside the plane; the laser sheet is thin);
+3. a z-buffer of the whole mesh is rasterised for the camera (Numba); a lit sample is visible
+   when it is not behind the buffer, so each camera's cloud gets the occlusion holes the paper
+   describes (parts hidden from the laser, parts hidden from this camera);
+4. each visible sample adds a 2-D Gaussian of σ = ``stripe_sigma_px`` at its *distorted* pixel
+   position (:meth:`triangulation.Camera.project`), weighted by its projected length, so the
+   stripe is a ridge of set width centred exactly (sub-pixel) on the projected curve, with a
+   peak ∝ cos(incidence) / distance² of the laser;
+5. the ambient image (the object flat-shaded under a fixed room light, a dark platform and
+   background) is resampled through the lens distortion; sensor noise (read noise plus shot
+   noise, from a seeded table) is added; values saturate at 255 and are rounded to uint8.
+
+The laser-off frame is the same without step 4 and with its own noise. The platform is modelled
+as dark, non-reflecting felt: the stripe is seen on the object only.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import _config as cfg
+from ._render_kernels import (
+    _compose, _face_shading, _laser_lit, _project_pinhole, _rasterize, _slice_plane, _splat, _visible_from_camera,
+)
+from .protocols import Rig, RigCalibration
+
+__all__ = ["RigGeometry", "RenderSettings", "VirtualScene", "VirtualCamera", "VirtualLaser",
+           "VirtualTurntable", "VirtualRig", "virtual_rig"]
+
+
+@dataclass(frozen=True)
+class RigGeometry:
+    """Where the virtual rig's parts are (mm, degrees).
+
+    Attributes
+    ----------
+    camera_distance : float
+        Horizontal distance D of the cameras from the rotation axis.
+    camera_angle_deg : float
+        α: each camera sits at ±α from the laser plane, seen from above.
+    camera_height : float
+        Height of the camera centres above the platform.
+    target : (3,) float
+        The point both cameras look at.
+    laser_distance, laser_height : float
+        The laser source is at ``(0, laser_height, laser_distance)``.
+    fan_angle_deg : float
+        Full opening angle of the laser fan.
+    width, height : int
+        Image size in pixels.
+    focal_px : float, optional
+        Focal length in pixels; default ``1.25 * width`` (the object fills ~60 % of the frame).
+    distortion : (5,) float
+        ``(k1, k2, p1, p2, k3)`` of both cameras (OpenCV model).
+    """
+
+    camera_distance: float = 300.0
+    camera_angle_deg: float = 30.0
+    camera_height: float = 130.0
+    target: tuple = (0.0, 45.0, 0.0)
+    laser_distance: float = 320.0
+    laser_height: float = 170.0
+    fan_angle_deg: float = 90.0
+    width: int = 1280
+    height: int = 960
+    focal_px: float | None = None
+    distortion: tuple = (-0.06, 0.015, 0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        for name in ("camera_distance", "laser_distance", "fan_angle_deg"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 < self.camera_angle_deg < 90:
+            raise ValueError(f"camera_angle_deg must be in (0, 90), got {self.camera_angle_deg}")
+        if int(self.width) < 16 or int(self.height) < 16:
+            raise ValueError(f"width and height must be >= 16 px, got {self.width}x{self.height}")
+        if self.focal_px is not None and not self.focal_px > 0:
+            raise ValueError(f"focal_px must be > 0, got {self.focal_px}")
+
+    @property
+    def laser_origin(self) -> np.ndarray:
+        return np.array([0.0, self.laser_height, self.laser_distance])
+
+    def cameras(self):
+        """The two true :class:`triangulation.Camera` models: camera 0 at +x, camera 1 at −x."""
+        from triangulation import Camera
+
+        a = math.radians(self.camera_angle_deg)
+        f = self.focal_px if self.focal_px is not None else 1.25 * self.width
+        cams = []
+        for sign in (1.0, -1.0):
+            eye = (sign * self.camera_distance * math.sin(a), self.camera_height,
+                   self.camera_distance * math.cos(a))
+            cams.append(Camera.look_at(eye, self.target, fx=f, width=int(self.width),
+                                       height=int(self.height), distortion=self.distortion))
+        return cams
+
+    def calibration(self) -> RigCalibration:
+        """The rig's true calibration: both cameras, the plane ``x = 0``, the y axis."""
+        from triangulation import LaserPlane, Turntable
+
+        return RigCalibration(self.cameras(), [LaserPlane((1.0, 0.0, 0.0), 0.0)], Turntable())
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """Photometry of the virtual cameras (digital numbers, DN, of an 8-bit sensor).
+
+    Attributes
+    ----------
+    stripe_sigma_px : float
+        Gaussian σ of the stripe across its length, in pixels.
+    laser_peak : float
+        Stripe peak at normal incidence and the reference distance (laser to axis), DN.
+    ambient : float
+        Brightest ambient shading of the object, DN (room light at ``light_direction``).
+    ambient_floor : float
+        Shading of faces turned away from the room light, DN.
+    background : float
+        Level where no object is seen (dark platform and backdrop), DN.
+    read_noise : float
+        Gaussian read noise σ, DN.
+    shot_gain : float
+        Shot noise variance per DN of signal.
+    full_scale : float
+        Saturation level (255 for uint8).
+    light_direction : (3,) float
+        Direction toward the room light, world frame.
+    seed : int
+        Seed of the sensor noise. A frame's noise depends only on (seed, camera, platform
+        angle, laser state), so re-rendering a state gives the same image (resumed scans match).
+    """
+
+    stripe_sigma_px: float = 1.5
+    laser_peak: float = 190.0
+    ambient: float = 45.0
+    ambient_floor: float = 12.0
+    background: float = 5.0
+    read_noise: float = 1.2
+    shot_gain: float = 0.04
+    full_scale: float = 255.0
+    light_direction: tuple = (0.4, 1.0, 0.7)
+    seed: int = 0
+
+    def __post_init__(self):
+        if not self.stripe_sigma_px > 0.3:
+            raise ValueError(f"stripe_sigma_px must be > 0.3 px, got {self.stripe_sigma_px}")
+        for name in ("laser_peak", "ambient", "ambient_floor", "background", "read_noise",
+                     "shot_gain"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass
+class RenderTimes:
+    """Seconds spent in each stage (accumulated)."""
+
+    geometry: float = 0.0
+    zbuffer: float = 0.0
+    stripe: float = 0.0
+    compose: float = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.geometry + self.zbuffer + self.stripe + self.compose
+
+
+class VirtualScene:
+    """The renderer: a mesh on the turntable, the laser, the cameras' true models.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        In the object frame (mm), standing on ``y = 0``. It is copied; the caller's mesh is
+        never changed.
+    geometry : RigGeometry
+    settings : RenderSettings
+    """
+
+    def __init__(self, mesh, geometry: RigGeometry | None = None,
+                 settings: RenderSettings | None = None):
+        self.geometry = geometry or RigGeometry()
+        self.settings = settings or RenderSettings()
+        vertices = np.ascontiguousarray(np.asarray(mesh.vertices, dtype=np.float64)).copy()
+        faces = np.asarray(mesh.faces)
+        if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
+            raise ValueError(f"mesh must have (n >= 3, 3) vertices, got {vertices.shape}")
+        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+            raise ValueError(f"mesh must have (m >= 1, 3) triangle faces, got {faces.shape}")
+        if faces.min() < 0 or faces.max() >= len(vertices):
+            raise ValueError("mesh faces index vertices that do not exist")
+        if not np.isfinite(vertices).all():
+            raise ValueError("mesh has non-finite vertices")
+        self.vertices = vertices
+        self.faces = np.ascontiguousarray(faces, dtype=np.int32)
+        e1 = vertices[self.faces[:, 1]] - vertices[self.faces[:, 0]]
+        e2 = vertices[self.faces[:, 2]] - vertices[self.faces[:, 0]]
+        fn = np.cross(e1, e2)
+        ln = np.linalg.norm(fn, axis=1)
+        fn[ln > 0] /= ln[ln > 0, None]
+        self.face_normals = fn
+        #: Closed, outward-oriented meshes are rasterised with back-face culling.
+        self.closed = bool(getattr(mesh, "is_watertight", False)) and \
+            bool(getattr(mesh, "is_winding_consistent", False)) and float(getattr(mesh, "volume", -1)) > 0
+        cal = self.geometry.calibration()
+        self.calibration = cal
+        self.cameras = cal.cameras
+        self.plane = cal.planes[0]
+        self.turntable = cal.turntable
+        self.times = RenderTimes()
+        self._noise = np.random.default_rng(self.settings.seed).standard_normal(
+            cfg.NOISE_TABLE).astype(np.float32)
+        self._remaps = [self._build_remap(c) for c in self.cameras]
+        self._state_angle = None
+        self._state = None
+        self._cam_cache = {}
+        light = np.asarray(self.settings.light_direction, dtype=np.float64)
+        self._light = light / np.linalg.norm(light)
+        levels = np.arange(1024, dtype=np.float64) + 0.5
+        self._sd_lut = np.sqrt(self.settings.read_noise ** 2 + self.settings.shot_gain * levels).astype(np.float32)
+
+    # -- per camera, once ---------------------------------------------------------------------
+    def _build_remap(self, cam):
+        """Distorted output pixel -> nearest pixel of an undistorted buffer with margins."""
+        h, w = cam.height, cam.width
+        vv, uu = np.mgrid[0:h, 0:w]
+        pix = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
+        xy = cam.undistort_pixels(pix)
+        up = cam.fx * xy[:, 0] + cam.cx
+        vp = cam.fy * xy[:, 1] + cam.cy
+        ok = np.isfinite(up) & np.isfinite(vp)
+        mx = int(math.ceil(max(np.max(np.abs(up[ok] - pix[ok, 0])), 0.0))) + 2
+        my = int(math.ceil(max(np.max(np.abs(vp[ok] - pix[ok, 1])), 0.0))) + 2
+        W, H = w + 2 * mx, h + 2 * my
+        iu = np.floor(up + mx + 0.5)
+        iv = np.floor(vp + my + 0.5)
+        ok &= (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
+        remap = np.full(h * w, -1, dtype=np.int32)
+        remap[ok] = (iv[ok] * W + iu[ok]).astype(np.int32)
+        return {"remap": remap, "mx": float(mx), "my": float(my), "W": W, "H": H}
+
+    # -- per platform angle -------------------------------------------------------------------
+    def _prepare(self, angle_rad: float):
+        if self._state_angle == angle_rad:
+            return self._state
+        import time
+
+        t0 = time.perf_counter()
+        tt = self.turntable
+        rot = tt.rotation(angle_rad)
+        verts = np.ascontiguousarray(tt.axis_point + (self.vertices - tt.axis_point) @ rot.T)
+        normals = np.ascontiguousarray(self.face_normals @ rot.T)
+        m = self.faces.shape[0]
+        a = np.empty((m, 3))
+        b = np.empty((m, 3))
+        seg_face = np.empty(m, dtype=np.int32)
+        k = _slice_plane(verts, self.faces, np.ascontiguousarray(self.plane.normal, dtype=np.float64),
+                         float(self.plane.offset), a, b, seg_face)
+        a, b, seg_face = a[:k], b[:k], seg_face[:k]
+        # Samples along each segment, dense enough for the most magnified camera.
+        lengths = np.zeros(k)
+        for cam in self.cameras:
+            pa, pb = self._pinhole(cam, a), self._pinhole(cam, b)
+            seg_px = np.linalg.norm(pa - pb, axis=1)
+            lengths = np.maximum(lengths, np.nan_to_num(seg_px, nan=0.0))
+        n_per = np.maximum(np.ceil(lengths / cfg.SAMPLE_SPACING_PX).astype(np.int64), 1)
+        seg_idx = np.repeat(np.arange(k, dtype=np.int32), n_per)
+        starts = np.cumsum(n_per) - n_per
+        local = np.arange(seg_idx.shape[0]) - np.repeat(starts, n_per)
+        wpos = (local + 0.5) / np.repeat(n_per, n_per)
+        samples = a[seg_idx] + wpos[:, None] * (b[seg_idx] - a[seg_idx])
+        frac = 1.0 / np.repeat(n_per, n_per)  # share of its segment's length
+        # Laser visibility, in the plane's 2-D frame centred on the source.
+        src = self.geometry.laser_origin
+        n_pl = np.asarray(self.plane.normal, dtype=np.float64)
+        src = src - (n_pl @ src - self.plane.offset) * n_pl
+        towards = tt.axis_point + np.array([0.0, self.geometry.target[1], 0.0]) - src
+        towards -= (towards @ n_pl) * n_pl
+        e1 = towards / np.linalg.norm(towards)
+        e2 = np.cross(n_pl, e1)
+        basis = np.ascontiguousarray(np.stack([e1, e2], axis=1))
+        a2 = np.ascontiguousarray((a - src) @ basis)
+        b2 = np.ascontiguousarray((b - src) @ basis)
+        s2 = np.ascontiguousarray((samples - src) @ basis)
+        lit = np.zeros(samples.shape[0], dtype=np.bool_)
+        _laser_lit(a2, b2, s2, seg_idx, cfg.LASER_BINS, cfg.LASER_TOL_REL,
+                   math.radians(self.geometry.fan_angle_deg) / 2, lit)
+        to_src = self.geometry.laser_origin - samples
+        dist = np.linalg.norm(to_src, axis=1)
+        cos_i = np.abs(np.einsum("ij,ij->i", normals[seg_face[seg_idx]], to_src)) / dist
+        ref = np.linalg.norm(self.geometry.laser_origin - tt.axis_point
+                             - np.array([0.0, self.geometry.target[1], 0.0]))
+        irr = self.settings.laser_peak * cos_i * (ref / dist) ** 2
+        keep = lit & (irr > 0)
+        state = {
+            "verts": verts, "normals": normals,
+            "seg_a": a, "seg_b": b,
+            "samples": np.ascontiguousarray(samples[keep]),
+            "sample_seg": np.ascontiguousarray(seg_idx[keep]),
+            "sample_face": np.ascontiguousarray(seg_face[seg_idx[keep]]),
+            "sample_frac": frac[keep], "irradiance": irr[keep],
+            "n_samples": int(samples.shape[0]), "n_lit": int(keep.sum()),
+        }
+        self._state_angle = angle_rad
+        self._state = state
+        self._cam_cache = {}
+        self.times.geometry += time.perf_counter() - t0
+        return state
+
+    @staticmethod
+    def _pinhole(cam, points):
+        pc = points @ cam.rotation.T + cam.translation
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.column_stack([cam.fx * pc[:, 0] / pc[:, 2] + cam.cx,
+                                    cam.fy * pc[:, 1] / pc[:, 2] + cam.cy])
+
+    def _camera_state(self, index: int, state):
+        if index in self._cam_cache:
+            return self._cam_cache[index]
+        import time
+
+        t0 = time.perf_counter()
+        cam = self.cameras[index]
+        rm = self._remaps[index]
+        rot = np.ascontiguousarray(cam.rotation)
+        trans = np.ascontiguousarray(cam.translation)
+        verts = state["verts"]
+        uv = np.empty((verts.shape[0], 2))
+        depth = np.empty(verts.shape[0])
+        _project_pinhole(verts, rot, trans, cam.fx, cam.fy, cam.cx, cam.cy, rm["mx"], rm["my"], uv, depth)
+        zbuf = np.zeros((rm["H"], rm["W"]), dtype=np.float32)  # inverse depth
+        fid = np.full((rm["H"], rm["W"]), -1, dtype=np.int32)
+        _rasterize(uv, depth, self.faces, 1e-3, self.closed, zbuf, fid)
+        m = self.faces.shape[0]
+        shade = np.empty(m, dtype=np.float32)
+        face_cos = np.empty(m)
+        _face_shading(verts, self.faces, state["normals"], self._light, np.ascontiguousarray(cam.center),
+                      float(self.settings.ambient_floor), float(self.settings.ambient), shade, face_cos)
+        t1 = time.perf_counter()
+        self.times.zbuffer += t1 - t0
+        out = {"zbuf": zbuf, "fid": fid, "shade": shade, "face_cos": face_cos}
+        self._cam_cache[index] = out
+        return out
+
+    def stripe_image(self, index: int, angle_rad: float):
+        """The noise-free stripe alone, (h, w) float32 DN, and the visible samples' world points."""
+        import time
+
+        state = self._prepare(angle_rad)
+        cs = self._camera_state(index, state)
+        t0 = time.perf_counter()
+        cam = self.cameras[index]
+        rm = self._remaps[index]
+        samples = state["samples"]
+        uv = np.empty((samples.shape[0], 2))
+        depth = np.empty(samples.shape[0])
+        _project_pinhole(samples, np.ascontiguousarray(cam.rotation), np.ascontiguousarray(cam.translation),
+                         cam.fx, cam.fy, cam.cx, cam.cy, rm["mx"], rm["my"], uv, depth)
+        vis = np.zeros(samples.shape[0], dtype=np.bool_)
+        _visible_from_camera(uv, depth, state["sample_face"], cs["face_cos"], cam.fx, cs["zbuf"],
+                             cs["fid"], cfg.DEPTH_TOL_MM, cfg.DEPTH_TAN_MAX, cfg.DEPTH_TOL_PX, vis)
+        pts = samples[vis]
+        img = np.zeros((cam.height, cam.width), dtype=np.float32)
+        if pts.shape[0]:
+            pix = cam.project(pts)
+            seg = state["sample_seg"][vis]
+            pa = cam.project(state["seg_a"][seg])
+            pb = cam.project(state["seg_b"][seg])
+            seg_len_px = np.linalg.norm(pa - pb, axis=1)
+            sigma = self.settings.stripe_sigma_px
+            # A ridge of line density λ has peak λ / (√(2π) σ): weight so that the peak is the
+            # sample's irradiance whatever the curve's foreshortening.
+            weight = state["irradiance"][vis] * state["sample_frac"][vis] * seg_len_px \
+                * math.sqrt(2 * math.pi) * sigma
+            _splat(np.ascontiguousarray(pix), np.ascontiguousarray(np.nan_to_num(weight)), sigma,
+                   cfg.SPLAT_SIGMAS, img)
+        self.times.stripe += time.perf_counter() - t0
+        return img, pts
+
+    def render(self, index: int, angle_rad: float, laser_on: bool) -> np.ndarray:
+        """One camera frame, (h, w) uint8."""
+        import time
+
+        if not 0 <= index < len(self.cameras):
+            raise ValueError(f"camera index must be in 0..{len(self.cameras) - 1}, got {index}")
+        state = self._prepare(float(angle_rad))
+        cs = self._camera_state(index, state)
+        if laser_on:
+            stripe, _ = self.stripe_image(index, float(angle_rad))
+        else:
+            stripe = np.zeros((1, 1), dtype=np.float32)
+        t0 = time.perf_counter()
+        cam = self.cameras[index]
+        out = np.empty((cam.height, cam.width), dtype=np.uint8)
+        key = [int(self.settings.seed), int(index), int(round(float(angle_rad) * 1e9)) & (2**62 - 1),
+               int(bool(laser_on))]
+        offset = int(np.random.default_rng(key).integers(0, cfg.NOISE_TABLE))
+        s = self.settings
+        _compose(self._remaps[index]["remap"], cs["fid"].ravel(), cs["shade"], np.float32(s.background),
+                 stripe, bool(laser_on), self._noise, offset, self._sd_lut, np.float32(s.full_scale), out)
+        self.times.compose += time.perf_counter() - t0
+        return out
+
+
+class VirtualTurntable:
+    """The virtual platform (a :class:`hardware.protocols.Turntable`), in degrees."""
+
+    def __init__(self):
+        self._angle = 0.0
+        self.enabled = False
+        self.moves = 0
+
+    def enable(self) -> None:
+        self.enabled = True
+
+    def disable(self) -> None:
+        self.enabled = False
+
+    def move_to(self, angle_deg: float) -> None:
+        angle_deg = float(angle_deg)
+        if not math.isfinite(angle_deg):
+            raise ValueError(f"angle_deg must be finite, got {angle_deg}")
+        self._angle = angle_deg
+        self.moves += 1
+
+    @property
+    def angle_deg(self) -> float:
+        return self._angle
+
+
+class VirtualLaser:
+    """The virtual line laser (a :class:`hardware.protocols.Laser`)."""
+
+    def __init__(self):
+        self._on = False
+
+    def on(self) -> None:
+        self._on = True
+
+    def off(self) -> None:
+        self._on = False
+
+    @property
+    def is_on(self) -> bool:
+        return self._on
+
+
+class VirtualCamera:
+    """One camera of the virtual rig (a :class:`hardware.protocols.Camera`).
+
+    ``capture()`` renders what the camera sees now: the platform at the turntable's angle, the
+    laser on or off.
+    """
+
+    def __init__(self, scene: VirtualScene, index: int, turntable: VirtualTurntable,
+                 lasers: list):
+        self.scene = scene
+        self.index = int(index)
+        self.turntable = turntable
+        self.lasers = lasers
+
+    def capture(self) -> np.ndarray:
+        angle = math.radians(self.turntable.angle_deg)
+        return self.scene.render(self.index, angle, any(las.is_on for las in self.lasers))
+
+
+class VirtualRig(Rig):
+    """A :class:`hardware.protocols.Rig` whose devices are simulated; ``scene`` is the renderer."""
+
+    scene: VirtualScene = None
+    mesh: object = None
+
+
+def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
+                settings: RenderSettings | None = None, width: int | None = None,
+                height: int | None = None, seed: int | None = None) -> VirtualRig:
+    """The default virtual rig: two cameras either side of one laser, the pencil holder on the platform.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, optional
+        Object in mm, standing on ``y = 0`` (see :func:`hardware.objects.load_object`); the
+        pencil holder by default.
+    geometry : RigGeometry, optional
+    settings : RenderSettings, optional
+    width, height : int, optional
+        Shortcut for ``geometry`` with another image size (the focal length scales with it).
+    seed : int, optional
+        Shortcut for ``settings`` with another noise seed.
+
+    Returns
+    -------
+    VirtualRig
+        ``rig.calibration`` is the rig's *true* calibration.
+
+    Examples
+    --------
+    >>> from hardware import virtual_rig, scan                # doctest: +SKIP
+    >>> result = scan(virtual_rig(width=640, height=480), steps=90, out="scan-out")
+    """
+    from .objects import pencil_holder
+
+    if mesh is None:
+        mesh = pencil_holder()
+    geometry = geometry or RigGeometry()
+    if width is not None or height is not None:
+        from dataclasses import replace
+
+        geometry = replace(geometry, width=int(width or geometry.width),
+                           height=int(height or geometry.height))
+    settings = settings or RenderSettings()
+    if seed is not None:
+        from dataclasses import replace
+
+        settings = replace(settings, seed=int(seed))
+    scene = VirtualScene(mesh, geometry, settings)
+    turntable = VirtualTurntable()
+    lasers = [VirtualLaser()]
+    cameras = [VirtualCamera(scene, i, turntable, lasers) for i in range(len(scene.cameras))]
+    rig = VirtualRig(cameras, lasers, turntable, scene.calibration, name="virtual",
+                     info={"geometry": asdict(geometry), "settings": asdict(settings),
+                           "faces": int(scene.faces.shape[0])})
+    rig.scene = scene
+    rig.mesh = mesh
+    return rig
