@@ -191,7 +191,7 @@ def _rasterize(uv, depth, faces, near, cull, ibuf, fid):
         area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
         if area == 0.0 or not math.isfinite(area):
             continue
-        if cull and area < 0.0:  # counter-clockwise on screen (y down) = facing away
+        if cull and area > 0.0:  # outward normal away from the camera (checked on a sphere)
             continue
         xa = max(int(math.ceil(min(x0, min(x1, x2)))), 0)
         xb = min(int(math.floor(max(x0, max(x1, x2)))), W - 1)

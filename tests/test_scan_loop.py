@@ -1,0 +1,175 @@
+"""The scan loop: files, sidecar, refusal of finished scans, interruption and resume (also over a
+real serial driver against the emulator), and the accuracy / occlusion-hole acceptance tests."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from hardware import scan, virtual_rig
+from hardware.errors import BoardDisconnectedError, ScanExistsError
+from hardware.objects import pencil_holder, sphere
+from hardware.protocols import Rig
+from hardware.virtual import VirtualCamera
+
+
+def _rig(**kw):
+    return virtual_rig(width=kw.pop("width", 240), height=kw.pop("height", 180), **kw)
+
+
+class Exploding:
+    """A camera that fails after ``n`` captures (a cable pulled mid-scan)."""
+
+    def __init__(self, cam, n):
+        self.cam, self.n = cam, n
+
+    def capture(self):
+        if self.n <= 0:
+            raise OSError("camera unplugged")
+        self.n -= 1
+        return self.cam.capture()
+
+
+def test_scan_writes_clouds_frames_and_sidecar(tmp_path):
+    from bpa.io import read_points
+
+    out = tmp_path / "s"
+    result = scan(_rig(), steps=6, out=out, progress=False)
+    assert [p.name for p in result.paths] == ["camera1.ply", "camera2.ply"]
+    assert len(list((out / "frames").glob("step_*.npz"))) == 6
+    assert result.steps_scanned == 6 and all(n > 100 for n in result.n_points)
+    for c, path in enumerate(result.paths):
+        data = read_points(path)
+        assert len(data.points) == result.n_points[c]
+        assert set(data.properties) >= {"camera", "frame", "row", "col"}
+        assert np.all(data.properties["camera"] == c)
+        assert set(np.unique(data.properties["frame"])) <= set(range(6))
+        assert np.allclose(np.linalg.norm(data.normals, axis=1), 1.0)
+        assert np.allclose(data.points, result.clouds[c].points, atol=1e-4)  # float32 in PLY? no: f8
+    meta = json.loads((out / "scan.json").read_text())
+    assert meta["finished"] and meta["settings"]["steps"] == 6
+    assert meta["angles_deg"] == [0.0, 60.0, 120.0, 180.0, 240.0, 300.0]
+    assert len(meta["settings"]["calibration"]["cameras"]) == 2
+    assert meta["library_version"] and meta["points"] == result.n_points
+    t = result.timings
+    assert t.capture_s > 0 and t.profiling_s > 0 and t.triangulation_s > 0
+    assert t.total_s >= t.capture_s + t.profiling_s + t.triangulation_s
+    assert result.render_times["zbuffer"] > 0
+
+
+def test_bad_steps(tmp_path):
+    with pytest.raises(ValueError, match="steps must be > 0"):
+        scan(_rig(), steps=0, out=tmp_path / "a", progress=False)
+    with pytest.raises(TypeError, match="steps must be an integer"):
+        scan(_rig(), steps=2.5, out=tmp_path / "a", progress=False)
+    with pytest.raises(TypeError, match="rig must be a hardware.Rig"):
+        scan(object(), steps=3, out=tmp_path / "a", progress=False)
+    with pytest.raises(ValueError, match="laser must be an index"):
+        scan(_rig(), steps=3, out=tmp_path / "a", laser=1, progress=False)
+    assert not (tmp_path / "a").exists()   # nothing written before the checks
+
+
+def test_finished_scan_is_refused_without_force(tmp_path):
+    out = tmp_path / "s"
+    scan(_rig(), steps=3, out=out, progress=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(ScanExistsError, match="already holds a finished scan") as info:
+        scan(_rig(), steps=3, out=out, progress=False)
+    assert isinstance(info.value, FileExistsError) and isinstance(info.value, ValueError)
+    with pytest.raises(ScanExistsError, match="finished scan"):
+        scan(_rig(), steps=3, out=out, resume=True, progress=False)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    again = scan(_rig(), steps=4, out=out, force=True, progress=False)
+    assert again.steps_scanned == 4
+    assert len(list((out / "frames").glob("step_*.npz"))) == 4  # old frames did not survive
+
+
+def test_interrupted_scan_resumes_to_the_same_result(tmp_path):
+    full = scan(_rig(), steps=8, out=tmp_path / "full", progress=False)
+    rig = _rig()
+    broken = Rig([rig.cameras[0], Exploding(rig.cameras[1], 9)], rig.lasers, rig.turntable,
+                 rig.calibration, name=rig.name)
+    out = tmp_path / "cut"
+    with pytest.raises(OSError, match="camera unplugged"):
+        scan(broken, steps=8, out=out, progress=False)
+    saved = sorted(p.name for p in (out / "frames").glob("step_*.npz"))
+    assert saved == [f"step_{k:04d}.npz" for k in range(4)]   # 2 captures per camera per step
+    assert not json.loads((out / "scan.json").read_text())["finished"]
+    assert not rig.lasers[0].is_on                            # the laser was switched off
+    with pytest.raises(ScanExistsError, match="unfinished scan"):
+        scan(_rig(), steps=8, out=out, progress=False)
+    with pytest.raises(ValueError, match="'steps' differs"):
+        scan(_rig(), steps=9, out=out, resume=True, progress=False)
+    resumed = scan(_rig(), steps=8, out=out, resume=True, progress=False)
+    assert resumed.steps_scanned == 4
+    for a, b in zip(full.clouds, resumed.clouds):
+        assert np.array_equal(a.points, b.points) and np.array_equal(a.frame, b.frame)
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="pty emulators need POSIX")
+def test_scan_over_the_horus_driver_survives_a_disconnect(tmp_path):
+    from hardware.emulators import HorusEmulator
+    from hardware.horus import HorusBoard
+
+    virtual = _rig()
+
+    def rig_on(board):
+        cams = [VirtualCamera(virtual.scene, i, board, board.lasers[:1]) for i in range(2)]
+        return Rig(cams, board.lasers[:1], board, virtual.calibration, name="horus")
+
+    out = tmp_path / "horus"
+    # connect: 2 commands; enable + laser off: 2; each step: G1X, G4P0, M71T1, M70T1.
+    with HorusEmulator(fault="disconnect", fault_after=2 + 2 + 4 * 3 + 1, time_scale=1e4) as emu:
+        board = HorusBoard(emu.port, timeout=0.2, retries=1, move_timeout=1.0)
+        with pytest.raises(BoardDisconnectedError, match="disconnected or reset"):
+            scan(rig_on(board), steps=6, out=out, progress=False)
+        board.close()
+    assert len(list((out / "frames").glob("*.npz"))) == 3
+    with HorusEmulator(time_scale=1e4) as emu, HorusBoard(emu.port, timeout=0.2) as board:
+        result = scan(rig_on(board), steps=6, out=out, resume=True, progress=False)
+        assert emu.angle == pytest.approx(300.0)
+    assert result.steps_scanned == 3 and result.angles_deg.tolist() == [0, 60, 120, 180, 240, 300]
+
+
+# ------------------------------------------------------------------------------ acceptance
+def _rms_to_surface(mesh, points):
+    import trimesh
+
+    _, dist, _ = trimesh.proximity.closest_point(mesh, points)
+    return float(np.sqrt(np.mean(dist ** 2)))
+
+
+@pytest.mark.parametrize("name", ["sphere", "pencil_holder"])
+def test_virtual_scan_accuracy(tmp_path, name):
+    mesh = sphere() if name == "sphere" else pencil_holder()
+    size = float(np.max(mesh.extents))                       # 80 mm and 100 mm
+    result = scan(virtual_rig(mesh), steps=6, out=tmp_path / name, progress=False)  # 1280x960
+    rng = np.random.default_rng(0)
+    for cloud in result.clouds:
+        assert len(cloud) > 1500
+        pick = rng.choice(len(cloud), size=min(3000, len(cloud)), replace=False)
+        rms = _rms_to_surface(mesh, cloud.points[pick])
+        assert rms < 1e-3 * size, (name, rms)
+
+
+def test_each_camera_has_holes_the_other_fills(tmp_path):
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    mesh = pencil_holder()
+    result = scan(virtual_rig(mesh, width=480, height=360), steps=72, out=tmp_path / "h",
+                  progress=False)
+    surface, _ = trimesh.sample.sample_surface_even(mesh, 20000, seed=1)
+    radius = 3.0                          # 5 deg steps: lines ~3.5 mm apart on the outer wall
+    covered = [cKDTree(c.points).query(surface, distance_upper_bound=radius)[0] < radius
+               for c in result.clouds]
+    only = [covered[0] & ~covered[1], covered[1] & ~covered[0]]
+    union = covered[0] | covered[1]
+    assert union.mean() > 0.5
+    for c in (0, 1):
+        assert only[c].mean() > 0.01, (c, only[c].mean())   # camera c sees what the other misses
+    # the union covers more than either camera alone
+    assert union.mean() > max(covered[0].mean(), covered[1].mean()) + 0.01
