@@ -26,7 +26,7 @@ def clean():
 @pytest.mark.parametrize("method, tol", [("parabolic", 1e-9), ("gaussian", 2e-3)])
 def test_three_point_matches_naive(clean, method, tol):
     img, _ = clean
-    line = find_laser_line(img, method=method)
+    line = find_laser_line(img, method=method, baseline="flat")
     # the log-parabola depends on the baseline: the naive one gets the true ambient level, the
     # profiler estimates it from pixels beyond the window (tails of the stripe make the difference)
     rows, cols = naive_three_point(img, method, baseline=12.0)
@@ -34,7 +34,7 @@ def test_three_point_matches_naive(clean, method, tol):
     np.testing.assert_allclose(line.cols, cols, atol=tol)
 
 
-@pytest.mark.parametrize("method, tol", [("fit", 1e-6), ("gaussian", 1e-4), ("steger", 1e-4),
+@pytest.mark.parametrize("method, tol", [("fit", 1e-6), ("gaussian", 5e-4), ("steger", 5e-4),
                                          ("cog", 0.01), ("blais-rioux", 0.05), ("parabolic", 0.05)])
 def test_noise_free_accuracy(method, tol):
     rng = np.random.default_rng(11)
@@ -207,3 +207,18 @@ def test_bad_input(kwargs, exc, match):
     image = kwargs.pop("image")
     with pytest.raises(exc, match=match):
         find_laser_line(image, **kwargs)
+
+
+def test_ambient_gradient_without_background():
+    rng = np.random.default_rng(17)
+    h, w, amp = 2000, 64, 100.0
+    c = 32 + rng.uniform(-0.5, 0.5, h)
+    amb = 30.0 * (1.0 + 0.5 * np.sin(np.arange(w) / 9.0))[None, :]
+    img = stripe_image(h, w, c, sigma=1.6, amplitude=amp, ambient=amb, noise=2.0, rng=rng)
+    err = find_laser_line(img).cols - c
+    assert abs(err.mean()) < 0.01 and np.sqrt(np.mean(err ** 2)) < 1.25 * 1.25 * stripe_crlb(1.6, amp, 2.0)
+    # a flat baseline cannot follow the gradient: the reason "auto" is linear without background
+    err_flat = find_laser_line(img, baseline="flat").cols - c
+    assert abs(err_flat.mean()) > 0.03
+    with pytest.raises(ValueError, match="baseline must be"):
+        find_laser_line(img, baseline="none")

@@ -20,7 +20,7 @@ _FWHM_TO_SIGMA = 1.0 / (2.0 * math.sqrt(2.0 * math.log(2.0)))
 
 @nb.njit(**NUMBA_FLAGS)
 def _solve4(a, b, n):
-    """Solve the n x n (n <= 4) system a x = b in place by Gaussian elimination; False if singular."""
+    """Solve the n x n (n <= 5) system a x = b in place by Gaussian elimination; False if singular."""
     for k in range(n):
         piv = k
         best = abs(a[k, k])
@@ -52,92 +52,95 @@ def _solve4(a, b, n):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _fit_cost(p, sat, lo, hi, q):
+def _fit_cost(p, sat, lo, hi, q, npar, xref):
     c = 0.0
     inv = 1.0 / (2.0 * q[2] * q[2])
+    slope = q[4] if npar == 5 else 0.0
     for i in range(lo, hi):
         if sat[i]:
             continue
         d = i - q[1]
-        r = p[i] - (q[3] + q[0] * math.exp(-d * d * inv))
+        r = p[i] - (q[3] + slope * (i - xref) + q[0] * math.exp(-d * d * inv))
         c += r * r
     return c
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, out, wk):
-    """Levenberg-Marquardt fit of b + A exp(-(x-mu)^2 / 2 s^2) to p[lo:hi], skipping saturated px.
+def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk):
+    """Levenberg-Marquardt fit of ``b + c (x - xref) + A exp(-(x-mu)^2 / 2 s^2)`` to p[lo:hi].
 
-    out <- (A, mu, s, b, rms); wk is a (12, 4) float64 work array (no allocation per call).
-    Returns False when the fit fails or leaves the window.
+    ``npar`` = 4 fits (A, mu, s, b) (flat residual background, after a laser-off subtraction);
+    5 adds the slope c (ambient gradients). Saturated pixels are left out. out <- (A, mu, s, b,
+    rms); wk is a (14, 5) float64 work array (no allocation per call). Returns False when the fit
+    fails or leaves the window.
     """
     n_used = 0
     for i in range(lo, hi):
         if not sat[i]:
             n_used += 1
-    if n_used < 5:
+    if n_used < npar + 1:
         return False
+    xref = 0.5 * (lo + hi - 1)
     prm = wk[0]
     jtr = wk[1]
     trial = wk[2]
-    jtj = wk[3:7]
-    a_ = wk[7:11]
-    b_ = wk[11]
+    jtj = wk[3:8]
+    a_ = wk[8:13]
+    b_ = wk[13]
     prm[0] = a0
     prm[1] = mu0
     prm[2] = s0
     prm[3] = b0
+    prm[4] = 0.0
+    trial[4] = 0.0
     lam = 1e-3
-
-    c_old = _fit_cost(p, sat, lo, hi, prm)
+    c_old = _fit_cost(p, sat, lo, hi, prm, npar, xref)
     step = 0.0
     rel = 0.0
     for _ in range(40):
-        for r_ in range(4):
+        for r_ in range(npar):
             jtr[r_] = 0.0
-            for c_ in range(4):
+            for c_ in range(npar):
                 jtj[r_, c_] = 0.0
         amp = prm[0]
         mu = prm[1]
         s = prm[2]
+        slope = prm[4] if npar == 5 else 0.0
         inv_s2 = 1.0 / (s * s)
         for i in range(lo, hi):
             if sat[i]:
                 continue
             d = i - mu
             e = math.exp(-0.5 * d * d * inv_s2)
-            res = p[i] - (prm[3] + amp * e)
-            j0 = e
-            j1 = amp * e * d * inv_s2
-            j2 = amp * e * d * d * inv_s2 / s
-            j3 = 1.0
-            jj = (j0, j1, j2, j3)
-            for r_ in range(4):
+            xi = i - xref
+            res = p[i] - (prm[3] + slope * xi + amp * e)
+            jj = (e, amp * e * d * inv_s2, amp * e * d * d * inv_s2 / s, 1.0, xi)
+            for r_ in range(npar):
                 jtr[r_] += jj[r_] * res
-                for c_ in range(r_, 4):
+                for c_ in range(r_, npar):
                     jtj[r_, c_] += jj[r_] * jj[c_]
-        for r_ in range(4):
+        for r_ in range(npar):
             for c_ in range(r_):
                 jtj[r_, c_] = jtj[c_, r_]
         improved = False
         for _try in range(8):
-            for r_ in range(4):
+            for r_ in range(npar):
                 b_[r_] = jtr[r_]
-                for c_ in range(4):
+                for c_ in range(npar):
                     a_[r_, c_] = jtj[r_, c_]
                 a_[r_, r_] *= 1.0 + lam
-            if not _solve4(a_, b_, 4):
+            if not _solve4(a_, b_, npar):
                 lam *= 10.0
                 continue
-            for r_ in range(4):
+            for r_ in range(npar):
                 trial[r_] = prm[r_] + b_[r_]
             if trial[2] <= 0.05 or not np.isfinite(trial[1]):
                 lam *= 10.0
                 continue
-            c_new = _fit_cost(p, sat, lo, hi, trial)
+            c_new = _fit_cost(p, sat, lo, hi, trial, npar, xref)
             if c_new <= c_old:
                 step = max(abs(trial[1] - prm[1]), abs(trial[2] - prm[2]))
-                for r_ in range(4):
+                for r_ in range(npar):
                     prm[r_] = trial[r_]
                 rel = (c_old - c_new) / (c_old + 1e-300)
                 c_old = c_new
@@ -155,7 +158,7 @@ def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, out, wk):
     out[1] = prm[1]
     out[2] = prm[2]
     out[3] = prm[3]
-    out[4] = math.sqrt(c_old / max(n_used - 4, 1))
+    out[4] = math.sqrt(c_old / max(n_used - npar, 1))
     return True
 
 
@@ -252,8 +255,50 @@ def _line_stats(p, n, bmax):
 
 
 @nb.njit(**NUMBA_FLAGS)
+def _robust_level(p, n, base0, noise0):
+    """Baseline and noise σ re-estimated without the stripe and blobs.
+
+    Pixel steps larger than 4 × the first noise estimate (edges of the stripe, of reflections) are
+    left out of the noise; pixels above ``base0 + 2 noise0`` are left out of the baseline. Both
+    first estimates are inflated by bright structure, so this only ever removes it.
+    """
+    lim_d = 4.0 * noise0
+    lim_p = base0 + 2.0 * noise0
+    # branch-free with two interleaved accumulator sets (this pass runs on every line)
+    sd0 = sd1 = sp0 = sp1 = 0.0
+    nd0 = nd1 = np0 = np1 = 0.0
+    j = 0
+    while j + 2 < n:
+        a = p[j]
+        b = p[j + 1]
+        c = p[j + 2]
+        d0 = abs(b - a)
+        d1 = abs(c - b)
+        k0 = 1.0 if d0 < lim_d else 0.0
+        k1 = 1.0 if d1 < lim_d else 0.0
+        q0 = 1.0 if a < lim_p else 0.0
+        q1 = 1.0 if b < lim_p else 0.0
+        sd0 += k0 * d0
+        sd1 += k1 * d1
+        nd0 += k0
+        nd1 += k1
+        sp0 += q0 * a
+        sp1 += q1 * b
+        np0 += q0
+        np1 += q1
+        j += 2
+    sd = sd0 + sd1
+    nd = nd0 + nd1
+    sp = sp0 + sp1
+    np_ = np0 + np1
+    noise = sd / nd * _SQRT_PI_2 if nd > 0 else noise0
+    base = sp / np_ if np_ > 0 else base0
+    return base, noise
+
+
+@nb.njit(**NUMBA_FLAGS)
 def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_width,
-                  max_width, window, steger_sigma, res):
+                  max_width, window, steger_sigma, flat, res):
     """Find and measure the stripe on one profile p[:n]; res <- (x, width, peak, quality).
 
     Compiled once (float64 profile), whatever the image dtype. Returns False when the line has
@@ -265,6 +310,7 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
     base = total / n
     # mean |x_i - x_{i+1}| = 2 s / sqrt(pi) for white noise of std s
     noise = diff / (n - 1) * _SQRT_PI_2
+    base, noise = _robust_level(p, n, base, noise)
     height = vmax - base
     floor_ = max(noise_k * noise, min_peak)
     if not height > floor_:
@@ -332,18 +378,33 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
         right = i - (half - p[i]) / (p[i - 1] - p[i])
     sig0 = max((right - left) * _FWHM_TO_SIGMA, 0.5)
     hw = window if window > 0 else max(2, int(math.ceil(3.0 * sig0)))
-    # local baseline: three pixels beyond each end of the window (the row mean is raised by the
-    # stripe itself and by ambient light elsewhere on the row)
-    lb_sum = 0.0
-    lb_n = 0
+    # local baseline: a line through the means of three pixels beyond each end of the window
+    # (the row mean is raised by the stripe itself and by ambient light elsewhere on the row)
+    ls = 0.0
+    lx = 0.0
+    ln = 0
     for i in range(max(0, m - hw - 3), max(0, m - hw)):
-        lb_sum += p[i]
-        lb_n += 1
+        ls += p[i]
+        lx += i
+        ln += 1
+    rs = 0.0
+    rx = 0.0
+    rn = 0
     for i in range(min(n, m + hw + 1), min(n, m + hw + 4)):
-        lb_sum += p[i]
-        lb_n += 1
-    if lb_n > 0:
-        base = lb_sum / lb_n
+        rs += p[i]
+        rx += i
+        rn += 1
+    slope = 0.0
+    if flat and ln + rn > 0:
+        base = (ls + rs) / (ln + rn)          # after a laser-off subtraction: flat, average it
+    elif ln > 0 and rn > 0:
+        base = ls / ln
+        slope = (rs / rn - base) / (rx / rn - lx / ln)
+        base += slope * (m - lx / ln)        # baseline value at m
+    elif ln > 0:
+        base = ls / ln
+    elif rn > 0:
+        base = rs / rn
     pk = p[m] - base
     x = np.nan
     wid = sig0
@@ -354,7 +415,7 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
         s0 = 0.0
         s1 = 0.0
         for i in range(lo, hi):
-            q = p[i] - base
+            q = p[i] - (base + slope * (i - m))
             s0 += q
             s1 += q * i
         if s0 > 0:
@@ -363,9 +424,9 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
         if saturated:
             x = mid
         elif m >= 1 and m <= n - 2:
-            a_ = p[m - 1] - base
+            a_ = p[m - 1] - (base - slope)
             b_ = p[m] - base
-            c_ = p[m + 1] - base
+            c_ = p[m + 1] - (base + slope)
             if method == GAUSSIAN and a_ > 0 and b_ > 0 and c_ > 0:
                 la = math.log(a_)
                 lb = math.log(b_)
@@ -398,14 +459,15 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
         sg = steger_sigma if steger_sigma > 0 else max(sig0 / math.sqrt(3.0), 1.0)
         q = np.empty(n)
         for i in range(n):
-            q[i] = p[i] - base
+            q[i] = p[i] - (base + slope * (i - m))
         sr = np.empty(2)
         if _steger(q, n, m, sg, sr):
             x = sr[0]
             wid = sr[1]
     else:  # FIT
+        npar = 4 if flat else 5
         fr = work[0, :5]
-        wk = work[1:13, :4]
+        wk = work[1:15, :5]
         mc = m
         ok = False
         mu0 = mid if saturated else float(m)
@@ -414,7 +476,7 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
             hi = min(n, mc + hw + 1)
             b0 = min(p[lo], p[hi - 1])
             a0 = max(p[m] - b0, 1e-12)
-            if _gauss_fit(p, sat, lo, hi, mu0, sig0, a0, b0, fr, wk):
+            if _gauss_fit(p, sat, lo, hi, mu0, sig0, a0, b0, npar, fr, wk):
                 ok = True
                 new_c = int(math.floor(fr[1] + 0.5))
                 mu0 = fr[1]
@@ -440,7 +502,7 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
 
 @nb.njit(**NUMBA_FLAGS)
 def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, min_peak,
-                  noise_k, rel_k, min_width, max_width, window, steger_sigma,
+                  noise_k, rel_k, min_width, max_width, window, steger_sigma, flat,
                   found, centre, width, peak, quality):
     """Profile rows r0..r1-1 over columns c0..c1-1; outputs are indexed by row - r0.
 
@@ -453,7 +515,7 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
     sat = np.zeros(max(n, 1), dtype=np.bool_)
     res = np.empty(4)
     bmax = np.empty(max(n, 1) // _BLOCK + 2)
-    work = np.empty((13, 5))
+    work = np.empty((16, 5))
     check_sat = sat_level < np.inf
     mono = n_ch == 1 and not has_bg
     for rr in range(r1 - r0):
@@ -480,7 +542,7 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
                 p[j] = v
                 sat[j] = s_
         if _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_width, max_width,
-                         window, steger_sigma, res):
+                         window, steger_sigma, flat, res):
             found[rr] = True
             centre[rr] = res[0] + c0
             width[rr] = res[1]

@@ -76,7 +76,8 @@ def _as_image(a, name):
 
 def find_laser_line(image, *, background=None, method="fit", roi=None, axis="rows",
                     channel=None, min_peak=0.0, noise_threshold=6.0, relative_threshold=0.3,
-                    min_width=2, max_width=40, window=None, saturation=None, steger_sigma=None):
+                    min_width=2, max_width=40, window=None, saturation=None, steger_sigma=None,
+                    baseline="auto"):
     """Find the laser stripe's sub-pixel centre on every scan line of an image.
 
     Parameters
@@ -111,6 +112,12 @@ def find_laser_line(image, *, background=None, method="fit", roi=None, axis="row
         e.g. 4095 for 12-bit data in uint16), none for floats unless given.
     steger_sigma : float, optional
         Scale of Steger's Gaussian derivative filters.
+    baseline : {"auto", "flat", "linear"}
+        Local background under the stripe: "flat" is the mean of three pixels beyond each end of
+        the window, "linear" a line through the two side means (and a slope term in the fit),
+        which removes ambient gradients at a price in noise (the fit's RMS rises ≈ 10–18 %).
+        "auto": flat when ``background`` is given (what remains after a laser-off subtraction is
+        flat), linear otherwise.
 
     Returns
     -------
@@ -143,6 +150,9 @@ def find_laser_line(image, *, background=None, method="fit", roi=None, axis="row
             raise TypeError(f"background must have the dtype of image ({img.dtype}), got {bg.dtype}")
     if not isinstance(method, str) or method not in METHODS:
         raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    if baseline not in ("auto", "flat", "linear"):
+        raise ValueError(f"baseline must be 'auto', 'flat' or 'linear', got {baseline!r}")
+    flat = baseline == "flat" or (baseline == "auto" and background is not None)
     if axis not in ("rows", "cols"):
         raise ValueError(f"axis must be 'rows' or 'cols', got {axis!r}")
     n_ch = img.shape[2]
@@ -201,7 +211,7 @@ def find_laser_line(image, *, background=None, method="fit", roi=None, axis="row
     quality = np.empty(k)
     _k._profile_rows(img, bg, background is not None, weights, float(sat_level), r0, r1, c0, c1,
                      METHODS[method], min_peak, noise_threshold, relative_threshold, min_width,
-                     max_width, window, sg, found, centre, width, peak, quality)
+                     max_width, window, sg, flat, found, centre, width, peak, quality)
     idx = np.flatnonzero(found)
     return LaserLine((idx + r0).astype(np.int64), centre[idx], width[idx], peak[idx],
                      quality[idx], axis)
