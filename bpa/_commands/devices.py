@@ -1,0 +1,47 @@
+"""``bpa devices``: list the serial ports and cameras a rig could use."""
+from __future__ import annotations
+
+
+def register(sub):
+    p = sub.add_parser("devices", help="list serial ports and cameras",
+                       description="List serial ports (pyserial) and the OpenCV camera indices "
+                                   "that deliver frames (needs the 'camera' extra).")
+    p.add_argument("--max-cameras", type=int, default=8, metavar="N",
+                   help="probe camera indices 0..N-1 (default 8; 0 skips cameras)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    import json
+    from dataclasses import asdict
+
+    from bpa.cli import CommandError
+    from hardware.devices import list_cameras, list_serial_ports
+
+    if args.max_cameras < 0:
+        raise CommandError(f"--max-cameras must be >= 0, got {args.max_cameras}")
+    ports = list_serial_ports()
+    cameras, note = [], None
+    if args.max_cameras:
+        try:
+            cameras = list_cameras(args.max_cameras)
+        except ImportError as exc:
+            note = str(exc)
+    if args.json:
+        print(json.dumps({"serial_ports": [asdict(p) for p in ports],
+                          "cameras": [asdict(c) for c in cameras], "note": note}, indent=1))
+        return 0
+    print("serial ports:")
+    for p in ports:
+        print(f"  {p.device}  {p.description}  {p.hwid}".rstrip())
+    if not ports:
+        print("  (none)")
+    print("cameras:")
+    for c in cameras:
+        print(f"  {c.index}  {c.width}x{c.height}")
+    if note:
+        print(f"  ({note})")
+    elif not cameras:
+        print("  (none)")
+    return 0

@@ -1,0 +1,142 @@
+"""``bpa scan --out DIR``: scan an object on the virtual rig (default) or on a real rig."""
+from __future__ import annotations
+
+import sys
+
+
+def register(sub):
+    p = sub.add_parser(
+        "scan", help="scan an object: virtual rig by default, real rig with --port/--camera",
+        description="Turn the platform through a full turn in --steps steps; at each step every "
+                    "camera takes a laser-off and a laser-on frame, the stripe is profiled and "
+                    "triangulated, and the step is written to DIR/frames/. At the end "
+                    "DIR/camera1.ply, DIR/camera2.ply ... hold one cloud per camera (normals and "
+                    "per-point camera, frame, row, col). Without --port the virtual rig renders "
+                    "the built-in pencil holder (or --mesh FILE).")
+    p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--steps", "-n", type=int, default=400, metavar="N",
+                   help="platform steps per turn (default 400)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted scan in DIR")
+    p.add_argument("--force", action="store_true", help="overwrite a scan already in DIR")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    v = p.add_argument_group("virtual rig")
+    v.add_argument("--mesh", metavar="FILE", help="object to scan (any mesh trimesh reads; mm)")
+    v.add_argument("--object", choices=["pencil-holder", "sphere"], default="pencil-holder",
+                   help="built-in object when no --mesh is given (default pencil-holder)")
+    v.add_argument("--mesh-scale", type=float, default=1.0, metavar="S",
+                   help="scale factor for --mesh (e.g. 1000 for a mesh in metres)")
+    v.add_argument("--width", type=int, default=1280, help="image width in pixels (default 1280)")
+    v.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
+    v.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
+    r = p.add_argument_group("real rig")
+    r.add_argument("--port", metavar="P", help="serial port of the turntable/laser board")
+    r.add_argument("--firmware", choices=["horus", "fabscan"], default="horus",
+                   help="board firmware (default horus)")
+    r.add_argument("--camera", type=int, action="append", metavar="I",
+                   help="OpenCV camera index; repeat for each camera, in calibration order")
+    r.add_argument("--calibration", metavar="JSON",
+                   help="rig calibration (cameras, planes, turntable), e.g. a previous scan.json")
+    p.set_defaults(func=_run)
+
+
+def _load_calibration(path):
+    import json
+    from pathlib import Path
+
+    from bpa.cli import CommandError
+    from hardware.protocols import RigCalibration
+
+    path = Path(path)
+    if not path.exists():
+        raise CommandError(f"--calibration {str(path)!r} does not exist")
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as exc:
+        raise CommandError(f"--calibration {str(path)!r} is not valid JSON: {exc}") from exc
+    if "settings" in data and "calibration" in data.get("settings", {}):
+        data = data["settings"]["calibration"]  # a scan.json
+    elif "calibration" in data:
+        data = data["calibration"]
+    try:
+        return RigCalibration.from_dict(data)
+    except (ValueError, TypeError) as exc:
+        raise CommandError(f"--calibration {str(path)!r}: {exc}") from exc
+
+
+def _real_rig(args):
+    from bpa.cli import CommandError
+    from hardware.protocols import Rig
+
+    if args.mesh:
+        raise CommandError("--mesh is for the virtual rig; it cannot be combined with --port")
+    if not args.camera:
+        raise CommandError("a real rig needs --camera I for each camera (see `bpa devices`)")
+    if not args.calibration:
+        raise CommandError("a real rig needs --calibration JSON (cameras, laser planes, turntable)")
+    cal = _load_calibration(args.calibration)
+    if len(cal.cameras) != len(args.camera):
+        raise CommandError(f"--calibration describes {len(cal.cameras)} cameras but "
+                           f"{len(args.camera)} --camera were given")
+    from hardware.opencv_camera import OpenCVCamera, import_cv2
+
+    try:
+        import_cv2()
+    except ImportError as exc:
+        raise CommandError(str(exc)) from exc
+    if args.firmware == "horus":
+        from hardware.horus import HorusBoard as Board
+    else:
+        from hardware.fabscan import FabScanBoard as Board
+    board = Board(args.port)
+    cameras = []
+    try:
+        for index, model in zip(args.camera, cal.cameras):
+            cameras.append(OpenCVCamera(index, width=model.width, height=model.height))
+        lasers = board.lasers[:len(cal.planes)]
+        if len(lasers) < len(cal.planes):
+            raise CommandError(f"--calibration has {len(cal.planes)} laser planes, the board "
+                               f"{len(board.lasers)} lasers")
+        return Rig(cameras, lasers, board, cal, name=f"{args.firmware}:{args.port}",
+                   info={"port": args.port, "firmware": args.firmware, "cameras": args.camera})
+    except BaseException:
+        for cam in cameras:
+            cam.close()
+        board.close()
+        raise
+
+
+def _run(args) -> int:
+    from bpa.cli import CommandError
+
+    if args.steps <= 0:
+        raise CommandError(f"--steps must be > 0, got {args.steps}")
+    if (args.port is None) != (args.camera is None) and args.port is None:
+        raise CommandError("--camera needs --port (the board that turns the platform)")
+    from hardware.scan import scan
+
+    if args.port:
+        rig = _real_rig(args)
+    else:
+        from hardware.objects import load_object, pencil_holder, sphere
+        from hardware.virtual import virtual_rig
+
+        if args.mesh:
+            mesh = load_object(args.mesh, scale=args.mesh_scale)
+        else:
+            mesh = pencil_holder() if args.object == "pencil-holder" else sphere()
+        if args.width < 16 or args.height < 16:
+            raise CommandError(f"--width and --height must be >= 16, got {args.width}x{args.height}")
+        rig = virtual_rig(mesh, width=args.width, height=args.height, seed=args.seed)
+    try:
+        result = scan(rig, steps=args.steps, out=args.out, resume=args.resume, force=args.force,
+                      progress=not args.quiet)
+    finally:
+        if args.port:
+            rig.close()
+    if not args.quiet:
+        t = result.timings
+        clouds = ", ".join(f"{p.name} {n} points" for p, n in zip(result.paths, result.n_points))
+        print(f"{result.steps} steps ({result.steps_scanned} scanned now): {clouds}; "
+              f"capture {t.capture_s:.1f} s, profiling {t.profiling_s:.1f} s, triangulation "
+              f"{t.triangulation_s:.1f} s, total {t.total_s:.1f} s -> {result.out}", file=sys.stderr)
+    return 0

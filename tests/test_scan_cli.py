@@ -1,0 +1,80 @@
+"""``bpa scan`` and ``bpa devices`` through the CLI front door (in-process)."""
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from bpa.cli import main
+
+
+def test_scan_virtual_then_refuse_then_force(tmp_path, capsys):
+    out = tmp_path / "scan"
+    args = ["scan", "--out", str(out), "--steps", "4", "--width", "200", "--height", "150"]
+    assert main(args + ["-q"]) == 0
+    assert (out / "camera1.ply").exists() and (out / "camera2.ply").exists()
+    stamp = (out / "camera1.ply").read_bytes()
+    assert main(args) == 2
+    assert "already holds a finished scan" in capsys.readouterr().err
+    assert (out / "camera1.ply").read_bytes() == stamp
+    assert main(args + ["--force"]) == 0
+    assert "camera1.ply" in capsys.readouterr().err
+
+
+def test_scan_sphere_and_mesh_file(tmp_path, mesh_dir):
+    assert main(["scan", "--out", str(tmp_path / "a"), "--steps", "2", "--object", "sphere",
+                 "--width", "160", "--height", "120", "-q"]) == 0
+    assert main(["scan", "--out", str(tmp_path / "b"), "--steps", "2", "--mesh",
+                 str(mesh_dir / "spot.obj"), "--mesh-scale", "60", "--width", "160",
+                 "--height", "120", "-q"]) == 0
+    meta = json.loads((tmp_path / "b" / "scan.json").read_text())
+    assert meta["finished"] and meta["settings"]["steps"] == 2
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--steps", "0"], "--steps must be > 0"),
+    (["--mesh", "/does/not/exist.obj"], "does not exist"),
+    (["--camera", "0"], "--camera needs --port"),
+    (["--port", "/dev/ttyDOESNOTEXIST"], "needs --camera"),
+    (["--port", "/dev/ttyDOESNOTEXIST", "--camera", "0"], "needs --calibration"),
+])
+def test_scan_bad_input(tmp_path, capsys, extra, message):
+    assert main(["scan", "--out", str(tmp_path / "x"), "-q"] + extra) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_scan_real_rig_errors(tmp_path, capsys):
+    assert main(["scan", "--out", str(tmp_path / "v"), "--steps", "2", "--width", "160",
+                 "--height", "120", "-q"]) == 0
+    cal = str(tmp_path / "v" / "scan.json")
+    base = ["scan", "--out", str(tmp_path / "r"), "-q", "--calibration", cal]
+    assert main(base + ["--port", "/dev/ttyDOESNOTEXIST", "--camera", "0"]) == 2
+    assert "describes 2 cameras but 1 --camera" in capsys.readouterr().err
+    code = main(base + ["--port", "/dev/ttyDOESNOTEXIST", "--camera", "0", "--camera", "1"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "does not exist" in err or "OpenCV is needed" in err
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="pty emulators need POSIX")
+def test_scan_real_rig_wrong_firmware_banner(tmp_path, capsys):
+    pytest.importorskip("cv2")
+    from hardware.emulators import HorusEmulator
+
+    assert main(["scan", "--out", str(tmp_path / "v"), "--steps", "2", "--width", "160",
+                 "--height", "120", "-q"]) == 0
+    with HorusEmulator(fault="wrong_banner") as emu:
+        code = main(["scan", "--out", str(tmp_path / "r"), "-q", "--calibration",
+                     str(tmp_path / "v" / "scan.json"), "--port", emu.port, "--camera", "0",
+                     "--camera", "1"])
+    assert code == 2
+    assert "instead of the Horus banner" in capsys.readouterr().err
+
+
+def test_devices(capsys):
+    assert main(["devices", "--max-cameras", "0"]) == 0
+    assert "serial ports:" in capsys.readouterr().out
+    assert main(["devices", "--json", "--max-cameras", "0"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert isinstance(data["serial_ports"], list) and data["cameras"] == []
