@@ -6,8 +6,9 @@ from __future__ import annotations
 
 #: Leaf kernels: compiled once and cached on disk.
 NUMBA_FLAGS = dict(cache=True, fastmath=False, nogil=True)
-#: Row-parallel image kernels.
-NUMBA_PARALLEL_FLAGS = dict(cache=True, fastmath=False, nogil=True, parallel=True)
+# No kernel here uses ``parallel=True``: measured on the 2-core CI machine, the OpenMP fork/join
+# of the per-frame compose kernel cost ~8 ms per call against 3.6 ms for the whole serial kernel
+# at 1280x960 (and 0.2 ms at 320x240). ``nogil`` leaves room for threading whole frames instead.
 
 #: Stripe samples are spaced at most this many pixels apart along the projected laser curve
 #: (the splatted ridge then has no ripple above 1e-6 of its height).

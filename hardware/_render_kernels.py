@@ -10,7 +10,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ._config import NUMBA_FLAGS, NUMBA_PARALLEL_FLAGS
+from ._config import NUMBA_FLAGS
 
 
 @nb.njit(**NUMBA_FLAGS)
@@ -304,7 +304,7 @@ def _splat(uv, weight, sigma, nsig, img):
                 img[py, px] += ry * gx[a]
 
 
-@nb.njit(**NUMBA_PARALLEL_FLAGS)
+@nb.njit(**NUMBA_FLAGS)
 def _compose(remap, fid_flat, face_shade, background, stripe, use_stripe, noise, offset, sd_lut,
              full_scale, out):
     """Final image: ambient (through the distortion remap) + stripe + sensor noise, clipped to uint8.
@@ -318,7 +318,7 @@ def _compose(remap, fid_flat, face_shade, background, stripe, use_stripe, noise,
     h, w = out.shape
     mask = noise.shape[0] - 1
     top = sd_lut.shape[0] - 1
-    for r in nb.prange(h):
+    for r in range(h):
         for c in range(w):
             i = r * w + c
             j = remap[i]
