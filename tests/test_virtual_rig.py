@@ -215,3 +215,31 @@ def test_backface_culling_changes_nothing_on_a_closed_mesh(holder):
     covered = depth[1] > 0
     assert covered.sum() > 5000
     assert np.allclose(depth[0][covered], depth[1][covered], rtol=1e-6)
+
+
+def test_section_of_a_sphere_is_its_circle():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from hardware._render_kernels import _slice_plane
+
+    mesh = sphere(40.0, center=(0.0, 45.0, 0.0), subdivisions=4)
+    verts = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
+    m = len(faces)
+
+    @settings(max_examples=25, deadline=None)
+    @given(st.floats(-35.0, 35.0), st.floats(0.0, 2 * np.pi))
+    def check(offset, tilt):
+        normal = np.array([np.cos(tilt), 0.0, np.sin(tilt)])
+        a, b, f = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.int32)
+        k = _slice_plane(verts, faces, normal, offset, a, b, f)
+        assert k >= 3
+        assert np.abs(a[:k] @ normal - offset).max() < 1e-9
+        assert np.abs(b[:k] @ normal - offset).max() < 1e-9
+        perimeter = np.linalg.norm(a[:k] - b[:k], axis=1).sum()
+        r = np.sqrt(40.0 ** 2 - offset ** 2)
+        # an inscribed polygon: a little shorter than the circle, never longer
+        assert 2 * np.pi * r * 0.985 < perimeter <= 2 * np.pi * r * (1 + 1e-9)
+
+    check()
