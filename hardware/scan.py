@@ -93,6 +93,15 @@ class ScanResult:
         return [len(c) for c in self.clouds]
 
 
+def _library_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("bpa-scan")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "unknown"
+
+
 def _check_steps(steps) -> int:
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)):
         raise TypeError(f"steps must be an integer, got {type(steps).__name__}")
@@ -282,8 +291,7 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     previous = _prepare_out(out, settings, resume, force)
     (out / _FRAMES).mkdir(parents=True, exist_ok=True)
 
-    from bpa import __version__
-
+    __version__ = _library_version()
     n_cam = len(rig.cameras)
     cal = rig.calibration
     plane = cal.planes[laser]
