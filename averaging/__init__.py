@@ -1,0 +1,33 @@
+"""averaging: fuse the two cameras' clouds as Koyuncu & Küllü do (Section 5), and better.
+
+Public names
+------------
+average_minimum_distance(points) -> float
+    The paper's d(P), the mean nearest-neighbour distance.
+nearest_neighbour_distances(points) -> (n,) float64
+average_clouds(clouds, *, normals=None, region_size=None, method="match", ...) -> AveragedCloud
+    The reduced cloud P' with per-cloud counts and an index map from inputs to outputs.
+ball_radius(c, d) -> float
+    The paper's r = c*d.
+paper_table_1() -> RadiusTable
+    The paper's Table 1, digit for digit.
+
+This package imports only NumPy, SciPy and Numba; never ``bpa``, ``triangulation`` or
+``hardware``. See docs/averaging.md.
+"""
+from __future__ import annotations
+
+from .distance import average_minimum_distance, nearest_neighbour_distances
+from .merge import AveragedCloud, average_clouds
+from .radius import PAPER_D, RadiusTable, ball_radius, paper_table_1
+
+__all__ = [
+    "AveragedCloud",
+    "PAPER_D",
+    "RadiusTable",
+    "average_clouds",
+    "average_minimum_distance",
+    "ball_radius",
+    "nearest_neighbour_distances",
+    "paper_table_1",
+]

@@ -1,0 +1,32 @@
+"""One place for the package's tolerances, defaults and Numba flags.
+
+No ``fastmath``: the kernels compare distances and test for zero-length normals, and
+fast-math reassociation would make the output depend on the compiler's whims.
+"""
+from __future__ import annotations
+
+import math
+
+#: Flags for every leaf kernel: cache compiled code on disk, release the GIL.
+NUMBA_FLAGS = {"cache": True, "nogil": True}
+
+#: Averaging methods, the default first.
+METHODS = ("match", "pairs", "grid")
+DEFAULT_METHOD = "match"
+
+#: ``method="match"``: default matching radius as a multiple of the region size s. The
+#: diagonal of a cube of side s, i.e. the farthest apart two points sharing one region can be.
+MATCH_RADIUS_FACTOR = math.sqrt(3.0)
+
+#: ``method="pairs"``: default matching radius as a multiple of s (the issue's "within s").
+PAIRS_RADIUS_FACTOR = 1.0
+
+#: Candidate partners considered per point and per other cloud in ``method="match"``.
+#: Partners beyond the 8th nearest are almost never the shortest free edge.
+MATCH_CANDIDATES = 8
+
+#: A summed normal shorter than this is treated as zero (opposite normals cancelled).
+NORMAL_EPS = 1e-12
+
+#: Largest cell index magnitude for the grid (cells are packed into int64 keys).
+MAX_CELL_INDEX = 2.0 ** 52

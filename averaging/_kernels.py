@@ -1,0 +1,148 @@
+"""Numba kernels for averaging. Contiguous arrays and scalars in, arrays out; no validation here."""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ._config import NORMAL_EPS, NUMBA_FLAGS
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _less(points, a, b):
+    """Lexicographic (x, y, z) order of rows a and b of ``points``; ties broken by index."""
+    for k in range(3):
+        if points[a, k] < points[b, k]:
+            return True
+        if points[a, k] > points[b, k]:
+            return False
+    return False
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _sort_groups(points, order, starts):
+    """Sort the members of every group lexicographically by coordinates, in place.
+
+    ``order[starts[g]:starts[g + 1]]`` are the point indices of group g. After the call each
+    group lists its members in (x, y, z) order, which does not depend on the input order, so
+    sums taken in that order are bit-for-bit independent of how the points were given.
+    Small groups (the usual case: at most one point per cloud) use insertion sort; large ones
+    are first sorted by x, which leaves insertion sort only the rare ties to fix.
+    """
+    n_groups = len(starts) - 1
+    for g in range(n_groups):
+        lo = starts[g]
+        hi = starts[g + 1]
+        if hi - lo > 32:
+            seg = order[lo:hi].copy()
+            xs = np.empty(hi - lo, dtype=np.float64)
+            for i in range(hi - lo):
+                xs[i] = points[seg[i], 0]
+            perm = np.argsort(xs, kind="mergesort")
+            for i in range(hi - lo):
+                order[lo + i] = seg[perm[i]]
+        for i in range(lo + 1, hi):
+            cur = order[i]
+            j = i - 1
+            while j >= lo and _less(points, cur, order[j]):
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = cur
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _accumulate(points, normals, has_normals, cloud, n_clouds, order, starts):
+    """Mean point, re-normalised mean normal and per-cloud counts of every group.
+
+    Members are summed in the order given (callers pass the canonical order of
+    :func:`_sort_groups`). A summed normal of (near) zero length, from opposing normals,
+    falls back to the first member's normal.
+    """
+    n_groups = len(starts) - 1
+    out = np.empty((n_groups, 3), dtype=np.float64)
+    out_n = np.empty((n_groups if has_normals else 0, 3), dtype=np.float64)
+    counts = np.zeros((n_groups, n_clouds), dtype=np.int32)
+    for g in range(n_groups):
+        lo = starts[g]
+        hi = starts[g + 1]
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        nx = 0.0
+        ny = 0.0
+        nz = 0.0
+        for i in range(lo, hi):
+            p = order[i]
+            sx += points[p, 0]
+            sy += points[p, 1]
+            sz += points[p, 2]
+            counts[g, cloud[p]] += 1
+            if has_normals:
+                nx += normals[p, 0]
+                ny += normals[p, 1]
+                nz += normals[p, 2]
+        m = hi - lo
+        out[g, 0] = sx / m
+        out[g, 1] = sy / m
+        out[g, 2] = sz / m
+        if has_normals:
+            length = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if length <= NORMAL_EPS * m:
+                p = order[lo]
+                nx = normals[p, 0]
+                ny = normals[p, 1]
+                nz = normals[p, 2]
+                length = np.sqrt(nx * nx + ny * ny + nz * nz)
+            out_n[g, 0] = nx / length
+            out_n[g, 1] = ny / length
+            out_n[g, 2] = nz / length
+    return out, out_n, counts
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _greedy_clusters(points, cloud, edge_u, edge_v, radius2):
+    """Merge points along candidate edges, shortest first, into clusters of one point per cloud.
+
+    Edges must be given shortest first. An edge joins the clusters of its two points when
+    (1) no cloud would then contribute two points, and (2) every pair of points in the merged
+    cluster is within ``sqrt(radius2)`` (complete linkage), so the cluster's mean lies within
+    the radius of every member. For two clouds this is greedy matching by distance.
+
+    Returns
+    -------
+    label : (n,) int64
+        A representative point index per point; equal labels mean one cluster.
+    """
+    n = len(points)
+    rep = np.arange(n)
+    nxt = np.full(n, -1, dtype=np.int64)
+    tail = np.arange(n)
+    for e in range(len(edge_u)):
+        ru = rep[edge_u[e]]
+        rv = rep[edge_v[e]]
+        if ru == rv:
+            continue
+        ok = True
+        a = ru
+        while a >= 0 and ok:
+            b = rv
+            while b >= 0:
+                if cloud[a] == cloud[b]:
+                    ok = False
+                    break
+                dx = points[a, 0] - points[b, 0]
+                dy = points[a, 1] - points[b, 1]
+                dz = points[a, 2] - points[b, 2]
+                if dx * dx + dy * dy + dz * dz > radius2:
+                    ok = False
+                    break
+                b = nxt[b]
+            a = nxt[a]
+        if not ok:
+            continue
+        b = rv
+        while b >= 0:
+            rep[b] = ru
+            b = nxt[b]
+        nxt[tail[ru]] = rv
+        tail[ru] = tail[rv]
+    return rep

@@ -1,0 +1,332 @@
+"""Averaging the cameras' clouds into one reduced cloud P' (the paper's Section 5, and better).
+
+Three methods, all returning an :class:`AveragedCloud`:
+
+``"grid"``
+    The paper's routine: a fixed grid of cubes of side s (origin at the world origin, the
+    turntable centre, unless ``origin`` is given); all points in one cube are averaged.
+``"pairs"``
+    Mutual nearest neighbours across clouds within ``match_radius`` (default s) are averaged.
+``"match"`` (default)
+    Greedy matching by distance: candidate partners in the other clouds within
+    ``match_radius`` (default s*sqrt(3), the region's diagonal) are joined shortest edge
+    first, each output averaging at most one point of each cloud. It merges the pairs that
+    mutual nearest neighbours miss when noise pushed them apart; see docs/averaging.md for
+    the measurements behind the default.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import _config
+from ._checks import as_normals, as_points, positive_scalar
+from ._kernels import _accumulate, _greedy_clusters, _sort_groups
+from .distance import _mean_nn, _tree
+
+__all__ = ["AveragedCloud", "average_clouds"]
+
+
+@dataclass(frozen=True)
+class AveragedCloud:
+    """The reduced cloud P' and how it was made.
+
+    Attributes
+    ----------
+    points : (m, 3) float64
+        The averaged points, in a canonical order that depends neither on the order of the
+        input points nor on the order of the clouds.
+    normals : (m, 3) float64 or None
+        Mean of the members' normals, re-normalised (None when no normals were given).
+    counts : (m, k) int32
+        ``counts[o, i]`` = number of points of cloud i averaged into output o. A row with
+        entries from two or more clouds is the paper's category (i); a row with a single
+        non-zero entry is category (ii), seen by one camera. Column sums equal the cloud sizes.
+    inverse : tuple of k (n_i,) int64 arrays
+        ``inverse[i][j]`` = the output that point j of cloud i went into: every input point is
+        accounted for exactly once.
+    method : str
+        ``"match"``, ``"pairs"`` or ``"grid"``.
+    region_size : float
+        The region size s.
+    max_shift : float
+        Guaranteed bound: every output point lies within this distance of every input point it
+        averages. ``s*sqrt(3)`` (the region's diagonal) for ``"grid"``, the matching radius for
+        ``"match"`` and ``"pairs"``.
+    d_clouds : tuple of k float
+        d(P_i) of every input cloud.
+    d_estimate : float
+        The paper's estimate of d(P') = 2 * min_i d(P_i) (over clouds with d > 0).
+    d_measured : float
+        d(P') measured on ``points``.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None
+    counts: np.ndarray
+    inverse: tuple
+    method: str
+    region_size: float
+    max_shift: float
+    d_clouds: tuple
+    d_estimate: float
+    d_measured: float
+
+    @property
+    def n_sources(self) -> np.ndarray:
+        """(m,) int64: how many clouds contributed to each output point."""
+        return np.count_nonzero(self.counts, axis=1)
+
+    @property
+    def merged(self) -> np.ndarray:
+        """(m,) bool: output points seen by more than one cloud (the paper's category (i))."""
+        return self.n_sources > 1
+
+
+def _validate_clouds(clouds, normals):
+    if isinstance(clouds, np.ndarray) and clouds.ndim == 2:
+        raise ValueError("clouds must be a sequence of (n, 3) arrays; wrap a single cloud in a list")
+    try:
+        clouds = list(clouds)
+    except TypeError:
+        raise ValueError("clouds must be a sequence of (n, 3) arrays") from None
+    if not clouds:
+        raise ValueError("clouds is empty: at least one cloud is needed")
+    pts = [as_points(c, f"clouds[{i}]") for i, c in enumerate(clouds)]
+    if normals is None:
+        return pts, None
+    if isinstance(normals, np.ndarray) and normals.ndim == 2:
+        raise ValueError("normals must be a sequence with one (n_i, 3) array per cloud")
+    try:
+        normals = list(normals)
+    except TypeError:
+        raise ValueError("normals must be a sequence with one (n_i, 3) array per cloud") from None
+    if len(normals) != len(pts):
+        raise ValueError(f"normals has {len(normals)} entries but there are {len(pts)} clouds")
+    nrm = []
+    for i, (nv, p) in enumerate(zip(normals, pts)):
+        if nv is None:
+            raise ValueError(f"normals[{i}] is None: give normals for every cloud or for none")
+        nrm.append(as_normals(nv, f"normals[{i}]", len(p)))
+    return pts, nrm
+
+
+def _cell_keys(points, size, origin):
+    """Integer cell key per point for cubes of side ``size``; keys sort like (ix, iy, iz)."""
+    rel = (points - origin) / size
+    if np.abs(rel).max(initial=0.0) >= _config.MAX_CELL_INDEX:
+        raise ValueError(f"region_size {size!r} is too small for the coordinate range of the clouds")
+    idx = np.floor(rel).astype(np.int64)
+    lo = idx.min(axis=0)
+    idx -= lo
+    dims = [int(v) + 1 for v in idx.max(axis=0)]
+    if dims[0] * dims[1] * dims[2] < 2 ** 62:
+        return (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    return np.unique(idx, axis=0, return_inverse=True)[1].ravel().astype(np.int64)
+
+
+def _groups(keys):
+    """Stable order of points by key, the start of each group, and each point's group number."""
+    order = np.argsort(keys, kind="stable")
+    sk = keys[order]
+    starts = np.flatnonzero(sk[1:] != sk[:-1]) + 1
+    starts = np.concatenate(([0], starts, [len(keys)])).astype(np.int64)
+    group = np.empty(len(keys), dtype=np.int64)
+    group[order] = np.repeat(np.arange(len(starts) - 1), np.diff(starts))
+    return order, starts, group
+
+
+def _query_tree_order(tree_from, pts_from, tree_to, k, radius):
+    """k nearest points of ``tree_to`` within ``radius`` for every point of ``pts_from``.
+
+    Returns (query index, neighbour index, distance) arrays of the finite hits, and the k-th
+    distance per query point (inf when fewer than k lie within the radius).
+    """
+    k = min(k, tree_to.n)
+    src = tree_from.indices
+    dist, idx = tree_to.query(pts_from[src], k=list(range(1, k + 1)), distance_upper_bound=radius,
+                              workers=-1)
+    kth = np.empty(len(src), dtype=np.float64)
+    kth[src] = dist[:, -1]
+    hit = np.isfinite(dist)
+    qi = np.broadcast_to(src[:, None], dist.shape)[hit].astype(np.int64)
+    return qi, idx[hit].astype(np.int64), dist[hit], kth
+
+
+def _sorted_edges(points, eu, ev, ed):
+    """Edges shortest first; exact ties ordered by their end points' coordinates, not by index."""
+    order = np.argsort(ed, kind="stable")
+    sd = ed[order]
+    eq = sd[1:] == sd[:-1]
+    if eq.any():
+        tie = np.zeros(len(sd), dtype=bool)
+        tie[1:] |= eq
+        tie[:-1] |= eq
+        pos = np.flatnonzero(tie)
+        sub = order[pos]
+        pu, pv = points[eu[sub]], points[ev[sub]]
+        gt = (pu[:, 0] > pv[:, 0]) | ((pu[:, 0] == pv[:, 0]) & (
+            (pu[:, 1] > pv[:, 1]) | ((pu[:, 1] == pv[:, 1]) & (pu[:, 2] > pv[:, 2]))))
+        lo = np.where(gt[:, None], pv, pu)
+        hi = np.where(gt[:, None], pu, pv)
+        keys = np.lexsort((hi[:, 2], hi[:, 1], hi[:, 0], lo[:, 2], lo[:, 1], lo[:, 0], ed[sub]))
+        order[pos] = sub[keys]
+    return np.ascontiguousarray(eu[order]), np.ascontiguousarray(ev[order])
+
+
+def _candidate_edges(pts, trees, offsets, radius, method):
+    """Cross-cloud candidate edges (global indices u, v and length) for "match" or "pairs"."""
+    eu, ev, ed = [], [], []
+    for i in range(len(pts)):
+        for j in range(i + 1, len(pts)):
+            if method == "pairs":
+                a, b, dab, _ = _query_tree_order(trees[i], pts[i], trees[j], 1, radius)
+                c, e, _, _ = _query_tree_order(trees[j], pts[j], trees[i], 1, radius)
+                nn_of_b = np.full(len(pts[j]), -1, dtype=np.int64)
+                nn_of_b[c] = e
+                mutual = nn_of_b[b] == a
+                a, b, dab = a[mutual], b[mutual], dab[mutual]
+                eu += [a + offsets[i]]
+                ev += [b + offsets[j]]
+                ed += [dab]
+            else:
+                k = _config.MATCH_CANDIDATES
+                a, b, dab, kth_i = _query_tree_order(trees[i], pts[i], trees[j], k, radius)
+                c, e, dce, _ = _query_tree_order(trees[j], pts[j], trees[i], k, radius)
+                # An edge found from cloud j is new unless it was among its cloud-i end's k
+                # nearest; at an exact tie with the k-th distance keep it (a duplicate is harmless).
+                new = dce >= kth_i[e]
+                eu += [a + offsets[i], e[new] + offsets[i]]
+                ev += [b + offsets[j], c[new] + offsets[j]]
+                ed += [dab, dce[new]]
+    if not eu:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0, dtype=np.float64)
+    return np.concatenate(eu), np.concatenate(ev), np.concatenate(ed)
+
+
+def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEFAULT_METHOD,
+                   match_radius=None, origin=None) -> AveragedCloud:
+    """Fuse the cameras' clouds into one averaged cloud P'.
+
+    Parameters
+    ----------
+    clouds : sequence of k (n_i, 3) array_like of float
+        One cloud per camera (k >= 1), all in the same world frame. Not modified.
+    normals : sequence of k (n_i, 3) array_like of float, optional
+        Per-point normals for every cloud (or None for no normals). Must be finite, non-zero
+        and match their cloud's length.
+    region_size : float, optional
+        The region size s > 0. Default: the paper's reading s = min_i d(P_i), taken over the
+        clouds with d > 0.
+    method : {"match", "pairs", "grid"}
+        ``"match"`` (default): greedy one-point-per-cloud matching by distance within
+        ``match_radius``. ``"pairs"``: mutual nearest neighbours across clouds within
+        ``match_radius``. ``"grid"``: the paper's fixed grid of cubes of side s.
+    match_radius : float, optional
+        Largest distance between two points averaged together (``"match"``, ``"pairs"``
+        only). Default s*sqrt(3) for ``"match"``, s for ``"pairs"``.
+    origin : (3,) array_like of float, optional
+        A corner of the grid (``"grid"`` only). Default (0, 0, 0), the world origin.
+
+    Returns
+    -------
+    AveragedCloud
+        Guarantees: every input point is in exactly one output (``inverse``, ``counts``); every
+        output lies within ``max_shift`` of each input it averages; outputs of ``"match"`` and
+        ``"pairs"`` average at most one point per cloud; the output is independent of the order
+        of the points within each cloud and of the order of the clouds (up to the matching
+        permutation of ``counts`` columns and ``inverse``), except that ``"match"``/``"pairs"``
+        may break exact ties between candidate distances among coincident points differently.
+
+    Raises
+    ------
+    ValueError
+        An empty or malformed cloud, NaN/inf, normals not matching their cloud, region_size or
+        match_radius <= 0, an unknown method, or no region_size given when every cloud has
+        d = 0 (single or coincident points) so that none can be derived.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    >>> b = a + [0.1, 0.05, 0]
+    >>> out = average_clouds([a, b])
+    >>> out.points.shape, out.counts.sum(axis=0).tolist()
+    ((3, 3), [3, 3])
+    """
+    pts, nrm = _validate_clouds(clouds, normals)
+    if method not in _config.METHODS:
+        raise ValueError(f"method must be one of {_config.METHODS}, got {method!r}")
+    if method == "grid" and match_radius is not None:
+        raise ValueError("match_radius applies to method='match' or 'pairs', not 'grid'")
+    if method != "grid" and origin is not None:
+        raise ValueError("origin applies to method='grid' only")
+    if region_size is not None:
+        region_size = positive_scalar(region_size, "region_size")
+    if match_radius is not None:
+        match_radius = positive_scalar(match_radius, "match_radius")
+    if origin is None:
+        origin = np.zeros(3)
+    else:
+        origin = np.asarray(origin, dtype=np.float64)
+        if origin.shape != (3,) or not np.isfinite(origin).all():
+            raise ValueError(f"origin must be 3 finite numbers, got {origin!r}")
+
+    trees = [_tree(p) for p in pts]
+    d_clouds = tuple(_mean_nn(p, t) for p, t in zip(pts, trees))
+    positive = [d for d in d_clouds if d > 0.0]
+    if region_size is None:
+        if not positive:
+            raise ValueError("region_size cannot be derived: every cloud has d = 0 (a single point or "
+                             "coincident points); pass region_size")
+        region_size = min(positive)
+    s = region_size
+
+    sizes = [len(p) for p in pts]
+    offsets = np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
+    allp = np.ascontiguousarray(np.concatenate(pts))
+    alln = np.ascontiguousarray(np.concatenate(nrm)) if nrm is not None else np.zeros((0, 3))
+    cloud = np.repeat(np.arange(len(pts), dtype=np.int32), sizes)
+
+    if method == "grid":
+        max_shift = s * np.sqrt(3.0)
+        order, starts, group = _groups(_cell_keys(allp, s, origin))
+        _sort_groups(allp, order, starts)
+        out, out_n, counts = _accumulate(allp, alln, nrm is not None, cloud, len(pts), order, starts)
+    else:
+        factor = _config.MATCH_RADIUS_FACTOR if method == "match" else _config.PAIRS_RADIUS_FACTOR
+        radius = match_radius if match_radius is not None else factor * s
+        max_shift = radius
+        eu, ev, ed = _candidate_edges(pts, trees, offsets, radius, method)
+        eu, ev = _sorted_edges(allp, eu, ev, ed)
+        label = _greedy_clusters(allp, cloud, eu, ev, radius * radius)
+        order, starts, group = _groups(label)
+        _sort_groups(allp, order, starts)
+        out, out_n, counts = _accumulate(allp, alln, nrm is not None, cloud, len(pts), order, starts)
+        # Canonical output order (the cluster labels above depend on the input order): by grid
+        # cell of side s, then by coordinates within a cell.
+        o_order, o_starts, _ = _groups(_cell_keys(out, s, np.zeros(3)))
+        _sort_groups(out, o_order, o_starts)
+        rank = np.empty(len(out), dtype=np.int64)
+        rank[o_order] = np.arange(len(out))
+        out, counts = out[o_order], counts[o_order]
+        if nrm is not None:
+            out_n = out_n[o_order]
+        group = rank[group]
+
+    d_measured = _mean_nn(out)
+    return AveragedCloud(
+        points=out,
+        normals=out_n if nrm is not None else None,
+        counts=counts,
+        inverse=tuple(group[offsets[i]:offsets[i + 1]] for i in range(len(pts))),
+        method=method,
+        region_size=float(s),
+        max_shift=float(max_shift),
+        d_clouds=d_clouds,
+        d_estimate=2.0 * min(positive) if positive else 0.0,
+        d_measured=d_measured,
+    )
