@@ -1,0 +1,78 @@
+"""``bpa average``: fuse the cameras' clouds into one averaged cloud (the paper's Section 5)."""
+from __future__ import annotations
+
+import sys
+
+# Kept in step with averaging._config.METHODS; not imported here so that ``bpa --help`` does
+# not load Numba.
+_METHODS = ("match", "pairs", "grid")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "average",
+        help="average the cameras' point clouds into one reduced cloud P'",
+        description="Average two (or more) cameras' clouds, given in one world frame, into the "
+                    "reduced cloud P' (Koyuncu & Kullu, Section 5). Writes a PLY whose vertices carry "
+                    "count_0, count_1, ...: how many points of each input cloud each output averages. "
+                    "Prints d(P_i), d(P), the region size s, d(P') and the suggested ball radius.",
+    )
+    p.add_argument("clouds", nargs="+", metavar="CLOUD", help="input clouds (.ply, .xyz, ...), one per camera")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="averaged cloud to write (.ply)")
+    p.add_argument("--region-size", type=float, default=None, metavar="S",
+                   help="region size s (default: the smallest d(P_i))")
+    p.add_argument("--method", choices=_METHODS, default=_METHODS[0],
+                   help="match (default): greedy one-point-per-cloud matching within s*sqrt(3); "
+                        "pairs: mutual nearest neighbours within s; grid: the paper's fixed grid")
+    p.add_argument("--match-radius", type=float, default=None, metavar="R",
+                   help="largest distance between averaged points (match, pairs)")
+    p.add_argument("--c", type=float, default=2.5, metavar="C",
+                   help="ball radius constant for the suggested radius r = c*d(P') (default 2.5, the paper's best)")
+    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    import numpy as np
+
+    from bpa.cli import CommandError
+    from bpa.io import check_output_path, read_points, write_points
+
+    if not str(args.output).lower().endswith(".ply"):
+        raise CommandError(f"output {args.output!r} must be a .ply file (it carries per-cloud counts)")
+    check_output_path(args.output, args.force)  # fail before the work, not after
+    if args.c is not None and not args.c > 0:
+        raise CommandError(f"--c must be > 0, got {args.c}")
+
+    from averaging import average_clouds, average_minimum_distance, ball_radius
+
+    data = [read_points(path) for path in args.clouds]
+    clouds = [d.points for d in data]
+    normals = [d.normals for d in data]
+    if all(n is not None for n in normals):
+        pass
+    else:
+        if any(n is not None for n in normals):
+            print("bpa average: not every cloud has normals; writing the averaged cloud without normals",
+                  file=sys.stderr)
+        normals = None
+
+    kw = {}
+    if args.match_radius is not None:
+        kw["match_radius"] = args.match_radius
+    out = average_clouds(clouds, normals=normals, region_size=args.region_size, method=args.method, **kw)
+    d_union = average_minimum_distance(np.concatenate(clouds)) if sum(map(len, clouds)) > 1 else 0.0
+
+    for i, (path, pts, d) in enumerate(zip(args.clouds, clouds, out.d_clouds), start=1):
+        print(f"d(P{i})  = {d:.6e}   ({len(pts)} points, {path})")
+    print(f"d(P)   = {d_union:.6e}   (union, {sum(map(len, clouds))} points)")
+    print(f"s      = {out.region_size:.6e}   (region size; method {out.method}, max shift {out.max_shift:.6e})")
+    print(f"d(P')  = {out.d_measured:.6e}   (measured; paper's estimate 2*min d(P_i) = {out.d_estimate:.6e})")
+    print(f"P'     : {len(out.points)} points, {int(np.count_nonzero(out.merged))} averaged from more than "
+          f"one cloud")
+    if out.d_measured > 0:
+        print(f"r      = {ball_radius(args.c, out.d_measured):.6e}   (suggested ball radius c*d(P'), c = {args.c:g})")
+    props = {f"count_{i}": out.counts[:, i].astype(np.int32) for i in range(out.counts.shape[1])}
+    write_points(args.output, out.points, out.normals, props, force=args.force)
+    print(f"wrote {args.output}")
+    return 0
