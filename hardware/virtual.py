@@ -28,7 +28,7 @@ as dark, non-reflecting felt: the stripe is seen on the object only.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

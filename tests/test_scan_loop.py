@@ -3,7 +3,6 @@ real serial driver against the emulator), and the accuracy / occlusion-hole acce
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 import numpy as np
@@ -48,7 +47,7 @@ def test_scan_writes_clouds_frames_and_sidecar(tmp_path):
         assert np.all(data.properties["camera"] == c)
         assert set(np.unique(data.properties["frame"])) <= set(range(6))
         assert np.allclose(np.linalg.norm(data.normals, axis=1), 1.0)
-        assert np.allclose(data.points, result.clouds[c].points, atol=1e-4)  # float32 in PLY? no: f8
+        assert np.array_equal(data.points, result.clouds[c].points)  # written as doubles
     meta = json.loads((out / "scan.json").read_text())
     assert meta["finished"] and meta["settings"]["steps"] == 6
     assert meta["angles_deg"] == [0.0, 60.0, 120.0, 180.0, 240.0, 300.0]
