@@ -305,14 +305,32 @@ def _splat(uv, weight, sigma, nsig, img):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _compose(remap, fid_flat, face_shade, background, stripe, use_stripe, noise, offset, sd_lut,
-             full_scale, out):
-    """Final image: ambient (through the distortion remap) + stripe + sensor noise, clipped to uint8.
+def _ambient(remap, fid_flat, face_shade, background, out):
+    """Noise-free ambient image through the distortion remap.
 
     remap (h*w,) i4: flat index into the z-buffer per output pixel, -1 outside it;
-    fid_flat (H*W,) i4; face_shade (m,) f4 ambient brightness per face (DN); stripe (h, w) f4 (DN);
-    noise (L,) f4 standard normals, L a power of two; offset i8 where this frame reads them;
-    sd_lut (k,) f4 noise σ for a signal of i DN (read + shot noise; clamped at k - 1);
+    fid_flat (H*W,) i4 face drawn per buffer pixel (-1: none); face_shade (m,) f4 brightness per
+    face (DN); background (DN) where no face is drawn. Writes out (h, w) f4.
+    """
+    h, w = out.shape
+    for r in range(h):
+        for c in range(w):
+            j = remap[r * w + c]
+            val = background
+            if j >= 0:
+                f = fid_flat[j]
+                if f >= 0:
+                    val = face_shade[f]
+            out[r, c] = val
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _compose(ambient, stripe, use_stripe, noise, offset, sd_lut, full_scale, out):
+    """Final frame: ambient + stripe + sensor noise, saturated and rounded to uint8.
+
+    ambient (h, w) f4 from :func:`_ambient`; stripe (h, w) f4 (DN, read only when use_stripe);
+    noise (L,) f4 standard normals, L a power of two; offset i8 where this frame starts reading
+    them; sd_lut (k,) f4 noise σ for a signal of i DN (read + shot noise, clamped at k - 1);
     full_scale: saturation level (255). Writes out (h, w) u1.
     """
     h, w = out.shape
@@ -320,13 +338,7 @@ def _compose(remap, fid_flat, face_shade, background, stripe, use_stripe, noise,
     top = sd_lut.shape[0] - 1
     for r in range(h):
         for c in range(w):
-            i = r * w + c
-            j = remap[i]
-            val = background
-            if j >= 0:
-                f = fid_flat[j]
-                if f >= 0:
-                    val = face_shade[f]
+            val = ambient[r, c]
             if use_stripe:
                 val += stripe[r, c]
             level = int(val)
@@ -334,7 +346,7 @@ def _compose(remap, fid_flat, face_shade, background, stripe, use_stripe, noise,
                 level = top
             elif level < 0:
                 level = 0
-            val += sd_lut[level] * noise[(offset + i) & mask]
+            val += sd_lut[level] * noise[(offset + r * w + c) & mask]
             if val < 0.0:
                 val = 0.0
             elif val > full_scale:

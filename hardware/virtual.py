@@ -34,7 +34,8 @@ import numpy as np
 
 from . import _config as cfg
 from ._render_kernels import (
-    _compose, _face_shading, _laser_lit, _project_pinhole, _rasterize, _slice_plane, _splat, _visible_from_camera,
+    _ambient, _compose, _face_shading, _laser_lit, _project_pinhole, _rasterize, _slice_plane,
+    _splat, _visible_from_camera,
 )
 from .protocols import Rig, RigCalibration
 
@@ -352,7 +353,9 @@ class VirtualScene:
                       float(self.settings.ambient_floor), float(self.settings.ambient), shade, face_cos)
         t1 = time.perf_counter()
         self.times.zbuffer += t1 - t0
-        out = {"zbuf": zbuf, "fid": fid, "shade": shade, "face_cos": face_cos}
+        ambient = np.empty((cam.height, cam.width), dtype=np.float32)
+        _ambient(rm["remap"], fid.ravel(), shade, np.float32(self.settings.background), ambient)
+        out = {"zbuf": zbuf, "fid": fid, "shade": shade, "face_cos": face_cos, "ambient": ambient}
         self._cam_cache[index] = out
         return out
 
@@ -410,8 +413,8 @@ class VirtualScene:
                int(bool(laser_on))]
         offset = int(np.random.default_rng(key).integers(0, cfg.NOISE_TABLE))
         s = self.settings
-        _compose(self._remaps[index]["remap"], cs["fid"].ravel(), cs["shade"], np.float32(s.background),
-                 stripe, bool(laser_on), self._noise, offset, self._sd_lut, np.float32(s.full_scale), out)
+        _compose(cs["ambient"], stripe, bool(laser_on), self._noise, offset, self._sd_lut,
+                 np.float32(s.full_scale), out)
         self.times.compose += time.perf_counter() - t0
         return out
 
