@@ -22,8 +22,8 @@ MATCH_RADIUS_FACTOR = math.sqrt(3.0)
 PAIRS_RADIUS_FACTOR = 1.0
 
 #: Candidate partners considered per point and per other cloud in ``method="match"``.
-#: Partners beyond the 8th nearest are almost never the shortest free edge.
-MATCH_CANDIDATES = 8
+#: On the two-camera test (docs/averaging.md) 6 gives the same matching as 8 or 12, 4 nearly so.
+MATCH_CANDIDATES = 6
 
 #: A summed normal shorter than this is treated as zero (opposite normals cancelled).
 NORMAL_EPS = 1e-12
