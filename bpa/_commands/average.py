@@ -72,6 +72,8 @@ def _run(args) -> int:
           f"one cloud")
     if out.d_measured > 0:
         print(f"r      = {ball_radius(args.c, out.d_measured):.6e}   (suggested ball radius c*d(P'), c = {args.c:g})")
+    if out.d_estimate > 0:
+        print(f"r_paper = {ball_radius(args.c, out.d_estimate):.6e}   (the paper's c*2*min d(P_i))")
     props = {f"count_{i}": out.counts[:, i].astype(np.int32) for i in range(out.counts.shape[1])}
     write_points(args.output, out.points, out.normals, props, force=args.force)
     print(f"wrote {args.output}")
