@@ -1,22 +1,30 @@
 """Numba kernels of the Ball-Pivoting Algorithm: seed search, pivot, join and glue.
 
-Everything here takes contiguous arrays and scalars only; :mod:`bpa.pivoting` owns validation,
-allocation and growth. The mesh under construction is a set of directed half-edges, each stored
-with its two ends, the opposite vertex of its face and the centre of the ball that touches all
-three. Half-edges leaving a vertex form a singly linked chain (``he_next`` from ``v_head``), so
-"does u→w exist?" walks a chain of a few entries instead of a hash map. A half-edge whose twin
-(w→u) exists is INTERIOR; otherwise it is on the front: ACTIVE (waiting to pivot) or BOUNDARY
-(pivoting failed). A new face is only ever added if none of its directed half-edges exists
-already, so every undirected edge is used at most twice, in opposite directions: the output is
-edge-manifold and consistently oriented by construction.
+Everything here takes contiguous arrays, scalars and tuples of arrays only; :mod:`bpa.pivoting`
+owns validation, allocation, growth and threads. Vertices are numbered in the internal, cell-
+sorted order (spatially coherent memory); the caller's indices are restored at the end.
 
-Orientation: the half-edge u→w with opposite vertex o belongs to face (u, w, o), counter-
-clockwise seen from the side its ball lies on. Pivoting u→w around its ball lands on k and adds
-face (w, u, k).
+The mesh under construction is a set of directed half-edges u→w, each stored with the opposite
+vertex o of its face (u, w, o). Half-edges leaving a vertex form a singly linked chain
+(column HE_NEXT of ``he``, from ``v_head``), so "does u→w exist?" walks a chain of a few entries instead of a
+hash map. A half-edge whose twin w→u exists is INTERIOR; otherwise it is on the front: ACTIVE
+(waiting to pivot), BOUNDARY (pivoting failed) or FROZEN (its pivot landed in another thread's
+slab; the stitch pass takes it up). A face is only added if none of its directed half-edges
+exists already, so every undirected edge is used at most twice, in opposite directions: the
+output is edge-manifold and consistently oriented by construction.
+
+Face (u, w, o) is counter-clockwise seen from the side of its ball; the ball is not stored but
+recomputed from the three points and ρ (it is unique on that side), which halves the memory of
+the front. Pivoting u→w lands on k and adds face (w, u, k).
+
+Threads: a kernel called with ``me >= 0`` works on the slab ``me`` only. It creates faces whose
+three vertices it owns, reads and writes the chains of its own vertices only, and freezes any
+edge whose pivot lands on another slab's vertex, so that two slabs never touch the same memory.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -29,6 +37,7 @@ from bpa._grid import lookup_cell
 ACTIVE = 0
 BOUNDARY = 1
 INTERIOR = 2
+FROZEN = 3
 
 # indices into the int64 scalar-state array ``sc``
 SC_NHE = 0        # half-edges used
@@ -48,99 +57,153 @@ C_NONMANIFOLD = 5      # a directed edge of the new face exists already
 C_SEED_TRIED = 6       # points tried as seeds
 C_REACTIVATED = 7      # boundary edges re-opened by a larger radius
 C_DEGENERATE = 8       # edges whose ball centre lies on the edge (cannot pivot)
-NCOUNTERS = 9
+C_FROZEN = 9           # pivots handed to the stitch pass
+NCOUNTERS = 10
+
+# columns of Front.he
+HE_FROM = 0
+HE_TO = 1
+HE_NEXT = 2
+HE_STATE = 3
+HE_OPP = 4
 
 STATUS_DONE = 0
-STATUS_FULL = 1      # out of room for faces or half-edges: grow and call again
+STATUS_FULL = 1      # out of room for faces, half-edges or queue: grow and call again
 STATUS_BUDGET = 2    # work budget spent: report progress and call again
 
-TWO_PI = 2.0 * math.pi
+
+class Front(NamedTuple):
+    """The growable state of one reconstruction (or of one slab's thread)."""
+
+    faces: np.ndarray      # (F, 3) int32
+    he: np.ndarray         # (E, 5) int32: from, to, next in the from-vertex's chain (-1 ends
+                           # it), state, opposite vertex; one row per cache line or so, since
+                           # chain walks are the main source of cache misses
+    queue: np.ndarray      # (Q,) int32 ring buffer of ACTIVE half-edges
+    v_head: np.ndarray     # (n,) int32, shared by all slabs (each writes its own vertices)
+    v_used: np.ndarray     # (n,) bool, shared likewise
+    sc: np.ndarray         # (NSC,) int64
+    counters: np.ndarray   # (NCOUNTERS,) int64
+    nb_ids: np.ndarray     # scratch for seed neighbours
+    nb_d2: np.ndarray
 
 
-@nb.njit(**NUMBA_OPTS)
-def _cell_of(x, y, z, geometry, dims):
-    inv = 1.0 / geometry[3]
-    i = int(math.floor((x - geometry[0]) * inv))
-    j = int(math.floor((y - geometry[1]) * inv))
-    k = int(math.floor((z - geometry[2]) * inv))
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _cell_coords(x, y, z, g):
+    inv = 1.0 / g.geometry[3]
+    c0 = int(math.floor((x - g.geometry[0]) * inv))
+    c1 = int(math.floor((y - g.geometry[1]) * inv))
+    c2 = int(math.floor((z - g.geometry[2]) * inv))
+    p = g.perm
+    i = c0 if p[0] == 0 else (c1 if p[0] == 1 else c2)
+    j = c0 if p[1] == 0 else (c1 if p[1] == 1 else c2)
+    k = c0 if p[2] == 0 else (c1 if p[2] == 1 else c2)
     return i, j, k
 
 
-@nb.njit(**NUMBA_OPTS)
-def _find_he(u, w, v_head, he_to, he_next):
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _cells_around(x, y, z, hint_a, hint_b, g, out):
+    """The non-empty cells among the 27 around the cell of (x, y, z), into ``out``; returns count.
+
+    The cell of a query is nearly always the cell of one of the edge's ends (``hint_a``,
+    ``hint_b``): then its precomputed neighbour list is copied and the hash is not touched.
+    """
+    i, j, k = _cell_coords(x, y, z, g)
+    c = -1
+    if hint_a >= 0 and g.cell_ijk[hint_a, 0] == i and g.cell_ijk[hint_a, 1] == j and \
+            g.cell_ijk[hint_a, 2] == k:
+        c = hint_a
+    elif hint_b >= 0 and g.cell_ijk[hint_b, 0] == i and g.cell_ijk[hint_b, 1] == j and \
+            g.cell_ijk[hint_b, 2] == k:
+        c = hint_b
+    if c < 0 and 0 <= i < g.dims[0] and 0 <= j < g.dims[1] and 0 <= k < g.dims[2]:
+        c = lookup_cell((i * g.dims[1] + j) * g.dims[2] + k, g.table_keys, g.table_cells)
+    if c >= 0:
+        m = 0
+        for t in range(g.nbr_start[c], g.nbr_start[c + 1]):
+            out[m] = g.nbr_cells[t]
+            m += 1
+        return m
+    m = 0
+    for ii in range(max(i - 1, 0), min(i + 2, g.dims[0])):
+        for jj in range(max(j - 1, 0), min(j + 2, g.dims[1])):
+            for kk in range(max(k - 1, 0), min(k + 2, g.dims[2])):
+                cc = lookup_cell((ii * g.dims[1] + jj) * g.dims[2] + kk, g.table_keys, g.table_cells)
+                if cc >= 0:
+                    out[m] = cc
+                    m += 1
+    return m
+
+
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _find_he(u, w, v_head, he):
     e = v_head[u]
     while e != -1:
-        if he_to[e] == w:
+        if he[e, HE_TO] == w:
             return e
-        e = he_next[e]
+        e = he[e, HE_NEXT]
     return -1
 
 
-@nb.njit(**NUMBA_OPTS)
-def _on_front(v, v_head, he_state, he_next):
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _on_front(v, v_head, he):
     """True when vertex v has a half-edge that is not interior (it lies on the front)."""
     e = v_head[v]
     while e != -1:
-        if he_state[e] != INTERIOR:
+        if he[e, HE_STATE] != INTERIOR:
             return True
-        e = he_next[e]
+        e = he[e, HE_NEXT]
     return False
 
 
-@nb.njit(**NUMBA_OPTS)
-def _push(e, queue, sc):
-    cap = queue.shape[0]
-    queue[(sc[SC_QHEAD] + sc[SC_QCOUNT]) % cap] = e
-    sc[SC_QCOUNT] += 1
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _push(e, f):
+    cap = f.queue.shape[0]
+    f.queue[(f.sc[SC_QHEAD] + f.sc[SC_QCOUNT]) % cap] = e
+    f.sc[SC_QCOUNT] += 1
 
 
-@nb.njit(**NUMBA_OPTS)
-def _add_half_edge(u, w, o, cx, cy, cz, he_from, he_to, he_opp, he_next, he_state, he_center,
-                   v_head, queue, sc):
-    e = sc[SC_NHE]
-    sc[SC_NHE] += 1
-    he_from[e] = u
-    he_to[e] = w
-    he_opp[e] = o
-    he_center[e, 0] = cx
-    he_center[e, 1] = cy
-    he_center[e, 2] = cz
-    twin = _find_he(w, u, v_head, he_to, he_next)
-    he_next[e] = v_head[u]
-    v_head[u] = e
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _add_half_edge(u, w, o, f):
+    e = f.sc[SC_NHE]
+    f.sc[SC_NHE] += 1
+    he = f.he
+    he[e, HE_FROM] = u
+    he[e, HE_TO] = w
+    he[e, HE_OPP] = o
+    twin = _find_he(w, u, f.v_head, he)
+    he[e, HE_NEXT] = f.v_head[u]
+    f.v_head[u] = e
     if twin != -1:
         # glue: the two coincident front edges of opposite direction leave the front
-        he_state[e] = INTERIOR
-        he_state[twin] = INTERIOR
+        he[e, HE_STATE] = INTERIOR
+        he[twin, HE_STATE] = INTERIOR
     else:
-        he_state[e] = ACTIVE
-        _push(e, queue, sc)
+        he[e, HE_STATE] = ACTIVE
+        _push(e, f)
+
+
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _add_face(i, j, k, f):
+    n = f.sc[SC_NFACES]
+    f.faces[n, 0] = i
+    f.faces[n, 1] = j
+    f.faces[n, 2] = k
+    f.sc[SC_NFACES] += 1
+    _add_half_edge(i, j, k, f)
+    _add_half_edge(j, k, i, f)
+    _add_half_edge(k, i, j, f)
+    f.v_used[i] = True
+    f.v_used[j] = True
+    f.v_used[k] = True
 
 
 @nb.njit(**NUMBA_OPTS)
-def _add_face(i, j, k, cx, cy, cz, faces, he_from, he_to, he_opp, he_next, he_state, he_center,
-              v_head, v_used, queue, sc):
-    f = sc[SC_NFACES]
-    faces[f, 0] = i
-    faces[f, 1] = j
-    faces[f, 2] = k
-    sc[SC_NFACES] += 1
-    _add_half_edge(i, j, k, cx, cy, cz, he_from, he_to, he_opp, he_next, he_state, he_center,
-                   v_head, queue, sc)
-    _add_half_edge(j, k, i, cx, cy, cz, he_from, he_to, he_opp, he_next, he_state, he_center,
-                   v_head, queue, sc)
-    _add_half_edge(k, i, j, cx, cy, cz, he_from, he_to, he_opp, he_next, he_state, he_center,
-                   v_head, queue, sc)
-    v_used[i] = True
-    v_used[j] = True
-    v_used[k] = True
+def _ball_center(points, a, b, c, rho2, slack, out):
+    """Centre of the ρ-ball through a, b, c on the side of (b - a) × (c - a), into ``out``.
 
-
-@nb.njit(**NUMBA_OPTS)
-def _ball_center(points, a, b, c, rho2, out):
-    """Centre of the ρ-ball through a, b, c on the side of (b - a) × (c - a).
-
-    Returns False when the triangle is degenerate or its circumradius exceeds ρ.
+    Returns False when the triangle is degenerate or its circumradius exceeds ρ by more than
+    ``slack`` (relative, on ρ²); within the slack the ball is the circumcircle's centre.
     """
     abx = points[b, 0] - points[a, 0]
     aby = points[b, 1] - points[a, 1]
@@ -156,7 +219,7 @@ def _ball_center(points, a, b, c, rho2, out):
     ac2 = acx * acx + acy * acy + acz * acz
     if n2 <= COLLINEAR_RTOL * ab2 * ac2 or n2 == 0.0:
         return False
-    # circumcentre offset from a: ((|ac|² (n × ab)) + (|ab|² (ac × n))) / (2 |n|²)
+    # circumcentre offset from a: (|ac|² (n × ab) + |ab|² (ac × n)) / (2 |n|²)
     t1x = ny * abz - nz * aby
     t1y = nz * abx - nx * abz
     t1z = nx * aby - ny * abx
@@ -170,7 +233,9 @@ def _ball_center(points, a, b, c, rho2, out):
     r2 = ox * ox + oy * oy + oz * oz
     h2 = rho2 - r2
     if h2 < 0.0:
-        return False
+        if h2 < -slack * rho2:
+            return False
+        h2 = 0.0
     s = math.sqrt(h2 / n2)
     out[0] = points[a, 0] + ox + s * nx
     out[1] = points[a, 1] + oy + s * ny
@@ -179,25 +244,20 @@ def _ball_center(points, a, b, c, rho2, out):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _ball_is_empty(cx, cy, cz, rho, a, b, c, gpoints, gids, cell_start, tkeys, tcells,
-                   geometry, dims):
+def _ball_is_empty(cx, cy, cz, rho, a, b, c, hint, g, cells):
     """True when no point other than a, b, c lies strictly inside the ρ-ball at (cx, cy, cz)."""
     lim = rho * rho * (1.0 - EMPTY_BALL_RTOL)
-    ci, cj, ck = _cell_of(cx, cy, cz, geometry, dims)
-    for i in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-        for j in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-            for k in range(max(ck - 1, 0), min(ck + 2, dims[2])):
-                cell = lookup_cell((i * dims[1] + j) * dims[2] + k, tkeys, tcells)
-                if cell < 0:
-                    continue
-                for s in range(cell_start[cell], cell_start[cell + 1]):
-                    dx = gpoints[s, 0] - cx
-                    dy = gpoints[s, 1] - cy
-                    dz = gpoints[s, 2] - cz
-                    if dx * dx + dy * dy + dz * dz < lim:
-                        q = gids[s]
-                        if q != a and q != b and q != c:
-                            return False
+    m = _cells_around(cx, cy, cz, hint, -1, g, cells)
+    for t in range(m):
+        cell = cells[t]
+        for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
+            dx = g.points[s, 0] - cx
+            dy = g.points[s, 1] - cy
+            dz = g.points[s, 2] - cz
+            if dx * dx + dy * dy + dz * dz < lim:
+                q = g.ids[s]
+                if q != a and q != b and q != c:
+                    return False
     return True
 
 
@@ -213,41 +273,52 @@ def _normals_agree(points, normals, i, j, k):
     nx = ay * bz - az * by
     ny = az * bx - ax * bz
     nz = ax * by - ay * bx
-    for v in (i, j, k):
-        if nx * normals[v, 0] + ny * normals[v, 1] + nz * normals[v, 2] <= 0.0:
-            return False
+    if nx * normals[i, 0] + ny * normals[i, 1] + nz * normals[i, 2] <= 0.0:
+        return False
+    if nx * normals[j, 0] + ny * normals[j, 1] + nz * normals[j, 2] <= 0.0:
+        return False
+    if nx * normals[k, 0] + ny * normals[k, 1] + nz * normals[k, 2] <= 0.0:
+        return False
     return True
 
 
 @nb.njit(**NUMBA_OPTS)
-def _try_seed(p, points, normals, rho, gpoints, gids, cell_start, tkeys, tcells, geometry, dims,
-              v_used, nb_ids, nb_d2, center):
+def _diamond(c, s):
+    """A monotone, trig-free stand-in for the angle of the unit vector (c, s), in [0, 4)."""
+    if s >= 0.0:
+        if c >= 0.0:
+            return s / (c + s)
+        return 1.0 - c / (s - c)
+    if c < 0.0:
+        return 2.0 - s / (-c - s)
+    return 3.0 + c / (c - s)
+
+
+@nb.njit(**NUMBA_OPTS)
+def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, center, cells):
     """Look for a seed triangle at unused point p; returns (found, b, c) with face (p, b, c)."""
     rho2 = rho * rho
     lim = 4.0 * rho2
     px = points[p, 0]
     py = points[p, 1]
     pz = points[p, 2]
-    ci, cj, ck = _cell_of(px, py, pz, geometry, dims)
+    hint = g.point_cell[p]
+    ncell = _cells_around(px, py, pz, hint, -1, g, cells)
     m = 0
-    for i in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-        for j in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-            for k in range(max(ck - 1, 0), min(ck + 2, dims[2])):
-                cell = lookup_cell((i * dims[1] + j) * dims[2] + k, tkeys, tcells)
-                if cell < 0:
-                    continue
-                for s in range(cell_start[cell], cell_start[cell + 1]):
-                    q = gids[s]
-                    if q == p or v_used[q]:
-                        continue
-                    dx = gpoints[s, 0] - px
-                    dy = gpoints[s, 1] - py
-                    dz = gpoints[s, 2] - pz
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 < lim and m < nb_ids.shape[0]:
-                        nb_ids[m] = q
-                        nb_d2[m] = d2
-                        m += 1
+    for t in range(ncell):
+        cell = cells[t]
+        for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
+            q = g.ids[s]
+            if q == p or (me >= 0 and owner[q] != me) or v_used[q]:
+                continue
+            dx = g.points[s, 0] - px
+            dy = g.points[s, 1] - py
+            dz = g.points[s, 2] - pz
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 < lim and m < nb_ids.shape[0]:
+                nb_ids[m] = q
+                nb_d2[m] = d2
+                m += 1
     if m < 2:
         return False, -1, -1
     order = np.argsort(nb_d2[:m], kind="mergesort")
@@ -270,28 +341,40 @@ def _try_seed(p, points, normals, rho, gpoints, gids, cell_start, tkeys, tcells,
                 b, c = c, b
             if not _normals_agree(points, normals, p, b, c):
                 continue
-            if not _ball_center(points, p, b, c, rho2, center):
+            if not _ball_center(points, p, b, c, rho2, 0.0, center):
                 continue
-            if _ball_is_empty(center[0], center[1], center[2], rho, p, b, c, gpoints, gids,
-                              cell_start, tkeys, tcells, geometry, dims):
+            if _ball_is_empty(center[0], center[1], center[2], rho, p, b, c, hint, g, cells):
                 return True, b, c
     return False, -1, -1
 
 
-@nb.njit(**NUMBA_OPTS)
-def _pivot(e, points, rho, gpoints, gids, cell_start, tkeys, tcells, geometry, dims,
-           he_from, he_to, he_opp, he_center, he_next, v_head, out):
-    """Roll the ρ-ball of half-edge e about its edge; return the first point hit (or -1).
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _glues(q, a, b, owner, me, f):
+    """1 when face (b, a, q) would glue to an existing front edge at q, else 0."""
+    if me >= 0 and owner[q] != me:
+        return 0   # another thread's vertex: its chains are not ours to read
+    if _find_he(b, q, f.v_head, f.he) != -1 or _find_he(q, a, f.v_head, f.he) != -1:
+        return 1
+    return 0
+
+
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _pivot(e, points, rho, g, owner, me, f, center, cells):
+    """Roll the ρ-ball of half-edge e about its edge; return the first point hit.
 
     The ball centre moves on the circle γ (centre m = edge midpoint, radius r_γ = |c - m|) in
     the plane normal to the edge. The first point whose sphere γ enters, in the direction away
     from the face, is the answer: the ball is empty at that moment, because it was empty at
     the start and a point can only get in by crossing the sphere. The opposite vertex stays a
-    candidate (the ball meets it again after nearly a full turn). ``out`` receives the new centre.
-    Returns -2 when the edge cannot pivot (ball centre on the edge).
+    candidate (the ball meets it again after nearly a full turn). Contacts are ordered by a
+    trig-free pseudo-angle. Returns -1 when nothing is hit, -2 when the edge cannot pivot.
     """
-    a = he_from[e]
-    b = he_to[e]
+    a = f.he[e, HE_FROM]
+    b = f.he[e, HE_TO]
+    o = f.he[e, HE_OPP]
+    rho2 = rho * rho
+    if not _ball_center(points, a, b, o, rho2, 1e-9, center):
+        return -2
     mx = 0.5 * (points[a, 0] + points[b, 0])
     my = 0.5 * (points[a, 1] + points[b, 1])
     mz = 0.5 * (points[a, 2] + points[b, 2])
@@ -302,11 +385,10 @@ def _pivot(e, points, rho, gpoints, gids, cell_start, tkeys, tcells, geometry, d
     ex /= el
     ey /= el
     ez /= el
-    ux = he_center[e, 0] - mx
-    uy = he_center[e, 1] - my
-    uz = he_center[e, 2] - mz
-    # keep u exactly in the plane normal to the edge
-    d = ux * ex + uy * ey + uz * ez
+    ux = center[0] - mx
+    uy = center[1] - my
+    uz = center[2] - mz
+    d = ux * ex + uy * ey + uz * ez   # keep u exactly in the plane normal to the edge
     ux -= d * ex
     uy -= d * ey
     uz -= d * ez
@@ -320,193 +402,195 @@ def _pivot(e, points, rho, gpoints, gids, cell_start, tkeys, tcells, geometry, d
     vx = ey * uz - ez * uy
     vy = ez * ux - ex * uz
     vz = ex * uy - ey * ux
-    rho2 = rho * rho
     reach = rg + rho
     reach2 = reach * reach
     best = -1
     best_t = np.inf
-    best_glue = False
-    ci, cj, ck = _cell_of(mx, my, mz, geometry, dims)
-    for i in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-        for j in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-            for k in range(max(ck - 1, 0), min(ck + 2, dims[2])):
-                cell = lookup_cell((i * dims[1] + j) * dims[2] + k, tkeys, tcells)
-                if cell < 0:
-                    continue
-                for s in range(cell_start[cell], cell_start[cell + 1]):
-                    q = gids[s]
-                    if q == a or q == b:
-                        continue
-                    xx = gpoints[s, 0] - mx
-                    xy = gpoints[s, 1] - my
-                    xz = gpoints[s, 2] - mz
-                    d2 = xx * xx + xy * xy + xz * xz
-                    if d2 > reach2:
-                        continue
-                    xu = xx * ux + xy * uy + xz * uz
-                    xv = xx * vx + xy * vy + xz * vz
-                    r2 = xu * xu + xv * xv
-                    if r2 <= 1e-24 * rho2:
-                        continue  # on the edge's line: never touched
-                    kk = (rg * rg + d2 - rho2) / (2.0 * rg)
-                    if kk * kk > r2:
-                        continue  # the sphere around q never meets γ
-                    r = math.sqrt(r2)
-                    cosa = kk / r
-                    if cosa > 1.0:
-                        cosa = 1.0
-                    elif cosa < -1.0:
-                        cosa = -1.0
-                    t = math.atan2(xv, xu) - math.acos(cosa)
-                    # first entry into the ball, measured from the start in [0, 2π)
-                    t = t % TWO_PI
-                    if t > TWO_PI - ANGLE_TIE:
-                        t -= TWO_PI
-                    if t < best_t - ANGLE_TIE:
-                        best = q
-                        best_t = t
-                        best_glue = False
-                        if _find_he(b, q, v_head, he_to, he_next) != -1 or \
-                                _find_he(q, a, v_head, he_to, he_next) != -1:
-                            best_glue = True
-                    elif t <= best_t + ANGLE_TIE:
-                        # co-spherical tie: prefer a point that glues to the front, then the
-                        # lowest index, so that lattices give the same mesh every time
-                        glue = _find_he(b, q, v_head, he_to, he_next) != -1 or \
-                            _find_he(q, a, v_head, he_to, he_next) != -1
-                        if (glue and not best_glue) or (glue == best_glue and q < best):
-                            best = q
-                            best_t = min(t, best_t)
-                            best_glue = glue
-    if best >= 0:
-        ct = math.cos(best_t)
-        st = math.sin(best_t)
-        out[0] = mx + rg * (ct * ux + st * vx)
-        out[1] = my + rg * (ct * uy + st * vy)
-        out[2] = mz + rg * (ct * uz + st * vz)
+    best_glue = -1
+    ncell = _cells_around(mx, my, mz, g.point_cell[a], g.point_cell[b], g, cells)
+    for t_ in range(ncell):
+        cell = cells[t_]
+        for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
+            xx = g.points[s, 0] - mx
+            xy = g.points[s, 1] - my
+            xz = g.points[s, 2] - mz
+            d2 = xx * xx + xy * xy + xz * xz
+            if d2 > reach2:
+                continue
+            q = g.ids[s]
+            if q == a or q == b:
+                continue
+            xu = xx * ux + xy * uy + xz * uz
+            xv = xx * vx + xy * vy + xz * vz
+            r2 = xu * xu + xv * xv
+            if r2 <= 1e-24 * rho2:
+                continue  # on the edge's line: never touched
+            kk = (rg * rg + d2 - rho2) / (2.0 * rg)
+            if kk * kk > r2:
+                continue  # the sphere around q never meets γ
+            sq = math.sqrt(r2 - kk * kk)
+            # direction of the entry point φ - α on γ: (cos, sin) without trigonometry
+            ct = (xu * kk + xv * sq) / r2
+            st = (xv * kk - xu * sq) / r2
+            t = _diamond(ct, st)
+            if t > 4.0 - ANGLE_TIE:
+                t -= 4.0   # entry just before the start: a co-spherical point, hit at once
+            if t < best_t - ANGLE_TIE:
+                best = q
+                best_t = t
+                best_glue = -1   # not known yet: only ties need it, and it costs chain walks
+            elif t <= best_t + ANGLE_TIE:
+                # co-spherical tie: prefer a point that glues to the front, then the lowest
+                # index, so that lattices give the same mesh every time
+                if best_glue < 0:
+                    best_glue = _glues(best, a, b, owner, me, f)
+                glue = _glues(q, a, b, owner, me, f)
+                if glue > best_glue or (glue == best_glue and q < best):
+                    best = q
+                    best_glue = glue
+                if t < best_t:
+                    best_t = t
     return best
 
 
 @nb.njit(**NUMBA_OPTS)
-def advance(points, normals, rho, gpoints, gids, cell_start, tkeys, tcells, geometry, dims,
-            faces, he_from, he_to, he_opp, he_next, he_state, he_center, v_head, v_used, queue,
-            sc, counters, nb_ids, nb_d2, budget):
+def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
     """Run pivots and seed searches for radius ρ until done, out of room, or out of budget.
 
-    All state lives in the arrays passed in, so the caller can grow them and call again.
+    All state lives in ``f`` (a :class:`Front`), so the caller can grow it and call again.
+    ``me`` is the slab this call owns (-1: everything); seeds are looked for in grid cells
+    ``cell_lo`` to ``cell_hi``.
     """
     center = np.empty(3)
-    ncells = cell_start.shape[0] - 1
+    cells = np.empty(27, dtype=np.int64)
     work = 0
+    sc = f.sc
     while True:
-        if sc[SC_NFACES] + 1 > faces.shape[0] or sc[SC_NHE] + 3 > he_from.shape[0]:
+        if (sc[SC_NFACES] + 1 > f.faces.shape[0] or sc[SC_NHE] + 3 > f.he.shape[0]
+                or sc[SC_QCOUNT] + 3 > f.queue.shape[0]):
             return STATUS_FULL
         if work >= budget:
             return STATUS_BUDGET
         work += 1
         if sc[SC_QCOUNT] > 0:
-            e = queue[sc[SC_QHEAD]]
-            sc[SC_QHEAD] = (sc[SC_QHEAD] + 1) % queue.shape[0]
+            # newest edge first (a stack): the next pivot is beside the last one, so the points
+            # it scans are still in cache; first-in-first-out sweeps the whole front instead
             sc[SC_QCOUNT] -= 1
-            if he_state[e] != ACTIVE:
+            e = f.queue[(sc[SC_QHEAD] + sc[SC_QCOUNT]) % f.queue.shape[0]]
+            he = f.he
+            if he[e, HE_STATE] != ACTIVE:
                 continue
-            a = he_from[e]
-            b = he_to[e]
-            k = _pivot(e, points, rho, gpoints, gids, cell_start, tkeys, tcells, geometry, dims,
-                       he_from, he_to, he_opp, he_center, he_next, v_head, center)
+            a = he[e, HE_FROM]
+            b = he[e, HE_TO]
+            k = _pivot(e, points, rho, g, owner, me, f, center, cells)
             if k == -2:
-                he_state[e] = BOUNDARY
-                counters[C_DEGENERATE] += 1
+                he[e, HE_STATE] = BOUNDARY
+                f.counters[C_DEGENERATE] += 1
                 continue
-            if k < 0 or k == he_opp[e]:
-                he_state[e] = BOUNDARY
-                counters[C_NO_HIT] += 1
+            if k < 0 or k == he[e, HE_OPP]:
+                he[e, HE_STATE] = BOUNDARY
+                f.counters[C_NO_HIT] += 1
+                continue
+            if me >= 0 and owner[k] != me:
+                he[e, HE_STATE] = FROZEN
+                f.counters[C_FROZEN] += 1
                 continue
             if not _normals_agree(points, normals, b, a, k):
-                he_state[e] = BOUNDARY
-                counters[C_NORMAL] += 1
+                he[e, HE_STATE] = BOUNDARY
+                f.counters[C_NORMAL] += 1
                 continue
-            if v_used[k]:
-                if not _on_front(k, v_head, he_state, he_next):
-                    he_state[e] = BOUNDARY
-                    counters[C_INTERIOR] += 1
+            if f.v_used[k]:
+                if not _on_front(k, f.v_head, he):
+                    he[e, HE_STATE] = BOUNDARY
+                    f.counters[C_INTERIOR] += 1
                     continue
-                if _find_he(a, k, v_head, he_to, he_next) != -1 or \
-                        _find_he(k, b, v_head, he_to, he_next) != -1:
-                    he_state[e] = BOUNDARY
-                    counters[C_NONMANIFOLD] += 1
+                if (_find_he(a, k, f.v_head, he) != -1 or
+                        _find_he(k, b, f.v_head, he) != -1):
+                    he[e, HE_STATE] = BOUNDARY
+                    f.counters[C_NONMANIFOLD] += 1
                     continue
-            counters[C_PIVOTS] += 1
-            _add_face(b, a, k, center[0], center[1], center[2], faces, he_from, he_to, he_opp,
-                      he_next, he_state, he_center, v_head, v_used, queue, sc)
+            f.counters[C_PIVOTS] += 1
+            _add_face(b, a, k, f)
             continue
         # the front is exhausted: look for a new seed, resuming where the last search stopped
         found = False
-        while sc[SC_CURSOR] < ncells and not found:
-            c = sc[SC_CURSOR]
-            s0 = cell_start[c]
-            s1 = cell_start[c + 1]
+        while sc[SC_CURSOR] < cell_hi and not found:
+            c = max(sc[SC_CURSOR], cell_lo)
+            s0 = g.cell_start[c]
+            s1 = g.cell_start[c + 1]
             used = False
             for s in range(s0, s1):
-                if v_used[gids[s]]:
+                if v_used_or_foreign(g.ids[s], f.v_used, owner, me):
                     used = True
                     break
-            if used:
-                sc[SC_CURSOR] += 1
-                continue
-            tries = 0
-            for s in range(s0, s1):
-                p = gids[s]
-                counters[C_SEED_TRIED] += 1
-                ok, b, c2 = _try_seed(p, points, normals, rho, gpoints, gids, cell_start, tkeys,
-                                      tcells, geometry, dims, v_used, nb_ids, nb_d2, center)
-                if ok:
-                    counters[C_SEEDS] += 1
-                    _add_face(p, b, c2, center[0], center[1], center[2], faces, he_from, he_to,
-                              he_opp, he_next, he_state, he_center, v_head, v_used, queue, sc)
-                    found = True
-                    break
-                tries += 1
-                if tries >= SEED_TRIES_PER_CELL:
-                    break
-            sc[SC_CURSOR] += 1
+            if not used:
+                tries = 0
+                for s in range(s0, s1):
+                    p = g.ids[s]
+                    f.counters[C_SEED_TRIED] += 1
+                    ok, b, c2 = _try_seed(p, points, normals, rho, g, owner, me, f.v_used,
+                                          f.nb_ids, f.nb_d2, center, cells)
+                    if ok:
+                        f.counters[C_SEEDS] += 1
+                        _add_face(p, b, c2, f)
+                        found = True
+                        break
+                    tries += 1
+                    if tries >= SEED_TRIES_PER_CELL:
+                        break
+            sc[SC_CURSOR] = c + 1
         if not found:
             return STATUS_DONE
 
 
 @nb.njit(**NUMBA_OPTS)
-def reactivate(points, rho, gpoints, gids, cell_start, tkeys, tcells, geometry, dims,
-               he_from, he_to, he_opp, he_state, he_center, queue, sc, counters):
-    """Re-open boundary edges whose face has an empty ball of the new, larger radius ρ."""
-    center = np.empty(3)
-    rho2 = rho * rho
-    for e in range(sc[SC_NHE]):
-        if he_state[e] == INTERIOR:
-            continue
-        a = he_from[e]
-        b = he_to[e]
-        o = he_opp[e]
-        if not _ball_center(points, a, b, o, rho2, center):
-            he_state[e] = BOUNDARY
-            continue
-        if _ball_is_empty(center[0], center[1], center[2], rho, a, b, o, gpoints, gids,
-                          cell_start, tkeys, tcells, geometry, dims):
-            he_center[e, 0] = center[0]
-            he_center[e, 1] = center[1]
-            he_center[e, 2] = center[2]
-            if he_state[e] != ACTIVE:
-                counters[C_REACTIVATED] += 1
-            he_state[e] = ACTIVE
-            _push(e, queue, sc)
-        else:
-            he_state[e] = BOUNDARY
+def v_used_or_foreign(q, v_used, owner, me):
+    if me >= 0 and owner[q] != me:
+        return True
+    return v_used[q]
 
 
 @nb.njit(**NUMBA_OPTS)
-def count_front(he_state, n_he):
+def reactivate(points, rho, g, f):
+    """Re-open boundary edges whose face has an empty ball of the new, larger radius ρ."""
+    center = np.empty(3)
+    cells = np.empty(27, dtype=np.int64)
+    rho2 = rho * rho
+    he = f.he
+    for e in range(f.sc[SC_NHE]):
+        if he[e, HE_STATE] == INTERIOR:
+            continue
+        a = he[e, HE_FROM]
+        b = he[e, HE_TO]
+        o = he[e, HE_OPP]
+        if (_ball_center(points, a, b, o, rho2, 0.0, center) and
+                _ball_is_empty(center[0], center[1], center[2], rho, a, b, o,
+                               g.point_cell[a], g, cells)):
+            if he[e, HE_STATE] != ACTIVE:
+                f.counters[C_REACTIVATED] += 1
+            he[e, HE_STATE] = ACTIVE
+            _push(e, f)
+        else:
+            he[e, HE_STATE] = BOUNDARY
+
+
+@nb.njit(**NUMBA_OPTS)
+def thaw(f):
+    """Turn the FROZEN edges of the slab threads ACTIVE and queue them, in edge order."""
+    m = 0
+    for e in range(f.sc[SC_NHE]):
+        if f.he[e, HE_STATE] == FROZEN:
+            f.he[e, HE_STATE] = ACTIVE
+            _push(e, f)
+            m += 1
+    return m
+
+
+@nb.njit(**NUMBA_OPTS)
+def count_front(he, n_he):
     """Half-edges that are not interior: the boundary edges of the mesh."""
     m = 0
     for e in range(n_he):
-        if he_state[e] != INTERIOR:
+        if he[e, HE_STATE] != INTERIOR:
             m += 1
     return m

@@ -39,6 +39,11 @@ class ReconstructionStats:
         Why the mesh is empty or small, when it is; "" otherwise.
     faces_per_radius : tuple of int
         Faces added by each radius pass.
+    workers : int
+        Threads that ran the first pass side by side.
+    seam_pivots : int
+        Pivots that crossed from one thread's slab into another's and were finished by the
+        serial stitch.
     """
 
     radii: tuple = ()
@@ -53,6 +58,8 @@ class ReconstructionStats:
     timings: dict = field(default_factory=dict)
     reason: str = ""
     faces_per_radius: tuple = ()
+    workers: int = 1
+    seam_pivots: int = 0
 
     def as_dict(self) -> dict:
         return {
@@ -61,7 +68,8 @@ class ReconstructionStats:
             "reactivated": self.reactivated, "boundary_edges": self.boundary_edges,
             "rejections": dict(self.rejections), "normals_estimated": self.normals_estimated,
             "timings": {k: float(v) for k, v in self.timings.items()}, "reason": self.reason,
-            "faces_per_radius": list(self.faces_per_radius),
+            "faces_per_radius": list(self.faces_per_radius), "workers": self.workers,
+            "seam_pivots": self.seam_pivots,
         }
 
 

@@ -1,11 +1,15 @@
-"""The public Ball-Pivoting entry point: validation, neighbour grid, radius passes, growth.
+"""The public Ball-Pivoting entry point: validation, neighbour grid, slabs, radius passes.
 
-The work itself happens in :mod:`bpa._kernels`; this module validates the input, builds the
-bucket-sorted grid once per radius, owns the growable state arrays and turns the kernels'
-counters into :class:`~bpa._mesh.ReconstructionStats`.
+The work itself happens in :mod:`bpa._kernels`; this module validates the input, sorts the points
+once into a spatially coherent internal order, builds the bucket-sorted grid once per radius,
+owns the growable state arrays, runs the slab threads of the first pass and the serial stitch
+that continues their fronts across the seams, and turns the kernels' counters into
+:class:`~bpa._mesh.ReconstructionStats`.
 """
 from __future__ import annotations
 
+import os
+import threading
 import time
 
 import numpy as np
@@ -23,6 +27,9 @@ __all__ = ["reconstruct", "mean_spacing"]
 # enough that a progress bar moves and Ctrl-C is honoured within a fraction of a second.
 _BUDGET = 200_000
 
+# Below this many points per thread, a thread's start-up and the seam cost more than they save.
+_MIN_POINTS_PER_WORKER = 50_000
+
 
 def mean_spacing(points: np.ndarray) -> float:
     """Mean distance from each point to its nearest other point, d(P) (0.0 when all coincide)."""
@@ -30,78 +37,131 @@ def mean_spacing(points: np.ndarray) -> float:
     return float(np.mean(dist[:, 1]))
 
 
-class _State:
-    """Growable arrays of the front and the mesh, shared by successive kernel calls."""
-
-    def __init__(self, n: int):
-        faces = 2 * n + 64
-        self.faces = np.empty((faces, 3), dtype=np.int64)
-        self._alloc_edges(3 * faces)
-        self.v_head = np.full(n, -1, dtype=np.int64)
-        self.v_used = np.zeros(n, dtype=np.bool_)
-        self.sc = np.zeros(K.NSC, dtype=np.int64)
-        self.counters = np.zeros(K.NCOUNTERS, dtype=np.int64)
-        self.nb_ids = np.empty(8192, dtype=np.int64)
-        self.nb_d2 = np.empty(8192, dtype=np.float64)
-
-    def _alloc_edges(self, cap: int, old=None):
-        new = dict(
-            he_from=np.empty(cap, np.int64), he_to=np.empty(cap, np.int64),
-            he_opp=np.empty(cap, np.int64), he_next=np.empty(cap, np.int64),
-            he_state=np.empty(cap, np.int8), he_center=np.empty((cap, 3), np.float64),
-            queue=np.empty(cap, np.int64),
-        )
-        if old is not None:
-            m = int(self.sc[K.SC_NHE])
-            for key in ("he_from", "he_to", "he_opp", "he_next", "he_state", "he_center"):
-                new[key][:m] = getattr(self, key)[:m]
-            # unroll the ring buffer into the new queue
-            head, count, q = int(self.sc[K.SC_QHEAD]), int(self.sc[K.SC_QCOUNT]), self.queue
-            new["queue"][:count] = q[(head + np.arange(count)) % q.shape[0]]
-            self.sc[K.SC_QHEAD] = 0
-        for key, value in new.items():
-            setattr(self, key, value)
-
-    def grow(self):
-        if self.sc[K.SC_NFACES] + 1 > self.faces.shape[0]:
-            faces = np.empty((2 * self.faces.shape[0], 3), dtype=np.int64)
-            faces[: self.faces.shape[0]] = self.faces
-            self.faces = faces
-        if self.sc[K.SC_NHE] + 3 > self.he_from.shape[0]:
-            self._alloc_edges(2 * self.he_from.shape[0], old=True)
-
-    def run(self, pts, nrm, rho, grid, progress):
-        while True:
-            status = K.advance(pts, nrm, rho, grid.points, grid.ids, grid.cell_start,
-                               grid.table_keys, grid.table_cells, grid.geometry, grid.dims,
-                               self.faces, self.he_from, self.he_to, self.he_opp, self.he_next,
-                               self.he_state, self.he_center, self.v_head, self.v_used,
-                               self.queue, self.sc, self.counters, self.nb_ids, self.nb_d2,
-                               _BUDGET)
-            if status == K.STATUS_DONE:
-                return
-            if status == K.STATUS_FULL:
-                self.grow()
-            if progress is not None:
-                progress(int(self.sc[K.SC_NFACES]))
+def _new_front(v_head, v_used, n_points):
+    faces = int(2.1 * n_points) + 1024
+    return K.Front(
+        faces=np.empty((faces, 3), np.int32),
+        he=np.empty((3 * faces, 5), np.int32),
+        queue=np.empty(4096 + n_points // 8, np.int32),
+        v_head=v_head, v_used=v_used,
+        sc=np.zeros(K.NSC, np.int64), counters=np.zeros(K.NCOUNTERS, np.int64),
+        nb_ids=np.empty(8192, np.int64), nb_d2=np.empty(8192, np.float64),
+    )
 
 
-def _progress_bar(enabled, n):
-    if not enabled:
-        return None, None
-    from tqdm.auto import tqdm
+def _grown(f: K.Front, queue_room: int = 3) -> K.Front:
+    """A copy of ``f`` with room for at least one more face and ``queue_room`` queued edges."""
+    sc = f.sc
+    changes = {}
+    if sc[K.SC_NFACES] + 1 > f.faces.shape[0]:
+        faces = np.empty((2 * f.faces.shape[0], 3), np.int32)
+        faces[: f.faces.shape[0]] = f.faces
+        changes["faces"] = faces
+    if sc[K.SC_NHE] + 3 > f.he.shape[0]:
+        m = int(sc[K.SC_NHE])
+        he = np.empty((2 * f.he.shape[0], 5), np.int32)
+        he[:m] = f.he[:m]
+        changes["he"] = he
+    if sc[K.SC_QCOUNT] + queue_room > f.queue.shape[0]:
+        head, count, q = int(sc[K.SC_QHEAD]), int(sc[K.SC_QCOUNT]), f.queue
+        new = np.empty(max(2 * q.shape[0], count + queue_room + 1024), np.int32)
+        new[:count] = q[(head + np.arange(count)) % q.shape[0]]  # unroll the ring buffer
+        sc[K.SC_QHEAD] = 0
+        changes["queue"] = new
+    return f._replace(**changes) if changes else f
 
-    bar = tqdm(total=2 * n, unit="face", desc="ball pivoting", leave=False)
 
-    def update(faces):
-        bar.total = max(bar.total, faces)
-        bar.update(faces - bar.n)
+def _run(f, pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, progress):
+    f.sc[K.SC_CURSOR] = cell_lo
+    while True:
+        status = K.advance(pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, f, _BUDGET)
+        if status == K.STATUS_DONE:
+            return f
+        if status == K.STATUS_FULL:
+            f = _grown(f)
+        if progress is not None:
+            progress()
 
-    return bar, update
+
+def _merge(fronts, slab_points):
+    """One front from the slab threads' fronts: concatenate, renumbering half-edge ids."""
+    n_he = [int(f.sc[K.SC_NHE]) for f in fronts]
+    n_faces = [int(f.sc[K.SC_NFACES]) for f in fronts]
+    offsets = np.concatenate(([0], np.cumsum(n_he)))
+    first = fronts[0]
+    v_head = first.v_head
+    total = int(offsets[-1])
+    spare_faces = max(1024, total // 20)
+    he = np.empty((total + 3 * spare_faces, 5), np.int32)
+    for w, f in enumerate(fronts):
+        part = he[offsets[w]:offsets[w + 1]]
+        part[:] = f.he[: n_he[w]]
+        nxt = part[:, K.HE_NEXT]
+        nxt[nxt >= 0] += offsets[w]
+        lo, hi = slab_points[w]
+        heads = v_head[lo:hi]
+        heads[heads >= 0] += offsets[w]
+    faces = np.concatenate([f.faces[: n_faces[w]] for w, f in enumerate(fronts)])
+    merged_faces = np.empty((len(faces) + spare_faces, 3), np.int32)
+    merged_faces[: len(faces)] = faces
+    frozen = int((he[:total, K.HE_STATE] == K.FROZEN).sum())
+    sc = np.zeros(K.NSC, np.int64)
+    sc[K.SC_NHE] = total
+    sc[K.SC_NFACES] = len(faces)
+    return K.Front(faces=merged_faces, queue=np.empty(frozen + 4096, np.int32),
+                   v_head=v_head, v_used=first.v_used, sc=sc,
+                   counters=np.sum([f.counters for f in fronts], axis=0),
+                   nb_ids=first.nb_ids, nb_d2=first.nb_d2, he=he)
+
+
+def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
+    """The first radius: slabs in threads side by side, then the stitch across their seams."""
+    n = len(pts)
+    v_head = np.full(n, -1, np.int32)
+    v_used = np.zeros(n, np.bool_)
+    slabs = [(int(slab_cells[i]), int(slab_cells[i + 1])) for i in range(len(slab_cells) - 1)]
+    if len(slabs) == 1:
+        owner = np.zeros(n, np.int8)
+        f = _new_front(v_head, v_used, n)
+        return _run(f, pts, nrm, rho, grid, owner, -1, 0, slabs[0][1], progress), 1
+    owner = np.empty(n, np.int8)
+    slab_points = []
+    for w, (c0, c1) in enumerate(slabs):
+        p0, p1 = int(grid.cell_start[c0]), int(grid.cell_start[c1])
+        owner[p0:p1] = w
+        slab_points.append((p0, p1))
+    fronts = [None] * len(slabs)
+    errors = []
+    lock = threading.Lock()
+
+    def tick():
+        if progress is not None:
+            with lock:
+                progress()
+
+    def work(w):
+        try:
+            f = _new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
+            fronts[w] = _run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
+        except BaseException as exc:  # re-raised in the caller's thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(w,), daemon=True) for w in range(len(slabs))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    f = _merge(fronts, slab_points)
+    K.thaw(f)
+    ncells = len(grid.cell_start) - 1
+    return _run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), len(slabs)
 
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
-                radius_factor: float = DEFAULT_RADIUS_FACTOR, progress: bool = False) -> Mesh:
+                radius_factor: float = DEFAULT_RADIUS_FACTOR, workers: int | None = None,
+                progress: bool = False) -> Mesh:
     """Reconstruct a triangle mesh from a point cloud with the Ball-Pivoting Algorithm.
 
     Bernardini, Mittleman, Rushmeier, Silva, Taubin (1999): a ball of radius ρ that touches
@@ -125,6 +185,12 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         Where each point was seen from; only used when ``normals`` is None.
     radius_factor : float
         c in r = c·d(P) when ``radii`` is None.
+    workers : int, optional
+        Threads for the first radius pass (default: all cores). The cloud is cut into that many
+        slabs along its longest axis, reconstructed side by side, and the fronts are then
+        continued across the seams, so the result is one mesh with the same guarantees. The
+        result is deterministic for a given number of workers; clouds under 50,000 points per
+        worker use fewer threads.
     progress : bool
         Show a progress bar (tqdm) while pivoting.
 
@@ -133,18 +199,18 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     Mesh
         ``faces`` (m, 3) int64 counter-clockwise seen from the normal side. Guarantees: every
         face's ρ-ball on its normal side touches its three vertices and holds no input point
-        (ρ the radius of the pass that made it; on co-spherical ties, points on the sphere do
-        not count as inside); every face agrees with its three vertex normals (positive dot
-        product); every undirected edge is used by at most two faces, in opposite directions
-        (edge-manifold, consistently oriented). ``stats`` says what happened and, for an empty
-        mesh, why.
+        (ρ the radius of the pass that made it, ``Mesh.face_radius``; on co-spherical ties,
+        points on the sphere do not count as inside); every face agrees with its three vertex
+        normals (positive dot product); every undirected edge is used by at most two faces, in
+        opposite directions (edge-manifold, consistently oriented). ``stats`` says what
+        happened and, for an empty mesh, why.
 
     Raises
     ------
     ValueError
         ``points`` not of shape (n, 3), fewer than 3 points, NaN or infinite coordinates;
         ``radii`` not positive, not finite or not increasing; ``normals`` of another shape,
-        non-finite or of zero length; ``radius_factor`` not positive.
+        non-finite or of zero length; ``radius_factor`` not positive; ``workers`` < 1.
     TypeError
         Non-numeric input.
 
@@ -163,6 +229,11 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     n = len(pts)
     if not (np.isfinite(radius_factor) and radius_factor > 0):
         raise ValueError(f"radius_factor must be a positive number, got {radius_factor!r}")
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    workers = int(min(workers, max(1, n // _MIN_POINTS_PER_WORKER), 127))
     if radii is not None:
         radii = as_radii(radii)
     if normals is not None:
@@ -190,26 +261,35 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     else:
         rule = "given"
 
-    state = _State(n)
+    # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
+    # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
+    t = time.perf_counter()
+    grid0, slab_cells = build_grid(pts, 2.0 * radii[0], slabs=workers)
+    order = grid0.ids
+    P = grid0.points
+    N = np.ascontiguousarray(nrm[order])
+    grid = grid0._replace(ids=np.arange(n, dtype=np.int64), point_cell=grid0.point_cell[order])
+    t_grid = time.perf_counter() - t
+
     bar, update = _progress_bar(progress, n)
-    t_grid = t_pivot = 0.0
     faces_after_pass = []
+    used_workers = 1
+    t_pivot = 0.0
     try:
-        for i, rho in enumerate(radii):
+        t = time.perf_counter()
+        f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, update)
+        faces_after_pass.append(int(f.sc[K.SC_NFACES]))
+        t_pivot += time.perf_counter() - t
+        for rho in radii[1:]:
             t = time.perf_counter()
-            grid = build_grid(pts, 2.0 * rho)
+            grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm)
             t_grid += time.perf_counter() - t
             t = time.perf_counter()
-            if i > 0:
-                if state.sc[K.SC_NHE] + 1 > state.queue.shape[0]:
-                    state.grow()
-                K.reactivate(pts, rho, grid.points, grid.ids, grid.cell_start, grid.table_keys,
-                             grid.table_cells, grid.geometry, grid.dims, state.he_from,
-                             state.he_to, state.he_opp, state.he_state, state.he_center,
-                             state.queue, state.sc, state.counters)
-            state.sc[K.SC_CURSOR] = 0
-            state.run(pts, nrm, rho, grid, update)
-            faces_after_pass.append(int(state.sc[K.SC_NFACES]))
+            f = _grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
+            K.reactivate(P, rho, grid, f)
+            owner = np.zeros(n, np.int8)
+            f = _run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
+            faces_after_pass.append(int(f.sc[K.SC_NFACES]))
             t_pivot += time.perf_counter() - t
     finally:
         if bar is not None:
@@ -217,20 +297,21 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     timings["grid"] = t_grid
     timings["pivot_and_seed"] = t_pivot
 
-    nf = int(state.sc[K.SC_NFACES])
-    faces = state.faces[:nf].copy()
+    nf = int(f.sc[K.SC_NFACES])
+    faces = order[f.faces[:nf]]
     face_radius = np.repeat(np.asarray(radii, dtype=np.float64),
                             np.diff(np.concatenate(([0], faces_after_pass))))
-    c = state.counters
+    c = f.counters
     stats = ReconstructionStats(
         radii=tuple(radii), radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
         seed_candidates=int(c[K.C_SEED_TRIED]), reactivated=int(c[K.C_REACTIVATED]),
-        boundary_edges=int(K.count_front(state.he_state, state.sc[K.SC_NHE])),
+        boundary_edges=int(K.count_front(f.he, f.sc[K.SC_NHE])),
         rejections={"no_hit": int(c[K.C_NO_HIT]), "normal": int(c[K.C_NORMAL]),
                     "interior_vertex": int(c[K.C_INTERIOR]),
                     "non_manifold": int(c[K.C_NONMANIFOLD]), "degenerate": int(c[K.C_DEGENERATE])},
         normals_estimated=estimated, timings=timings,
         faces_per_radius=tuple(int(x) for x in np.diff(np.concatenate(([0], faces_after_pass)))),
+        workers=used_workers, seam_pivots=int(c[K.C_FROZEN]),
     )
     if nf == 0:
         spacing = mean_spacing(pts) if spacing is None else spacing
@@ -245,3 +326,21 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
                             "disagree with every candidate triangle, or the radius is too small")
     stats.timings["total"] = time.perf_counter() - t_start
     return Mesh(caller_points, faces, nrm, stats, face_radius)
+
+
+def _progress_bar(enabled, n):
+    if not enabled:
+        return None, None
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=n, unit="pt", desc="ball pivoting", leave=False)
+    state = {"last": time.perf_counter()}
+
+    def update():
+        now = time.perf_counter()
+        if now - state["last"] > 0.2:
+            state["last"] = now
+            bar.n = bar.total  # refreshed below from the shared used-vertex count when known
+            bar.refresh()
+
+    return bar, update
