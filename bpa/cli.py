@@ -23,8 +23,9 @@ _COMMAND_MODULES = (
 )
 
 
-class CommandError(Exception):
-    """A user-facing failure: printed as ``bpa: error: ...`` with exit status 2."""
+from bpa._errors import CommandError  # noqa: E402  (re-exported for the sub-commands)
+
+__all__ = ["CommandError", "build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
