@@ -350,3 +350,15 @@ def test_grid_and_pairs_do_worse_as_the_issue_reports(cameras):
     assert 0.9 < pairs["ratio"] < 0.98          # mutual nearest neighbours help a little
     assert pairs["true_pairs_per_both"] < 0.75  # ... but miss the pairs that noise pushed apart
     assert match["ratio"] < pairs["ratio"] - 0.08
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import averaging.distance
+    import averaging.merge
+    import averaging.radius
+
+    for module in (averaging.distance, averaging.merge, averaging.radius):
+        result = doctest.testmod(module)
+        assert result.attempted > 0 and result.failed == 0, module.__name__
