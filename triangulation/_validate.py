@@ -88,3 +88,12 @@ def unit(v, name):
     out = v.copy() if abs(n - 1.0) <= 2e-16 else v / n  # keep already-unit input bit-exact
     out.setflags(write=False)
     return out
+
+
+def rows_at(p, m):
+    """``p @ m`` for (..., 3) points and a (3, 3) matrix, without BLAS.
+
+    OpenBLAS spreads an (n, 3) × (3, 3) product over its threads; on a busy 2-core machine that
+    was measured 50× slower than this single-threaded einsum (1.6 s vs 0.03 s for 2 M points).
+    """
+    return np.einsum("...j,jk->...k", p, m)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._camera_kernels import _project_kernel, _undistort_kernel
-from ._validate import as_int, as_points, as_rotation, as_scalar, as_vector, unit
+from ._validate import as_int, as_points, as_rotation, as_scalar, as_vector, rows_at, unit
 
 __all__ = ["Camera"]
 
@@ -137,12 +137,12 @@ class Camera:
     def world_to_camera(self, points_world):
         """(n, 3) world points -> (n, 3) float64 camera-frame points."""
         p = as_points(points_world, "points_world")
-        return p @ self.rotation.T + self.translation
+        return rows_at(p, self.rotation.T) + self.translation
 
     def camera_to_world(self, points_cam):
         """(n, 3) camera-frame points -> (n, 3) float64 world points."""
         p = as_points(points_cam, "points_cam")
-        return (p - self.translation) @ self.rotation
+        return rows_at(p - self.translation, self.rotation)
 
     def project_with_depth(self, points_world):
         """Project world points to distorted pixels and return their depth.
@@ -209,7 +209,7 @@ class Camera:
         d[:, :2] = xy
         d[:, 2] = 1.0
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-        return d @ self.rotation  # Rᵀ d for each row
+        return rows_at(d, self.rotation)  # Rᵀ d for each row
 
     def in_image(self, pixels, margin=0.0):
         """(n,) bool: pixel inside ``[-0.5 + margin, size - 0.5 - margin]`` on both axes."""

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import as_points, as_scalar, as_vector, unit
+from ._validate import as_points, as_scalar, as_vector, rows_at, unit
 
 __all__ = ["LaserPlane", "Turntable", "PlaneFit", "CircleFit", "fit_plane", "fit_circle_3d",
            "rotation_about_axis"]
@@ -340,13 +340,13 @@ class Turntable:
         """
         p = as_points(points_object, "points_object")
         r = self.rotation(angle)
-        return self.axis_point + (p - self.axis_point) @ r.T
+        return self.axis_point + rows_at(p - self.axis_point, r.T)
 
     def to_object(self, points_world, angle):
         """World points seen at platform ``angle`` -> object frame (inverse of :meth:`to_world`)."""
         p = as_points(points_world, "points_world")
         r = self.rotation(angle)
-        return self.axis_point + (p - self.axis_point) @ r
+        return self.axis_point + rows_at(p - self.axis_point, r)
 
     def transformed(self, rotation, translation):
         """The turntable after the rigid map ``X -> rotation @ X + translation``."""

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from scipy.special import erf
 
-from ._validate import as_int, as_scalar, as_vector
+from ._validate import as_int, as_scalar, as_vector, rows_at
 from .camera import Camera
 from .geometry import LaserPlane
 
@@ -203,17 +203,39 @@ def _board_hits(camera, rotation, translation, supersample):
     normal = r[:, 2]
     tt = ray_plane(origin, d, normal, float(normal @ t))
     hit = origin + tt[..., None] * d
-    local = (hit - t) @ r  # Rᵀ (X - t)
+    local = rows_at(hit - t, r)  # Rᵀ (X - t)
     return local, np.isfinite(tt), tt, d
 
 
+def _tri(x):
+    """Antiderivative of the square wave sign(sin(πx)): a triangle wave with slope ±1."""
+    return np.abs(np.mod(x + 1.0, 2.0) - 1.0)
+
+
+def _box_square_wave(x, h):
+    """Box filter of width 2h of sign(sin(πx)), exact."""
+    return (_tri(x + h) - _tri(x - h)) / (2.0 * h)
+
+
+def _box_interval(x, h, lo, hi):
+    """Box filter of width 2h of the indicator of [lo, hi), exact."""
+    return np.clip((x - lo + h) / (2 * h), 0, 1) - np.clip((x - hi + h) / (2 * h), 0, 1)
+
+
 def render_chessboard(camera, rotation, translation, pattern_size=(9, 6), square=10.0, *,
-                      supersample=3, white=0.9, black=0.1, background=0.45, margin=None):
-    """Render a chessboard plane through ``camera``.
+                      supersample=1, white=0.9, black=0.1, background=0.45, margin=None):
+    """Render a chessboard plane through ``camera``, anti-aliased analytically.
 
     The board frame has the inner corners of :func:`chessboard_points`; ``X_world =
     rotation @ X_board + translation``. Squares run one square beyond the inner corners on every
     side (plus ``margin`` of white border, default one square).
+
+    Each pixel is the box filter of the pattern over the pixel's footprint on the board, computed
+    in closed form from the footprint's extent along the board axes (the local Jacobian of the
+    pixel-to-board map). Point sampling or a few supersamples quantise edge positions and bias
+    chessboard corner detectors by several hundredths of a pixel; this filter keeps every corner's
+    neighbourhood point-symmetric, so corners stay where :meth:`Camera.project` puts them.
+    ``supersample`` > 1 averages several such filtered samples per pixel.
 
     Returns
     -------
@@ -221,17 +243,25 @@ def render_chessboard(camera, rotation, translation, pattern_size=(9, 6), square
     """
     cols, rows = pattern_size
     margin = square if margin is None else margin
-    local, hit, _, _ = _board_hits(camera, rotation, translation, supersample)
-    x = local[..., 0] / square
+    ss = as_int(supersample, "supersample", minimum=1)
+    local, hit, _, _ = _board_hits(camera, rotation, translation, ss)
+    x = local[..., 0] / square                      # (h, w, s*s)
     y = local[..., 1] / square
-    fx = np.floor(x + 1.0)
-    fy = np.floor(y + 1.0)
-    inside_sq = (x >= -1) & (x < cols) & (y >= -1) & (y < rows)
-    on_board = hit & (x >= -1 - margin / square) & (x < cols + margin / square) \
-        & (y >= -1 - margin / square) & (y < rows + margin / square)
-    parity = ((fx + fy) % 2 == 0)
-    val = np.where(inside_sq, np.where(parity, black, white), white)
-    val = np.where(on_board, val, background)
+    # footprint of one (sub-)pixel on the board, from neighbouring pixel centres
+    xc = x.mean(axis=2)
+    yc = y.mean(axis=2)
+    gx_v, gx_u = np.gradient(xc)
+    gy_v, gy_u = np.gradient(yc)
+    hx = (0.5 / ss) * (np.abs(gx_u) + np.abs(gx_v))[..., None] + 1e-9
+    hy = (0.5 / ss) * (np.abs(gy_u) + np.abs(gy_v))[..., None] + 1e-9
+    checker = _box_square_wave(x, hx) * _box_square_wave(y, hy)   # +1 on "black" squares
+    in_sq = _box_interval(x, hx, -1.0, cols) * _box_interval(y, hy, -1.0, rows)
+    m = margin / square
+    on_board = _box_interval(x, hx, -1.0 - m, cols + m) * _box_interval(y, hy, -1.0 - m, rows + m)
+    on_board = np.where(hit, on_board, 0.0)
+    mid, half = 0.5 * (white + black), 0.5 * (white - black)
+    board_val = in_sq * (mid - half * checker) + (1.0 - in_sq) * white
+    val = on_board * np.where(hit, board_val, 0.0) + (1.0 - on_board) * background
     return val.mean(axis=2)
 
 

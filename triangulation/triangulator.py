@@ -17,7 +17,7 @@ import numpy as np
 
 from ._config import PARALLEL_TOL
 from ._types import CameraPoints, LaserLine
-from ._validate import as_int, as_points, as_scalar
+from ._validate import as_int, as_points, as_scalar, rows_at
 from .camera import Camera
 from .geometry import LaserPlane, Turntable
 
@@ -114,8 +114,8 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
     view /= np.linalg.norm(view, axis=1, keepdims=True)
     rot = turntable.rotation(angle)
     a = turntable.axis_point
-    obj = a + (world - a) @ rot          # Rᵀ (X - a) row-wise
-    view_obj = view @ rot
+    obj = a + rows_at(world - a, rot)    # Rᵀ (X - a) row-wise
+    view_obj = rows_at(view, rot)
     n = obj.shape[0]
     return CameraPoints(np.ascontiguousarray(obj), np.ascontiguousarray(view_obj),
                         np.full(n, camera_index, dtype=np.int64),
