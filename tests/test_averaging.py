@@ -314,6 +314,15 @@ def test_matching_independent_of_point_order_and_cloud_order(seed, k, method, rn
     np.testing.assert_array_equal(other.counts, out.counts[:, cloud_perm])
 
 
+def test_match_uses_complete_linkage():
+    # four cameras, one point each, 0.9-0.95 apart on a line: a chain of edges all within the
+    # radius 1, but only neighbours within 1 of each other may share an output
+    clouds = [[[x, 0.0, 0.0]] for x in (0.0, 0.9, 1.85, 2.75)]
+    out = average_clouds(clouds, region_size=1.0, match_radius=1.0)
+    np.testing.assert_allclose(out.points, [[0.45, 0, 0], [2.3, 0, 0]])
+    assert out.counts.tolist() == [[1, 1, 0, 0], [0, 0, 1, 1]]
+
+
 def test_three_cameras_merge_triples():
     rng = np.random.default_rng(5)
     base = rng.random((500, 3)) * [10, 10, 0.0]  # a plane, spacing about 0.2
