@@ -49,9 +49,7 @@ def _run(args) -> int:
     data = [read_points(path) for path in args.clouds]
     clouds = [d.points for d in data]
     normals = [d.normals for d in data]
-    if all(n is not None for n in normals):
-        pass
-    else:
+    if not all(n is not None for n in normals):
         if any(n is not None for n in normals):
             print("bpa average: not every cloud has normals; writing the averaged cloud without normals",
                   file=sys.stderr)
