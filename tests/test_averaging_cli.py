@@ -91,3 +91,10 @@ def test_average_keeps_normals_when_every_cloud_has_them(tmp_path):
     got = read_points(tmp_path / "o.ply")
     np.testing.assert_allclose(got.normals, n)
     assert got.properties["count_0"].tolist() == [1, 1]
+
+
+def test_cli_method_list_is_the_library_list():
+    from averaging import _config
+    from bpa._commands import average
+
+    assert average._METHODS == _config.METHODS
