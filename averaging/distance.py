@@ -17,17 +17,22 @@ def _tree(points: np.ndarray) -> cKDTree:
     return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
-def _nn_distances(points: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
-    """Nearest-neighbour distance of every point, in input order; (n,) float64, n >= 2."""
+def _nn_distances(points: np.ndarray, tree: cKDTree | None = None, *, input_order: bool = True) -> np.ndarray:
+    """Nearest-neighbour distance of every point; (n,) float64, n >= 2.
+
+    In input order, or (``input_order=False``, enough for a sum) in the tree's leaf order.
+    """
     if tree is None:
         tree = _tree(points)
     order = tree.indices
     # Query in the tree's own (spatially sorted) order: 3-4x faster than input order because
     # consecutive queries walk the same leaves. k=[2]: only the second neighbour (the first is
     # the point itself, or a duplicate of it at distance 0, which is then the right answer).
-    dist, _ = tree.query(points[order], k=[2], workers=-1)
+    dist = tree.query(points[order], k=[2], workers=-1)[0][:, 0]
+    if not input_order:
+        return dist
     out = np.empty(len(points), dtype=np.float64)
-    out[order] = dist[:, 0]
+    out[order] = dist
     return out
 
 
@@ -35,7 +40,7 @@ def _mean_nn(points: np.ndarray, tree: cKDTree | None = None) -> float:
     """d(P) of validated points: exact (order-independent) mean; 0.0 for a single point."""
     if len(points) == 1:
         return 0.0
-    return math.fsum(_nn_distances(points, tree)) / len(points)
+    return math.fsum(_nn_distances(points, tree, input_order=False)) / len(points)
 
 
 def nearest_neighbour_distances(points) -> np.ndarray:
