@@ -217,3 +217,190 @@ def test_sphere_scan_with_calibrated_rig(rig):
     # the scatter is the profiler's (1.5 grey levels of noise, σ ≈ 1.2 px stripes): the true
     # parameters give the same 0.05 mm
     assert np.sqrt(np.mean(resid ** 2)) < 2.5e-3 * radius
+
+
+# ----------------------------------------------------------------- fast tests on projected corners
+def projected_views(cam, views, rng, noise=0.03):
+    ident = cam.with_pose(np.eye(3), np.zeros(3))
+    out, poses = [], []
+    for v in views:
+        r, t = look_pose(*v)
+        p = ident.project(OBJ @ r.T + t)
+        out.append(p + rng.normal(0, noise, p.shape))
+        poses.append((r, t))
+    return out, poses
+
+
+def test_calibrate_from_corners_without_opencv():
+    rng = np.random.default_rng(30)
+    cam = true_cameras()[0]
+    pix, poses = projected_views(cam, INTRINSIC_VIEWS, rng)
+    cal = calibrate_camera(OBJ, pix, (W, H), model="k1k2p1p2")
+    assert abs(cal.camera.fx - cam.fx) < 4 * cal.std_errors["fx"] + 0.05
+    assert abs(cal.camera.cx - cam.cx) < 4 * cal.std_errors["cx"] + 0.05
+    assert 0.02 < cal.rms < 0.05   # ≈ the 0.03 px noise: neither overfitted nor underfitted
+    r_err = [np.degrees(np.arccos(np.clip((np.trace(r.T @ rt) - 1) / 2, -1, 1)))
+             for r, (rt, _) in zip(cal.rotations, poses)]
+    assert max(r_err) < 0.1
+
+
+def test_calibrate_numpy_matches_opencv():
+    pytest.importorskip("cv2")
+    rng = np.random.default_rng(31)
+    pix, _ = projected_views(true_cameras()[1], INTRINSIC_VIEWS, rng)
+    a = calibrate_camera(OBJ, pix, (W, H))
+    b = calibrate_camera(OBJ, pix, (W, H), use_opencv=True)
+    assert abs(a.rms - b.rms) < 1e-3
+    assert abs(a.camera.fx - b.camera.fx) < 0.05 and abs(a.camera.cy - b.camera.cy) < 0.05
+
+
+def test_refine_corners_numpy_only():
+    rng = np.random.default_rng(32)
+    cam = true_cameras()[0]
+    rw, tw = platform_board_pose(0.2, 45.0)
+    img = render_chessboard(cam, rw, tw, PATTERN, SQUARE)
+    img = img + rng.normal(0, 0.005, img.shape)
+    truth = cam.project(OBJ @ rw.T + tw)
+    from triangulation.calibration import refine_corners
+
+    start = truth + rng.uniform(-1.5, 1.5, truth.shape)
+    got = refine_corners(img, start)
+    assert np.sqrt(np.mean((got - truth) ** 2)) < 0.02
+    assert np.abs(got - truth).max() < 0.05
+
+
+def test_board_pose_recovers_pose_and_covariance():
+    rng = np.random.default_rng(33)
+    cam = true_cameras()[0]
+    rw, tw = platform_board_pose(-0.3, 45.0)
+    rc, tc = world_to_cam(cam, rw, tw)
+    ident = cam.with_pose(np.eye(3), np.zeros(3))
+    errs = []
+    for _ in range(20):
+        pix = ident.project(OBJ @ rc.T + tc) + rng.normal(0, 0.05, (len(OBJ), 2))
+        bp = board_pose(cam, OBJ, pix)
+        errs.append(bp.translation - tc)
+    errs = np.array(errs)
+    # the covariance predicts the scatter of the translation (within a factor 2 on the std)
+    ratio = errs.std(axis=0) / np.sqrt(np.diag(bp.covariance)[3:])
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+
+
+def test_degenerate_camera_calibrations():
+    rng = np.random.default_rng(34)
+    cam = true_cameras()[0]
+    pix, _ = projected_views(cam, INTRINSIC_VIEWS, rng)
+    with pytest.raises(ValueError, match="need at least 3 views"):
+        calibrate_camera(OBJ, pix[:2], (W, H))
+    parallel = [(20, 10, 0, 250, (dx, dy)) for dx, dy in [(0, 0), (-30, -20), (30, 20), (25, -20)]]
+    ppix, _ = projected_views(cam, parallel, rng)
+    with pytest.raises(CalibrationError, match="fx is not constrained.*parallel or coplanar"):
+        calibrate_camera(OBJ, ppix, (W, H))
+    same, _ = projected_views(cam, [(20, 10, 0, 250, (0, 0))] * 4, rng)
+    with pytest.raises(CalibrationError, match="all 4 views are coplanar or parallel"):
+        calibrate_camera(OBJ, same, (W, H))
+    with pytest.raises(ValueError, match="view 1: 54 object points but 50 image points"):
+        calibrate_camera(OBJ, [pix[0], pix[1][:50], pix[2]], (W, H))
+    with pytest.raises(ValueError, match="at least 4 points"):
+        calibrate_camera(OBJ[:3], [p[:3] for p in pix], (W, H))
+    noisy = [p + rng.normal(0, 3.0, p.shape) for p in pix]
+    with pytest.raises(CalibrationError, match="reprojection RMS .* exceeds max_rms"):
+        calibrate_camera(OBJ, noisy, (W, H))
+
+
+def test_no_chessboard_names_the_view():
+    pytest.importorskip("cv2")
+    blank = np.full((120, 160), 128, np.uint8)
+    with pytest.raises(ValueError, match="view 3: no chessboard of 9x6 inner corners found"):
+        find_chessboard(blank, (9, 6), view=3)
+
+
+def turntable_poses(angles, slip=None):
+    poses = []
+    for i, a in enumerate(angles):
+        r, t = platform_board_pose(a, 45.0)
+        if slip is not None and i == slip:
+            t = t + np.array([2.0, 0.0, 1.0])      # the board slid on the platform
+        poses.append((r, t))
+    return poses
+
+
+def test_turntable_exact_and_gates():
+    angles = np.radians([-40.0, -20.0, 0.0, 20.0, 40.0])
+    cal = calibrate_turntable(turntable_poses(angles), angles, OBJ)
+    np.testing.assert_allclose(cal.turntable.axis_direction, [0, 1, 0], atol=1e-9)
+    assert np.hypot(cal.turntable.axis_point[0], cal.turntable.axis_point[2]) < 1e-9
+    np.testing.assert_allclose(cal.angles_fitted, angles, atol=1e-9)
+    # turning the other way flips the axis, not the angles
+    cal2 = calibrate_turntable(turntable_poses(angles), -angles, OBJ)
+    np.testing.assert_allclose(cal2.turntable.axis_direction, [0, -1, 0], atol=1e-9)
+    with pytest.raises(ValueError, match="at least 3 platform angles"):
+        calibrate_turntable(turntable_poses(angles[:2]), angles[:2], OBJ)
+    with pytest.raises(ValueError, match="angles must have 5 entries"):
+        calibrate_turntable(turntable_poses(angles), angles[:4], OBJ)
+    with pytest.raises(ValueError, match="the platform must turn"):
+        calibrate_turntable(turntable_poses(angles), np.zeros(5), OBJ)
+    with pytest.raises(CalibrationError, match="did not rotate"):
+        calibrate_turntable(turntable_poses(np.zeros(5)), angles, OBJ)
+    with pytest.raises(CalibrationError, match="differ from the commanded"):
+        calibrate_turntable(turntable_poses(angles), 1.5 * angles, OBJ)
+    with pytest.raises(CalibrationError, match="board slipped"):
+        calibrate_turntable(turntable_poses(angles, slip=2), angles, OBJ)
+    # with pose covariances the residual is judged against the pose noise they predict
+    covs = [np.diag([1e-8] * 3 + [1e-4] * 3)] * 5
+    calibrate_turntable(turntable_poses(angles), angles, OBJ, pose_covariances=covs)
+    with pytest.raises(CalibrationError, match="not circles about one axis"):
+        calibrate_turntable(turntable_poses(angles, slip=2), angles, OBJ, pose_covariances=covs)
+
+
+def stripe_lines_for(poses, cam, laser):
+    lines = []
+    for rw, tw in poses:
+        stripe = render_stripe_on_board(cam, rw, tw, laser, thickness=0.6, pattern_size=PATTERN,
+                                        square=SQUARE)
+        lines.append(find_laser_line(stripe * 200.0))
+    return lines
+
+
+def test_laser_plane_exact_and_degenerate():
+    cam = true_cameras()[0]
+    poses = [platform_board_pose(a, z, h) for a, z, h in [(0.0, -20.0, 20.0), (0.3, 40.0, 25.0),
+                                                           (-0.3, 80.0, 15.0)]]
+    lines = stripe_lines_for(poses, cam, TRUE_LASER)
+    cal = calibrate_laser_plane(cam, poses, lines)
+    n = cal.plane.normal * np.sign(cal.plane.normal[0])
+    assert np.degrees(np.arccos(min(1.0, n[0]))) < 0.02
+    assert abs(cal.plane.offset) < 0.02 and cal.plane.residual_rms < 0.01
+    with pytest.raises(ValueError, match="2 or more board poses"):
+        calibrate_laser_plane(cam, poses[:1], lines[:1])
+    with pytest.raises(CalibrationError, match="lie on one line"):
+        calibrate_laser_plane(cam, [poses[0], poses[0]], [lines[0], lines[0]])
+    with pytest.raises(ValueError, match="view 1: only 0 stripe points"):
+        calibrate_laser_plane(cam, poses[:2], [lines[0], LaserLine_empty()])
+    # the laser moved between the images: the gate catches it
+    moved = stripe_lines_for(poses[1:2], cam, LaserPlane((1.0, 0.0, 0.0), 1.5))
+    with pytest.raises(CalibrationError, match="view 1: .* outliers of the plane"):
+        calibrate_laser_plane(cam, poses, [lines[0], moved[0], lines[2]])
+    # tilted a little instead: one of the two gates (outlier views, residual) catches it
+    tilted = stripe_lines_for(poses[2:3], cam, LaserPlane((1.0, 0.0, 0.004), 0.0))
+    with pytest.raises(CalibrationError, match="laser plane: (view .* outliers|residual .* its expectation)"):
+        calibrate_laser_plane(cam, poses, [lines[0], lines[1], tilted[0]])
+
+
+def LaserLine_empty():
+    from triangulation import LaserLine
+
+    return LaserLine.empty()
+
+
+def test_paper_frame_of_the_true_rig_is_the_identity():
+    cams = true_cameras()
+    c0 = cams[0]
+    rig = RigCalibration(cams, TRUE_LASER, TRUE_TABLE).transformed(c0.rotation, c0.translation)
+    # axis_point: pick the true platform centre back
+    paper = rig.in_paper_frame()
+    for a, b in zip(paper.cameras, cams):
+        np.testing.assert_allclose(a.rotation, b.rotation, atol=1e-12)
+        np.testing.assert_allclose(a.translation, b.translation, atol=1e-9)
+    np.testing.assert_allclose(paper.laser.normal, [1, 0, 0], atol=1e-12)
+    assert abs(paper.laser.offset) < 1e-9

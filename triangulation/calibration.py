@@ -304,7 +304,7 @@ def _as_views(object_points, image_points):
 
 
 def calibrate_camera(object_points, image_points, image_size, *, model="k1k2p1p2k3",
-                     use_opencv=False, max_rms=1.0, min_tilt_deg=5.0):
+                     use_opencv=False, max_rms=1.0, min_tilt_deg=5.0, max_rel_std=0.01):
     """Intrinsics, distortion and board poses from chessboard views.
 
     Parameters
@@ -323,6 +323,9 @@ def calibrate_camera(object_points, image_points, image_size, *, model="k1k2p1p2
     min_tilt_deg : float
         Degeneracy gate: the board normals of the views must spread over more than this angle
         (parallel or coplanar views do not determine the focal length and principal point).
+    max_rel_std : float
+        Degeneracy gate: the standard error of fx, fy, cx and cy must stay below this fraction
+        of fx (a good set of views gives ~0.1 %; parallel boards give several %).
 
     Returns
     -------
@@ -413,9 +416,11 @@ def calibrate_camera(object_points, image_points, image_size, *, model="k1k2p1p2
         raise CalibrationError(f"reprojection RMS {rms:.3f} px exceeds max_rms={max_rms} px "
                                f"(worst: view {worst} at {per_view[worst]:.3f} px)")
     for key in ("fx", "fy", "cx", "cy"):
-        if key in std and not std[key] < 0.05 * x_intr[0]:
-            raise CalibrationError(f"degenerate calibration: {key} is not constrained by these "
-                                   f"views (standard error {std[key]:.3g} px); vary the tilts")
+        if key in std and not std[key] < max_rel_std * x_intr[0]:
+            raise CalibrationError(
+                f"degenerate calibration: {key} is not constrained by these views (standard "
+                f"error {std[key]:.3g} px); the views are (nearly) parallel or coplanar: tilt "
+                f"the board in different directions")
     return CameraCalibration(cam, rots, trans, rms, per_view, std, outliers)
 
 
@@ -443,7 +448,7 @@ def _refine(objs, imgs, intr0, poses, nd):
         sp[r0:r0 + n_res[i], ni + 6 * i: ni + 6 * i + 6] = True
         r0 += n_res[i]
     res = least_squares(resid, x0, jac_sparsity=sp, method="trf", x_scale="jac",
-                        xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=200)
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
     x = res.x
     rots = np.array([_rodrigues(x[ni + 6 * i: ni + 6 * i + 3]) for i in range(m)])
     trans = np.array([x[ni + 6 * i + 3: ni + 6 * i + 6] for i in range(m)])
@@ -589,7 +594,7 @@ class TurntableCalibration:
 
 
 def calibrate_turntable(board_poses, angles, object_points, *, max_center_ratio=5.0,
-                        max_angle_rms_deg=None):
+                        max_angle_rms_deg=None, pose_covariances=None, max_residual_ratio=3.0):
     """Turntable axis from a board carried by the platform through several angles.
 
     Parameters
@@ -605,6 +610,12 @@ def calibrate_turntable(board_poses, angles, object_points, *, max_center_ratio=
     max_center_ratio : float
         Gate: the circle centres' RMS spread about the axis may exceed its expectation from the
         circle fits' covariance (their residual and arc length) at most this many times.
+    pose_covariances : list of (6, 6) float64, optional
+        :attr:`BoardPose.covariance` of each pose. With them, the circles' residual is gated
+        against the corner-position noise they predict (``max_residual_ratio``); without them
+        against the rotation noise measured from the poses times the circle radius.
+    max_residual_ratio : float
+        Gate: circle residual / its expectation.
     max_angle_rms_deg : float, optional
         Gate on the fitted-vs-commanded angle RMS (a platform that does not turn by the
         commanded steps); default: 5 × the rotation noise measured from the same poses (the
@@ -680,6 +691,23 @@ def calibrate_turntable(board_poses, angles, object_points, *, max_center_ratio=
     sigma_rot = float(np.sqrt(np.sum(tilt[1:] ** 2) / max(2 * (m - 1), 1)))
     fitted = ang[0] + phi
     angle_rms = float(np.degrees(np.sqrt(np.mean((phi[1:] - dcmd[1:]) ** 2))))
+    # expected corner-position noise: from the pose covariances, or from the rotation noise
+    if pose_covariances is not None:
+        if len(pose_covariances) != m:
+            raise ValueError(f"pose_covariances has {len(pose_covariances)} entries, poses {m}")
+        var = []
+        for (r, t), cv in zip(board_poses, pose_covariances):
+            pc = _point_covariances(np.asarray(r, float), obj, np.asarray(cv, float))
+            var.append(np.trace(pc, axis1=1, axis2=2) - np.einsum("i,nij,j->n", axis, pc, axis))
+        expected_res = float(np.sqrt(np.mean(np.concatenate(var)) / 2.0))
+    else:
+        expected_res = sigma_rot * float(radii.max())
+    expected_res = max(expected_res, 1e-9 * float(radii.mean()))
+    if circle_rms > max_residual_ratio * expected_res:
+        raise CalibrationError(
+            f"turntable: the corners' paths are not circles about one axis (residual "
+            f"{circle_rms:.4g}, {circle_rms / expected_res:.1f}× the pose noise {expected_res:.3g}; "
+            f"gate {max_residual_ratio}×): the board slipped on the platform or the axis wobbles")
     if center_spread > max_center_ratio * expected_spread + 1e-9 * radii.mean():
         raise CalibrationError(
             f"turntable: circle centres scatter {center_spread:.4g} about the axis, "
@@ -799,17 +827,27 @@ def calibrate_laser_plane(camera, board_poses, lines, *, board_extent=None, max_
         pts.append(p)
         counts.append(len(p))
     allp = np.concatenate(pts)
+    line_rms = float(np.sqrt(np.mean(np.concatenate(line_res))))
     try:
-        fit = fit_plane(allp, robust=True, seed=seed)
+        # no point can be expected nearer the plane than its own scatter about its stripe line
+        fit = fit_plane(allp, robust=True, min_threshold=3.0 * line_rms, seed=seed)
     except ValueError as exc:
         raise CalibrationError(f"laser plane: {exc} (move the board between the stripe views)") from exc
     # the points of all views must not lie on one line
     cen = allp.mean(axis=0)
     sv = np.linalg.svd(allp - cen, compute_uv=False)
-    line_rms = float(np.sqrt(np.mean(np.concatenate(line_res))))
     if sv[1] / math.sqrt(len(allp)) < 10.0 * max(line_rms, 1e-12 * sv[0]):
         raise CalibrationError("laser plane: the stripe points of all views lie on one line "
                                "(the board did not move between the views)")
+    # a view whose stripe the robust fit rejects: the laser (or that board pose) moved
+    start = 0
+    for i, c in enumerate(counts):
+        frac = float(fit.inliers[start:start + c].mean())
+        start += c
+        if frac < 0.5:
+            raise CalibrationError(
+                f"laser plane: view {i}: {100 * (1 - frac):.0f} % of its stripe points are "
+                f"outliers of the plane through the other views (the laser or the board pose moved)")
     expected = line_rms
     if pose_covariances is not None:
         pose_var = [_pose_variance_along(fit.normal, camera, np.asarray(r, float),
@@ -825,6 +863,19 @@ def calibrate_laser_plane(camera, board_poses, lines, *, board_extent=None, max_
     plane = LaserPlane(fit.normal, fit.offset, residual_rms=fit.rms, n_inliers=fit.n_inliers)
     return LaserPlaneCalibration(plane, allp, fit.inliers, line_rms,
                                  np.array(counts, dtype=np.int64))
+
+
+def _point_covariances(r, xb, cov):
+    """(n, 3, 3) covariances of board points ``R xb + t`` from a (rvec, t) pose covariance."""
+    rv = _rvec(r)
+    h = 1e-7
+    jac = np.zeros((len(xb), 3, 6))
+    for k in range(3):
+        dr = np.zeros(3)
+        dr[k] = h
+        jac[:, :, k] = (rows_at(xb, _rodrigues(rv + dr).T) - rows_at(xb, _rodrigues(rv - dr).T)) / (2 * h)
+    jac[:, :, 3:] = np.eye(3)
+    return np.einsum("nij,jk,nlk->nil", jac, cov, jac)
 
 
 def _pose_variance_along(normal, camera, r, t, points, cov):

@@ -75,7 +75,7 @@ def _lsq_plane(p):
     return n, float(n @ c), s
 
 
-def fit_plane(points, *, robust=True, threshold=None, iterations=256, seed=0):
+def fit_plane(points, *, robust=True, threshold=None, min_threshold=0.0, iterations=256, seed=0):
     """Fit a plane ``n·X = d`` to points, robustly by default.
 
     Robust mode: seeded RANSAC on 3-point samples, then iterative re-fits on the inliers within
@@ -87,6 +87,9 @@ def fit_plane(points, *, robust=True, threshold=None, iterations=256, seed=0):
     robust : bool
     threshold : float, optional
         Inlier distance; automatic from the MAD when None.
+    min_threshold : float
+        Floor of the automatic threshold (e.g. the known measurement noise: with nearly exact
+        data the MAD alone would call every slightly noisier subset an outlier).
     iterations : int
         RANSAC samples.
     seed : int
@@ -114,7 +117,8 @@ def fit_plane(points, *, robust=True, threshold=None, iterations=256, seed=0):
         rng = np.random.default_rng(seed)
         best_score = -1.0
         r0 = np.abs(p @ normal - offset)
-        thr0 = threshold if threshold is not None else max(3 * 1.4826 * np.median(r0), 1e-12 * scale)
+        thr0 = threshold if threshold is not None else max(3 * 1.4826 * np.median(r0),
+                                                           min_threshold, 1e-12 * scale)
         for _ in range(int(iterations)):
             idx = rng.choice(n_pts, 3, replace=False)
             a, b, c = p[idx]
@@ -131,7 +135,7 @@ def fit_plane(points, *, robust=True, threshold=None, iterations=256, seed=0):
         for _ in range(20):
             res = np.abs(p @ normal - offset)
             if threshold is None:
-                thr = max(3.0 * 1.4826 * np.median(res), 1e-12 * scale)
+                thr = max(3.0 * 1.4826 * np.median(res), min_threshold, 1e-12 * scale)
             else:
                 thr = threshold
             new_mask = res <= thr
