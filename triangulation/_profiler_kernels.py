@@ -14,6 +14,7 @@ import numpy as np
 from ._config import NUMBA_FLAGS
 
 COG, PARABOLIC, GAUSSIAN, BLAIS_RIOUX, STEGER, FIT = 0, 1, 2, 3, 4, 5
+FIT_SLOPE_WINDOW = 4.5
 _SQRT_PI_2 = math.sqrt(math.pi) / 2.0
 _FWHM_TO_SIGMA = 1.0 / (2.0 * math.sqrt(2.0 * math.log(2.0)))
 
@@ -471,9 +472,11 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
         mc = m
         ok = False
         mu0 = mid if saturated else float(m)
+        # with a slope term, a wider window pins the baseline down (less coupling with μ)
+        hwf = hw if flat or window > 0 else max(hw, int(math.ceil(FIT_SLOPE_WINDOW * sig0)))
         for _pass in range(3):
-            lo = max(0, mc - hw)
-            hi = min(n, mc + hw + 1)
+            lo = max(0, mc - hwf)
+            hi = min(n, mc + hwf + 1)
             b0 = min(p[lo], p[hi - 1])
             a0 = max(p[m] - b0, 1e-12)
             if _gauss_fit(p, sat, lo, hi, mu0, sig0, a0, b0, npar, fr, wk):
