@@ -1,0 +1,108 @@
+"""End to end: ``bpa demo`` on a small virtual scan writes every file and an honest report."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bpa.cli import main
+from bpa.io import read_points
+
+_SMALL = ["--steps", "48", "--width", "320", "--height", "240", "-q"]
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "holder"
+    assert main(["demo", "--out", str(out), *_SMALL]) == 0
+    return out
+
+
+def test_demo_writes_every_file(demo_dir):
+    for name in ("camera1.ply", "camera2.ply", "averaged.ply", "mesh.ply", "report.json", "preview.png"):
+        assert (demo_dir / name).is_file() and (demo_dir / name).stat().st_size > 0, name
+
+
+def test_demo_report_is_consistent_with_the_files(demo_dir):
+    r = json.loads((demo_dir / "report.json").read_text())
+    c1, c2 = read_points(demo_dir / "camera1.ply"), read_points(demo_dir / "camera2.ply")
+    assert r["scan"]["points"] == {"camera1": len(c1.points), "camera2": len(c2.points)}
+    av = read_points(demo_dir / "averaged.ply")
+    assert r["averaging"]["points"] == len(av.points)
+    # per-source counts: column sums are the cameras' cloud sizes
+    assert int(av.properties["count_0"].sum()) == len(c1.points)
+    assert int(av.properties["count_1"].sum()) == len(c2.points)
+    d = r["averaging"]["d"]
+    assert d["P_prime_estimate"] == pytest.approx(2 * min(d["P1"], d["P2"]))
+    assert d["P"] < min(d["P1"], d["P2"])  # the union's near-duplicates make d(P) small
+    assert r["averaging"]["region_size"] == pytest.approx(min(d["P1"], d["P2"]))
+    assert r["ball"]["radii"] == [pytest.approx(2.5 * d["P_prime_estimate"])]
+    import trimesh
+
+    mesh = trimesh.load(demo_dir / "mesh.ply", process=False, force="mesh")
+    assert r["mesh"]["faces"] == len(mesh.faces) > 1000
+    assert r["mesh"]["non_manifold_edges"] == 0 and r["mesh"]["misoriented_edges"] == 0
+    assert r["mesh"]["boundary_edges"] > 0 and r["mesh"]["holes"] > 0
+    m2t = r["distance"]["mesh_to_truth"]
+    assert m2t["mean"] <= m2t["rms"] <= m2t["hausdorff"]
+    # even this coarse scan (48 steps, 320x240) lies on the surface: RMS well under 1 % of 100 mm
+    assert m2t["rms"] < 1.0
+    # the underside and the inside of the cup are seen by no camera
+    assert r["distance"]["truth_to_mesh"]["hausdorff"] > 10.0
+    assert 0.05 < r["distance"]["covered_fraction"] < 0.9
+    for stage in ("scan", "average", "reconstruct", "audit", "preview", "total"):
+        assert r["timings_s"][stage] >= 0
+    assert r["timings_s"]["total"] >= r["timings_s"]["scan"]
+
+
+def test_demo_preview_is_a_picture_of_the_object(demo_dir):
+    from PIL import Image
+
+    im = np.asarray(Image.open(demo_dir / "preview.png").convert("RGB")).astype(int)
+    h, w, _ = im.shape
+    assert (w, h) == (800, 600)
+    # the background is a smooth gradient; the object adds structure in the middle
+    middle = im[h // 4: 3 * h // 4, w // 3: 2 * w // 3]
+    assert middle.std() > 15
+
+
+def test_demo_refuses_a_finished_demo_without_force(demo_dir, capsys):
+    before = (demo_dir / "report.json").read_text()
+    assert main(["demo", "--out", str(demo_dir), *_SMALL]) == 2
+    assert "already holds a finished demo" in capsys.readouterr().err
+    assert (demo_dir / "report.json").read_text() == before
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--steps", "0"], "--steps must be > 0"),
+    (["--c", "-1"], "--c must be > 0"),
+    (["--scale", "0"], "--scale must be > 0"),
+    (["--width", "8"], "--width and --height must be >= 16"),
+    (["--mesh", "/nonexistent/x.obj"], "does not exist"),
+])
+def test_demo_bad_arguments(tmp_path, capsys, args, match):
+    assert main(["demo", "--out", str(tmp_path / "o"), "-q", *args]) == 2
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "o" / "report.json").exists()
+
+
+def test_demo_other_mesh_force_and_scale(tmp_path, capsys):
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.06, 0.08, 0.05))  # metres, off the axis
+    box.apply_translation((0.01, 0.3, 0.0))
+    path = tmp_path / "box.stl"
+    box.export(path)
+    out = tmp_path / "box-demo"
+    assert main(["demo", "--mesh", str(path), "--out", str(out), "--scale", "1000", *_SMALL]) == 0
+    r = json.loads((out / "report.json").read_text())
+    assert r["object"]["scale"] == 1000.0
+    lo, hi = np.array(r["object"]["bounds_mm"])
+    np.testing.assert_allclose(hi - lo, [60.0, 80.0, 50.0], atol=1e-4)  # STL is float32
+    assert lo[1] == pytest.approx(0.0, abs=1e-9)
+    m2t = r["distance"]["mesh_to_truth"]
+    assert m2t["rms"] < 1.0 and r["mesh"]["non_manifold_edges"] == 0
+    # --force re-runs in the same folder
+    assert main(["demo", "--mesh", str(path), "--out", str(out), "--scale", "1000", "--force",
+                 *_SMALL]) == 0

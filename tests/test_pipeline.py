@@ -1,0 +1,246 @@
+"""Unit tests of bpa.pipeline (placement, edges, distances, radius) and bpa.preview."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from bpa import pipeline as P
+from bpa.preview import render, save_preview, tile
+
+
+# ---------------------------------------------------------------- placement
+
+def test_default_is_the_pencil_holder_in_place():
+    pl = P.place_object()
+    assert pl.scale == 1.0 and np.all(pl.offset == 0)
+    lo, hi = pl.mesh.bounds
+    assert abs(lo[1]) < 1e-9 and abs(hi[1] - 100.0) < 1e-9
+    assert pl.size == pytest.approx(100.0)
+
+
+def test_standing_mesh_in_mm_is_scanned_where_it_is():
+    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
+    box.apply_translation((0.0, 30.0, 0.0))  # stands on y = 0, centred on the axis
+    pl = P.place_object(box)
+    assert pl.scale == 1.0
+    np.testing.assert_array_equal(pl.mesh.vertices, box.vertices)
+    assert "where it is" in pl.rule
+
+
+def test_off_centre_mesh_in_mm_is_moved_not_scaled():
+    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
+    box.apply_translation((5.0, 12.0, -3.0))
+    pl = P.place_object(box)
+    assert pl.scale == 1.0
+    lo, hi = pl.mesh.bounds
+    assert lo[1] == pytest.approx(0.0, abs=1e-12)
+    assert (lo[0] + hi[0]) / 2 == pytest.approx(0.0, abs=1e-12)
+    assert (lo[2] + hi[2]) / 2 == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(pl.offset, [-5.0, -(12.0 - 30.0), 3.0])
+    np.testing.assert_allclose(pl.mesh.extents, [40.0, 60.0, 30.0])
+
+
+def test_tiny_mesh_is_scaled_to_fit_and_placed():
+    pl = P.place_object("bunny")  # metres, 0.156 m largest extent
+    assert pl.size == pytest.approx(P.FIT_SIZE_MM)
+    assert pl.scale == pytest.approx(P.FIT_SIZE_MM / 0.155699, rel=1e-4)
+    assert pl.mesh.bounds[0][1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_explicit_scale_wins_over_the_unit_rule():
+    pl = P.place_object("bunny", scale=1000.0)
+    assert pl.scale == 1000.0
+    assert pl.size == pytest.approx(155.699, rel=1e-4)
+
+
+def test_placement_never_modifies_the_callers_mesh():
+    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
+    before = box.vertices.copy()
+    P.place_object(box, scale=2.0)
+    np.testing.assert_array_equal(box.vertices, before)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(mesh=12), "mesh must be"),
+    (dict(mesh=None, scale=0.0), "scale must be a positive"),
+    (dict(mesh=None, scale=float("nan")), "scale must be a positive"),
+])
+def test_place_object_rejects_bad_input(bad, match):
+    with pytest.raises(ValueError, match=match):
+        P.place_object(**bad)
+
+
+def test_place_object_missing_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        P.place_object(tmp_path / "nope.obj")
+
+
+# ---------------------------------------------------------------- edges and distances
+
+def test_edge_report_closed_and_open_meshes():
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    rep = P.edge_report(sphere.faces)
+    assert rep == {"faces": len(sphere.faces), "boundary_edges": 0, "non_manifold_edges": 0,
+                   "misoriented_edges": 0, "holes": 0}
+    # Remove two faces far apart: two holes of three boundary edges each.
+    far = int(np.argmin(sphere.triangles_center @ sphere.triangles_center[0]))
+    keep = np.setdiff1d(np.arange(len(sphere.faces)), [0, far])
+    rep = P.edge_report(sphere.faces[keep])
+    assert rep["boundary_edges"] == 6 and rep["holes"] == 2
+
+
+def test_edge_report_finds_flipped_and_non_manifold_faces():
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    assert P.edge_report(f)["misoriented_edges"] == 0
+    assert P.edge_report(np.array([[0, 1, 2], [0, 3, 2]]))["misoriented_edges"] == 1
+    fan = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]])
+    assert P.edge_report(fan)["non_manifold_edges"] == 1
+    assert P.edge_report(np.zeros((0, 3), int))["faces"] == 0
+
+
+def test_audit_of_a_perfect_and_a_shifted_reconstruction():
+    truth = trimesh.creation.icosphere(subdivisions=4, radius=40.0)
+    rep = P.audit(truth, truth, samples=2000)
+    assert rep["distance"]["mesh_to_truth"]["hausdorff"] < 1e-9
+    assert rep["distance"]["truth_to_mesh"]["hausdorff"] < 1e-9
+    assert rep["acceptance"]["symmetric"] and rep["holes"] == 0
+    assert rep["area_fraction"] == pytest.approx(1.0)
+    shifted = truth.copy()
+    shifted.apply_translation((0.0, 2.0, 0.0))  # 2 mm off: 2.5 % of the 80 mm sphere
+    rep = P.audit(shifted, truth, samples=2000)
+    h = rep["distance"]["mesh_to_truth"]["hausdorff"]
+    assert 1.8 < h <= 2.0 + 1e-6
+    assert not rep["acceptance"]["mesh_to_truth"]
+
+
+def test_truth_to_mesh_sees_missing_surface():
+    truth = trimesh.creation.icosphere(subdivisions=4, radius=40.0)
+    top = truth.triangles_center[:, 1] > 0
+    half = trimesh.Trimesh(truth.vertices, truth.faces[top], process=False)
+    rep = P.audit(half, truth, samples=4000)
+    assert rep["distance"]["mesh_to_truth"]["hausdorff"] < 1e-6
+    # the far pole of the missing half is 40*sqrt(2) from the rim
+    assert rep["distance"]["truth_to_mesh"]["hausdorff"] > 40.0
+    assert 0.4 < rep["distance"]["covered_fraction"] < 0.6
+    assert rep["acceptance"]["mesh_to_truth"] and not rep["acceptance"]["truth_to_mesh"]
+
+
+def test_point_to_mesh_matches_trimesh():
+    m = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(300, 3)) * 8
+    _, ref, _ = trimesh.proximity.closest_point(m, q)
+    np.testing.assert_allclose(P._point_to_mesh(q, np.asarray(m.triangles), k=32), ref, atol=1e-9)
+
+
+# ---------------------------------------------------------------- radius and BPA
+
+class _Av:  # the two attributes paper_radius reads
+    d_estimate = 0.2
+    d_measured = 0.1
+
+
+def test_paper_radius_estimate_and_measured():
+    assert P.paper_radius(_Av(), 2.5) == pytest.approx(0.5)
+    assert P.paper_radius(_Av(), 2.5, d="measured") == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="d must be"):
+        P.paper_radius(_Av(), 2.5, d="mean")
+    with pytest.raises(ValueError, match="c must be a positive"):
+        P.paper_radius(_Av(), -1)
+
+
+def test_average_then_mesh_from_cloud_on_two_noisy_samples():
+    truth = trimesh.creation.icosphere(subdivisions=5, radius=40.0)
+    rng = np.random.default_rng(1)
+    clouds, normals = [], []
+    for seed in (1, 2):
+        pts, fi = trimesh.sample.sample_surface_even(truth, 6000, seed=seed)
+        clouds.append(pts + rng.normal(scale=0.02, size=pts.shape))
+        normals.append(truth.face_normals[fi])
+    av = P.average(clouds, normals)
+    assert av.counts.sum(axis=0).tolist() == [len(c) for c in clouds]
+    mesh = P.mesh_from_cloud(av, c=2.5)
+    assert mesh.stats.radii[0] == pytest.approx(2.5 * av.d_estimate)
+    rep = P.audit(mesh, truth, samples=5000)
+    assert rep["non_manifold_edges"] == 0 and rep["misoriented_edges"] == 0
+    assert rep["distance"]["mesh_to_truth"]["hausdorff"] < 0.01 * 80
+    assert rep["area_fraction"] > 0.9
+
+
+def test_average_and_mesh_from_cloud_reject_bad_input():
+    with pytest.raises(ValueError, match="at least one cloud"):
+        P.average([])
+    with pytest.raises(ValueError, match="radius must be a positive"):
+        P.mesh_from_cloud(np.random.default_rng(0).random((10, 3)), radius=-1.0)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(steps=0), "steps must be an integer >= 1"),
+    (dict(steps=2.5), "steps must be an integer"),
+    (dict(c=0), "c must be a positive"),
+    (dict(d="other"), "d must be 'estimate' or 'measured'"),
+    (dict(samples=5), "samples must be an integer >= 100"),
+])
+def test_scan_to_mesh_validates_before_work(kw, match):
+    with pytest.raises(ValueError, match=match):
+        P.scan_to_mesh(**kw)
+
+
+def test_scan_to_mesh_refuses_a_finished_demo(tmp_path):
+    (tmp_path / "report.json").write_text("{}")
+    with pytest.raises(FileExistsError, match="finished demo"):
+        P.scan_to_mesh(steps=4, out=tmp_path)
+    (tmp_path / "report.json").unlink()
+    (tmp_path / "mesh.ply").write_text("x")
+    with pytest.raises(FileExistsError, match="earlier run"):
+        P.scan_to_mesh(steps=4, out=tmp_path)
+
+
+def test_scan_to_mesh_without_out_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = P.scan_to_mesh(steps=24, width=160, height=120, samples=500, preview=False)
+    assert res.paths == {} and list(tmp_path.iterdir()) == []
+    assert res.mesh.n_faces > 100
+    assert res.report["scan"]["points_total"] == sum(len(c) for c in res.clouds)
+    assert res.radius == pytest.approx(2.5 * res.averaged.d_estimate)
+
+
+# ---------------------------------------------------------------- preview
+
+def test_render_draws_the_mesh_and_the_back_side_differently():
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    img = render(box.vertices, box.faces, width=80, height=60, supersample=1)
+    assert img.shape == (60, 80, 3) and img.dtype == np.uint8
+    bg = render(box.vertices, np.zeros((0, 3), int), width=80, height=60, supersample=1)
+    assert (np.abs(img.astype(int) - bg).sum(axis=2) > 30).mean() > 0.2  # the box covers the middle
+    inside_out = render(box.vertices, box.faces[:, ::-1], width=80, height=60, supersample=1)
+    # seen from outside, an inverted box shows its back side: orange, red > blue
+    centre = inside_out[30, 40].astype(int)
+    assert centre[0] > centre[2] + 40
+    centre = img[30, 40].astype(int)
+    assert centre[2] >= centre[0]
+
+
+def test_render_rejects_bad_input():
+    with pytest.raises(ValueError, match="vertices must have shape"):
+        render(np.zeros((3, 2)), [[0, 1, 2]])
+    with pytest.raises(ValueError, match="faces index vertices"):
+        render(np.zeros((3, 3)), [[0, 1, 3]])
+    with pytest.raises(ValueError, match="width must be an integer"):
+        render(np.zeros((3, 3)), [[0, 1, 2]], width=4)
+
+
+def test_save_preview_and_tile(tmp_path):
+    box = trimesh.creation.box()
+    path = save_preview(box, tmp_path / "p.png", title="box", width=64, height=48)
+    from PIL import Image
+
+    assert Image.open(path).size == (64, 48)
+    with pytest.raises(FileExistsError, match="exists"):
+        save_preview(box, path)
+    with pytest.raises(ValueError, match="must end in .png"):
+        save_preview(box, tmp_path / "p.jpg")
+    im = np.zeros((10, 20, 3), np.uint8)
+    grid = tile([im] * 5, 3, pad=2)
+    assert grid.shape == (2 * 10 + 3 * 2, 3 * 20 + 4 * 2, 3)
