@@ -53,27 +53,47 @@ def _solve4(a, b, n):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _fit_cost(p, sat, lo, hi, q, npar, xref):
+def _fit_cost(p, sat, lo, hi, q, npar, xref, ebuf):
+    """Sum of squared residuals; leaves exp(-(x-mu)²/2s²) of each pixel in ebuf[i - lo]."""
     c = 0.0
     inv = 1.0 / (2.0 * q[2] * q[2])
     slope = q[4] if npar == 5 else 0.0
+    d0 = lo - q[1]
+    d1 = hi - 1 - q[1]
+    if max(d0 * d0, d1 * d1) * inv < 600.0:
+        # exp(-(d+1)² k) = exp(-d² k) · exp(-(2d+1) k): two exps per window instead of one per
+        # pixel (relative rounding grows by ~1e-16 per pixel over a window of < 40)
+        e = math.exp(-d0 * d0 * inv)
+        ratio = math.exp(-(2.0 * d0 + 1.0) * inv)
+        step = math.exp(-2.0 * inv)
+        for i in range(lo, hi):
+            ebuf[i - lo] = e
+            if not sat[i]:
+                r = p[i] - (q[3] + slope * (i - xref) + q[0] * e)
+                c += r * r
+            e *= ratio
+            ratio *= step
+        return c
     for i in range(lo, hi):
+        d = i - q[1]
+        e = math.exp(-d * d * inv)
+        ebuf[i - lo] = e
         if sat[i]:
             continue
-        d = i - q[1]
-        r = p[i] - (q[3] + slope * (i - xref) + q[0] * math.exp(-d * d * inv))
+        r = p[i] - (q[3] + slope * (i - xref) + q[0] * e)
         c += r * r
     return c
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk):
+def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk, ebuf, etry):
     """Levenberg-Marquardt fit of ``b + c (x - xref) + A exp(-(x-mu)^2 / 2 s^2)`` to p[lo:hi].
 
     ``npar`` = 4 fits (A, mu, s, b) (flat residual background, after a laser-off subtraction);
     5 adds the slope c (ambient gradients). Saturated pixels are left out. out <- (A, mu, s, b,
-    rms); wk is a (14, 5) float64 work array (no allocation per call). Returns False when the fit
-    fails or leaves the window.
+    rms); wk is a (14, 5) float64 work array, ebuf and etry hold the Gaussian's values over the
+    window at the current and the trial parameters (no allocation, one exp per pixel and step).
+    Returns False when the fit fails or leaves the window.
     """
     n_used = 0
     for i in range(lo, hi):
@@ -95,36 +115,72 @@ def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk):
     prm[4] = 0.0
     trial[4] = 0.0
     lam = 1e-3
-    c_old = _fit_cost(p, sat, lo, hi, prm, npar, xref)
+    c_old = _fit_cost(p, sat, lo, hi, prm, npar, xref, ebuf)
     step = 0.0
     rel = 0.0
     for _ in range(40):
-        for r_ in range(npar):
-            jtr[r_] = 0.0
-            for c_ in range(npar):
-                jtj[r_, c_] = 0.0
         amp = prm[0]
         mu = prm[1]
         s = prm[2]
         slope = prm[4] if npar == 5 else 0.0
+        use_slope = 1.0 if npar == 5 else 0.0
         inv_s2 = 1.0 / (s * s)
+        # normal equations in scalars (array accumulators with a runtime index were 5x slower)
+        a00 = a01 = a02 = a03 = a04 = a11 = a12 = a13 = a14 = 0.0
+        a22 = a23 = a24 = a33 = a34 = a44 = 0.0
+        g0 = g1 = g2 = g3 = g4 = 0.0
         for i in range(lo, hi):
             if sat[i]:
                 continue
             d = i - mu
-            e = math.exp(-0.5 * d * d * inv_s2)
-            xi = i - xref
+            e = ebuf[i - lo]
+            xi = (i - xref) * use_slope
             res = p[i] - (prm[3] + slope * xi + amp * e)
-            jj = (e, amp * e * d * inv_s2, amp * e * d * d * inv_s2 / s, 1.0, xi)
-            for r_ in range(npar):
-                jtr[r_] += jj[r_] * res
-                for c_ in range(r_, npar):
-                    jtj[r_, c_] += jj[r_] * jj[c_]
-        for r_ in range(npar):
-            for c_ in range(r_):
-                jtj[r_, c_] = jtj[c_, r_]
+            j0 = e
+            j1 = amp * e * d * inv_s2
+            j2 = j1 * d / s
+            a00 += j0 * j0
+            a01 += j0 * j1
+            a02 += j0 * j2
+            a03 += j0
+            a04 += j0 * xi
+            a11 += j1 * j1
+            a12 += j1 * j2
+            a13 += j1
+            a14 += j1 * xi
+            a22 += j2 * j2
+            a23 += j2
+            a24 += j2 * xi
+            a33 += 1.0
+            a34 += xi
+            a44 += xi * xi
+            g0 += j0 * res
+            g1 += j1 * res
+            g2 += j2 * res
+            g3 += res
+            g4 += xi * res
+        jtj[0, 0] = a00
+        jtj[0, 1] = jtj[1, 0] = a01
+        jtj[0, 2] = jtj[2, 0] = a02
+        jtj[0, 3] = jtj[3, 0] = a03
+        jtj[0, 4] = jtj[4, 0] = a04
+        jtj[1, 1] = a11
+        jtj[1, 2] = jtj[2, 1] = a12
+        jtj[1, 3] = jtj[3, 1] = a13
+        jtj[1, 4] = jtj[4, 1] = a14
+        jtj[2, 2] = a22
+        jtj[2, 3] = jtj[3, 2] = a23
+        jtj[2, 4] = jtj[4, 2] = a24
+        jtj[3, 3] = a33
+        jtj[3, 4] = jtj[4, 3] = a34
+        jtj[4, 4] = a44
+        jtr[0] = g0
+        jtr[1] = g1
+        jtr[2] = g2
+        jtr[3] = g3
+        jtr[4] = g4
         improved = False
-        for _try in range(8):
+        for _try in range(4):
             for r_ in range(npar):
                 b_[r_] = jtr[r_]
                 for c_ in range(npar):
@@ -138,8 +194,10 @@ def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk):
             if trial[2] <= 0.05 or not np.isfinite(trial[1]):
                 lam *= 10.0
                 continue
-            c_new = _fit_cost(p, sat, lo, hi, trial, npar, xref)
+            c_new = _fit_cost(p, sat, lo, hi, trial, npar, xref, etry)
             if c_new <= c_old:
+                for i in range(hi - lo):
+                    ebuf[i] = etry[i]
                 step = max(abs(trial[1] - prm[1]), abs(trial[2] - prm[2]))
                 for r_ in range(npar):
                     prm[r_] = trial[r_]
@@ -151,7 +209,7 @@ def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk):
             lam *= 10.0
         if not improved:
             break
-        if step < 1e-7 or rel < 1e-10:
+        if step < 1e-6 or rel < 1e-10:
             break
     if not (prm[1] >= lo - 0.5 and prm[1] <= hi - 0.5) or prm[0] <= 0.0:
         return False
@@ -298,7 +356,7 @@ def _robust_level(p, n, base0, noise0):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_width,
+def _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, min_width,
                   max_width, window, steger_sigma, flat, res):
     """Find and measure the stripe on one profile p[:n]; res <- (x, width, peak, quality).
 
@@ -469,21 +527,38 @@ def _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_w
         npar = 4 if flat else 5
         fr = work[0, :5]
         wk = work[1:15, :5]
-        mc = m
+        ebuf = ewk[0]
+        etry = ewk[1]
         ok = False
         mu0 = mid if saturated else float(m)
-        # with a slope term, a wider window pins the baseline down (less coupling with μ)
+        # window from the robust half-maximum width; with a slope term a wider one pins the
+        # baseline down (less coupling between slope and centre)
         hwf = hw if flat or window > 0 else max(hw, int(math.ceil(FIT_SLOPE_WINDOW * sig0)))
+        a0 = max(p[m] - base, 1e-12)
+        b0 = base
+        if not saturated and m >= 1 and m <= n - 2:
+            # start from the Gaussian 3-point estimate: the fit then converges in a few steps
+            qa = p[m - 1] - (base - slope)
+            qb = p[m] - base
+            qc = p[m + 1] - (base + slope)
+            if qa > 0 and qb > 0 and qc > 0:
+                den = math.log(qa) - 2.0 * math.log(qb) + math.log(qc)
+                if den < 0:
+                    d3 = 0.5 * (math.log(qa) - math.log(qc)) / den
+                    if abs(d3) < 1.0:
+                        mu0 = m + d3
+                        sig0 = min(max(math.sqrt(-1.0 / den), 0.5), 3.0 * sig0)
+        mc = int(math.floor(mu0 + 0.5))
         for _pass in range(3):
             lo = max(0, mc - hwf)
             hi = min(n, mc + hwf + 1)
-            b0 = min(p[lo], p[hi - 1])
-            a0 = max(p[m] - b0, 1e-12)
-            if _gauss_fit(p, sat, lo, hi, mu0, sig0, a0, b0, npar, fr, wk):
+            if _gauss_fit(p, sat, lo, hi, mu0, sig0, a0, b0, npar, fr, wk, ebuf, etry):
                 ok = True
                 new_c = int(math.floor(fr[1] + 0.5))
                 mu0 = fr[1]
                 sig0 = fr[2]
+                a0 = fr[0]
+                b0 = fr[3]
                 if new_c == mc:
                     break
                 mc = new_c
@@ -519,6 +594,7 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
     res = np.empty(4)
     bmax = np.empty(max(n, 1) // _BLOCK + 2)
     work = np.empty((16, 5))
+    ewk = np.empty((2, max(n, 1)))
     check_sat = sat_level < np.inf
     mono = n_ch == 1 and not has_bg
     for rr in range(r1 - r0):
@@ -544,7 +620,7 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
                         v += weights[ch] * raw
                 p[j] = v
                 sat[j] = s_
-        if _process_line(p, sat, bmax, work, n, method, min_peak, noise_k, rel_k, min_width, max_width,
+        if _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, min_width, max_width,
                          window, steger_sigma, flat, res):
             found[rr] = True
             centre[rr] = res[0] + c0
