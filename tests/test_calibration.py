@@ -125,19 +125,18 @@ def rig():
 def test_intrinsics_recovered(rig):
     for calib, cam in zip(rig["intrinsics"], rig["true"]):
         est = calib.camera
-        assert calib.rms < 0.1, calib.rms
-        # tolerances: ~4 standard errors (the detector's own bias is ~0.02 px)
-        assert abs(est.fx - cam.fx) / cam.fx < 3e-3 and abs(est.fy - cam.fy) / cam.fy < 3e-3
-        assert abs(est.cx - cam.cx) < 2.0 and abs(est.cy - cam.cy) < 2.0
+        assert calib.rms < 0.05, calib.rms
+        # achieved: fx, fy within 0.01 %, principal point within 0.15 px (stated tolerances ~5x)
+        assert abs(est.fx - cam.fx) / cam.fx < 5e-4 and abs(est.fy - cam.fy) / cam.fy < 5e-4
+        assert abs(est.cx - cam.cx) < 0.5 and abs(est.cy - cam.cy) < 0.5
         assert abs(est.distortion[0] - cam.distortion[0]) < 0.01   # k2 and k3 trade off
         # what matters: the calibrated model maps rays like the true one over the image
         vv, uu = np.mgrid[10:H - 10:25, 10:W - 10:25]
         px = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
         ident = cam.with_pose(np.eye(3), np.zeros(3))
         d = ident.pixel_rays(px)
-        # focal length and principal point errors (0.2 %, 0.5 px) show here uncompensated by a pose
-        assert np.abs(est.project(d * 300.0) - px).max() < 1.5
-        assert calib.std_errors["fx"] < 2.0 and calib.outlier_views == ()
+        assert np.abs(est.project(d * 300.0) - px).max() < 0.3
+        assert calib.std_errors["fx"] < 0.2 and calib.outlier_views == ()
 
 
 def test_axis_recovered(rig):
@@ -147,10 +146,10 @@ def test_axis_recovered(rig):
     d_true = cam0.rotation @ TRUE_TABLE.axis_direction
     p_true = cam0.rotation @ TRUE_TABLE.axis_point + cam0.translation
     d = tt.turntable.axis_direction
-    assert np.degrees(np.arccos(min(1.0, d @ d_true))) < 0.2     # sign recovered too
+    assert np.degrees(np.arccos(min(1.0, d @ d_true))) < 0.03    # sign recovered too
     off = tt.turntable.axis_point - p_true
-    assert np.linalg.norm(off - (off @ d_true) * d_true) < 0.3  # mm, distance between the axes
-    assert tt.angle_rms_deg < 0.1 and tt.center_spread < 5 * tt.expected_spread
+    assert np.linalg.norm(off - (off @ d_true) * d_true) < 0.1  # mm, distance between the axes
+    assert tt.angle_rms_deg < 0.02 and tt.center_spread < 3 * tt.expected_spread
 
 
 def test_laser_plane_recovered(rig):
@@ -158,10 +157,10 @@ def test_laser_plane_recovered(rig):
     cam0 = rig["true"][0]
     true_in_cam = TRUE_LASER.transformed(cam0.rotation, cam0.translation)
     n = lp.plane.normal * np.sign(lp.plane.normal @ true_in_cam.normal)
-    assert np.degrees(np.arccos(min(1.0, n @ true_in_cam.normal))) < 0.15
-    # distance of the true plane from the fitted points: the calibrated camera's depth scale is
-    # off by its focal-length error (0.2 % of ~370 mm), consistently for everything it measures
-    assert np.abs(true_in_cam.signed_distance(lp.points[lp.inliers])).max() < 1.2
+    assert np.degrees(np.arccos(min(1.0, n @ true_in_cam.normal))) < 0.03
+    # distance of the fitted points from the true plane (the camera's depth scale error, 0.01 %
+    # of ~370 mm, is part of it)
+    assert np.abs(true_in_cam.signed_distance(lp.points[lp.inliers])).max() < 0.2
     assert lp.plane.residual_rms < 3 * lp.line_rms
 
 
