@@ -33,7 +33,7 @@ import numpy as np
 __all__ = [
     "Placement", "VirtualScan", "DemoResult", "place_object", "virtual_scan", "average",
     "paper_radius", "mesh_from_cloud", "audit", "edge_report", "surface_distances", "scan_to_mesh",
-    "DEMO_FILES", "DEFAULT_STEPS", "PLACE_TOL_MM", "FIT_SIZE_MM", "MM_RANGE",
+    "radius_experiment", "json_safe", "PAPER_C", "DEMO_FILES", "DEFAULT_STEPS", "PLACE_TOL_MM", "FIT_SIZE_MM", "MM_RANGE",
 ]
 
 #: Steps per turn of ``bpa demo``: the laser lines are 2π·40/400 ≈ 0.63 mm apart on the pencil
@@ -56,6 +56,10 @@ FIT_SIZE_MM = 100.0
 DEMO_FILES = ("camera1.ply", "camera2.ply", "averaged.ply", "mesh.ply", "report.json", "preview.png")
 
 _SAMPLES = ("bunny", "spot", "fandisk")
+
+#: The two views of ``preview.png`` (azimuth, elevation in degrees): front-right and back-left,
+#: from a little above, so that between them every side of the object is seen.
+PREVIEW_VIEWS = ((30.0, 25.0), (210.0, 25.0))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -175,6 +179,20 @@ def _positive_float(name, value):
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be a positive number, got {value!r}")
     return v
+
+
+def json_safe(obj):
+    """``obj`` with every non-finite float (an empty mesh's infinite distance) replaced by None,
+    so that ``json.dumps(..., allow_nan=False)`` writes strict JSON."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
 
 
 def _say(progress, text):
@@ -551,6 +569,81 @@ def audit(mesh, truth, *, samples: int = 20_000, seed: int = 0) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------
+# the paper's experiment
+
+#: The paper's constants c of Table 1.
+PAPER_C = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
+
+
+def radius_experiment(clouds, normals, truth, *, cs=PAPER_C, d: str = "estimate", method=None,
+                      samples: int = 10_000, seed: int = 0, keep_meshes: bool = False,
+                      progress: bool = False) -> dict:
+    """The paper's experiment sets (a) and (b) on one scan (Koyuncu & Küllü, Section 6, Table 1).
+
+    Set (a): BPA on the averaged cloud P' with r = c · d(P'); set (b): BPA on the plain union
+    P = P1 ∪ P2 with r = c · d(P), for every c in ``cs``. Each mesh is audited against the truth.
+
+    Parameters
+    ----------
+    clouds : sequence of (n_i, 3) arrays or triangulation.CameraPoints
+    normals : sequence of (n_i, 3) arrays
+        Per-point normals (the scan's, facing the camera).
+    truth : trimesh.Trimesh
+    cs : sequence of float
+        The constants c (default the paper's 1, 1.5, ..., 4).
+    d : {"estimate", "measured"}
+        d(P') of set (a): the paper's 2 · min d(P_i) (default) or measured on P'.
+    method : str, optional
+        Averaging method.
+    samples, seed : int
+        Surface samples per direction for the distances.
+    keep_meshes : bool
+        Keep every mesh in the rows (``"mesh"``), e.g. to render them.
+
+    Returns
+    -------
+    dict
+        ``d`` (d(P1), d(P2), d(P), d(P') estimate and measured), ``points`` (|P1|, |P2|, |P|,
+        |P'|), ``averaged`` (the AveragedCloud), ``rows``: one dict per (set, c) with ``set``,
+        ``c``, ``r``, :func:`audit`'s numbers and ``seconds``.
+    """
+    from averaging import average_minimum_distance
+
+    if d not in ("estimate", "measured"):
+        raise ValueError(f"d must be 'estimate' or 'measured', got {d!r}")
+    cs = [_positive_float("cs", x) for x in cs]
+    if not cs:
+        raise ValueError("cs must hold at least one constant c")
+    if normals is None or len(normals) != len(clouds):
+        raise ValueError("normals must hold one (n_i, 3) array per cloud")
+    pts = [_points_of(x) for x in clouds]
+    av = average(pts, normals, method=method)
+    union = np.concatenate(pts)
+    union_normals = np.concatenate([np.asarray(n, np.float64) for n in normals])
+    d_union = float(average_minimum_distance(union))
+    d_a = float(av.d_estimate if d == "estimate" else av.d_measured)
+    rows = []
+    for name, cloud, nrm, dval in (("a", av.points, av.normals, d_a), ("b", union, union_normals, d_union)):
+        for c in cs:
+            r = c * dval
+            _say(progress, f"set ({name}) c = {c:g}: r = {r:.4g} mm on {len(cloud)} points")
+            t = time.perf_counter()
+            m = mesh_from_cloud(cloud, normals=nrm, radius=r)
+            dt = time.perf_counter() - t
+            row = {"set": name, "c": c, "r": float(r), "seconds": dt}
+            row.update(audit(m, truth, samples=samples, seed=seed))
+            if keep_meshes:
+                row["mesh"] = m
+            rows.append(row)
+    return {"d": {**{f"P{i + 1}": float(x) for i, x in enumerate(av.d_clouds)}, "P": d_union,
+                  "P_prime_estimate": float(av.d_estimate), "P_prime_measured": float(av.d_measured),
+                  "set_a_uses": d},
+            "points": {**{f"P{i + 1}": len(p) for i, p in enumerate(pts)}, "P": len(union),
+                       "P_prime": int(len(av.points))},
+            "region_size": float(av.region_size), "averaged": av, "rows": rows}
+
+
+# ----------------------------------------------------------------------------------------------
 # the whole flow
 
 def _check_demo_out(out: Path, force: bool) -> None:
@@ -721,13 +814,14 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
                          f"mesh->truth Hausdorff {dist['mesh_to_truth']['hausdorff']:.3g} mm, "
                          f"RMS {dist['mesh_to_truth']['rms']:.3g} mm" if dist["mesh_to_truth"] else "empty mesh",
                          "orange: back side, seen through holes"]
-                paths["preview.png"] = save_preview(m, folder / "preview.png", title=title, force=True)
+                paths["preview.png"] = save_preview(m, folder / "preview.png", title=title, force=True,
+                                                    views=PREVIEW_VIEWS, width=560, height=600)
                 timings["preview"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t_all
         report["timings_s"] = {k: float(v) for k, v in timings.items()}
         if out is not None:
             paths["report.json"] = folder / "report.json"
-            (folder / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+            (folder / "report.json").write_text(json.dumps(json_safe(report), indent=1, allow_nan=False) + "\n")
         return DemoResult(vs.clouds, av, m, placement.mesh, radius, report, paths)
     finally:
         if tmp is not None:

@@ -237,7 +237,7 @@ def _label(image: np.ndarray, lines, *, size: int = 14) -> np.ndarray:
     return np.asarray(im)
 
 
-def save_preview(mesh, path, *, title=None, force: bool = False, **options) -> Path:
+def save_preview(mesh, path, *, title=None, views=None, force: bool = False, **options) -> Path:
     """Render ``mesh`` (a :class:`bpa.Mesh` or a trimesh) and write a PNG.
 
     Parameters
@@ -247,6 +247,9 @@ def save_preview(mesh, path, *, title=None, force: bool = False, **options) -> P
         A ``.png`` file; an existing one is refused unless ``force``.
     title : str or sequence of str, optional
         Caption lines drawn at the top left.
+    views : sequence of (azimuth, elevation), optional
+        Several views side by side, each ``width`` × ``height`` (default: one view, from
+        ``options``' azimuth and elevation).
     force : bool
     **options
         Passed to :func:`render` (``width``, ``height``, ``azimuth``, ``elevation`` ...).
@@ -263,8 +266,17 @@ def save_preview(mesh, path, *, title=None, force: bool = False, **options) -> P
     if path.suffix.lower() != ".png":
         raise ValueError(f"preview path {str(path)!r} must end in .png")
     check_output_path(path, force)
-    image = render(np.asarray(mesh.vertices), np.asarray(mesh.faces),
-                   normals=getattr(mesh, "normals", None) if hasattr(mesh, "stats") else None, **options)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    normals = getattr(mesh, "normals", None) if hasattr(mesh, "stats") else None
+    if views:
+        if len(f) and "bounds" not in options:
+            used = np.unique(f)
+            options["bounds"] = np.stack([v[used].min(0), v[used].max(0)])
+        opts = {k: val for k, val in options.items() if k not in ("azimuth", "elevation")}
+        image = np.concatenate([render(v, f, normals=normals, azimuth=az, elevation=el, **opts)
+                                for az, el in views], axis=1)
+    else:
+        image = render(v, f, normals=normals, **options)
     if title:
         image = _label(image, [title] if isinstance(title, str) else list(title))
     Image.fromarray(image).save(path, optimize=True)

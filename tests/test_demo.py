@@ -61,7 +61,7 @@ def test_demo_preview_is_a_picture_of_the_object(demo_dir):
 
     im = np.asarray(Image.open(demo_dir / "preview.png").convert("RGB")).astype(int)
     h, w, _ = im.shape
-    assert (w, h) == (800, 600)
+    assert (w, h) == (1120, 600)  # two views side by side
     # the background is a smooth gradient; the object adds structure in the middle
     middle = im[h // 4: 3 * h // 4, w // 3: 2 * w // 3]
     assert middle.std() > 15
