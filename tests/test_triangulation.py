@@ -123,3 +123,19 @@ def test_normals_face_camera():
         estimate_normals_toward(pts, view[:5])
     with pytest.raises(ValueError, match="zero-length"):
         estimate_normals_toward(pts, np.zeros_like(pts))
+
+
+def test_result_types_behave_as_named_tuples():
+    import copy
+    import pickle
+
+    line = LaserLine(np.arange(3), np.ones(3), np.ones(3), np.ones(3), np.ones(3))
+    assert len(line) == 3                    # samples, not fields
+    rows, cols, width, peak, quality, axis = line
+    assert axis == "rows" and line._replace(axis="cols").axis == "cols"
+    for other in (pickle.loads(pickle.dumps(line)), copy.deepcopy(line)):
+        np.testing.assert_array_equal(other.rows, line.rows)
+        assert len(other) == 3
+    pts = CameraPoints.empty()._replace(points=np.zeros((2, 3)))
+    assert len(pts) == 2
+    assert len(line.select(line.rows > 0)) == 2

@@ -8,6 +8,13 @@ import numpy as np
 __all__ = ["LaserLine", "CameraPoints"]
 
 
+def _make_fixed(cls, iterable):
+    t = tuple(iterable)
+    if tuple.__len__(t) != len(cls._fields):
+        raise TypeError(f"Expected {len(cls._fields)} arguments, got {tuple.__len__(t)}")
+    return tuple.__new__(cls, t)
+
+
 class LaserLine(NamedTuple):
     """The laser stripe found in one image: one entry per scan line where a stripe was found.
 
@@ -39,7 +46,8 @@ class LaserLine(NamedTuple):
     quality: np.ndarray
     axis: str = "rows"
 
-    def __len__(self):  # NamedTuple length would be the field count; the line's length is useful
+    def __len__(self):
+        """Number of stripe samples (not the number of fields: ``len(line) == 0`` means no line)."""
         return int(self.rows.shape[0])
 
     @property
@@ -88,6 +96,7 @@ class CameraPoints(NamedTuple):
     col: np.ndarray
 
     def __len__(self):
+        """Number of points (not the number of fields)."""
         return int(self.points.shape[0])
 
     @classmethod
@@ -115,3 +124,9 @@ class CameraPoints(NamedTuple):
         from .triangulator import estimate_normals_toward
 
         return estimate_normals_toward(self.points, self.view_dirs, k=k)
+
+
+# NamedTuple's _make (used by _replace) checks len() of the new tuple, which __len__ above
+# redefines; typing.NamedTuple forbids overriding it in the class body.
+LaserLine._make = classmethod(_make_fixed)
+CameraPoints._make = classmethod(_make_fixed)
