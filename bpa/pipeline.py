@@ -32,7 +32,7 @@ import numpy as np
 
 __all__ = [
     "Placement", "VirtualScan", "DemoResult", "place_object", "virtual_scan", "average",
-    "paper_radius", "mesh_from_cloud", "audit", "edge_report", "surface_distances", "scan_to_mesh",
+    "paper_radius", "mesh_from_cloud", "audit", "edge_report", "empty_ball_check", "surface_distances", "scan_to_mesh",
     "radius_experiment", "json_safe", "PAPER_C", "DEMO_FILES", "DEFAULT_STEPS", "PLACE_TOL_MM", "FIT_SIZE_MM", "MM_RANGE",
 ]
 
@@ -523,6 +523,40 @@ def surface_distances(mesh, truth, *, samples: int = 20_000, seed: int = 0, cove
             "covered_fraction": float(np.mean(db <= cover_tol)), "cover_tol_mm": float(cover_tol)}
 
 
+def empty_ball_check(mesh, *, sample: int = 5000, seed: int = 0) -> dict:
+    """Check Ball-Pivoting's guarantee on a sample of faces: the ball of the face's radius
+    (``mesh.face_radius``) through its three vertices, on its normal side, holds no input point.
+
+    Returns
+    -------
+    dict
+        ``checked`` faces, ``violations`` (faces whose ball holds a point, 1e-7 relative slack),
+        ``no_ball`` (faces whose circumradius exceeds their radius: cannot be a BPA face).
+    """
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) == 0:
+        return {"checked": 0, "violations": 0, "no_ball": 0}
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(f), size=min(int(sample), len(f)), replace=False)
+    f, rad = f[pick], np.asarray(mesh.face_radius, dtype=np.float64)[pick]
+    a, b, c = pts[f[:, 0]], pts[f[:, 1]], pts[f[:, 2]]
+    ab, ac = b - a, c - a
+    n = np.cross(ab, ac)
+    n2 = (n * n).sum(1)
+    good = n2 > 0
+    n2 = np.where(good, n2, 1.0)
+    cc = a + (np.cross(n, ab) * (ac * ac).sum(1)[:, None] + np.cross(ac, n) * (ab * ab).sum(1)[:, None]) / (2 * n2[:, None])
+    h2 = rad * rad - ((cc - a) ** 2).sum(1)
+    no_ball = ~good | (h2 < -1e-9 * rad * rad)
+    centre = cc + n / np.sqrt(n2)[:, None] * np.sqrt(np.clip(h2, 0, None))[:, None]
+    inside = cKDTree(pts).query_ball_point(centre, rad * (1 - 1e-7), return_length=True)
+    return {"checked": int(len(f)), "violations": int(((inside > 0) & ~no_ball).sum()),
+            "no_ball": int(no_ball.sum())}
+
+
 def audit(mesh, truth, *, samples: int = 20_000, seed: int = 0) -> dict:
     """How good a reconstruction is: edges, holes, area, distances to the true surface.
 
@@ -540,12 +574,15 @@ def audit(mesh, truth, *, samples: int = 20_000, seed: int = 0) -> dict:
         :func:`edge_report`'s keys, ``area_mm2``, ``true_area_mm2``, ``area_fraction``,
         ``object_size_mm`` (largest bounding-box extent of the truth), ``distance`` (both
         directions, see :func:`surface_distances`), ``hausdorff`` (the larger of the two),
-        ``relative`` (the Hausdorff distances / object size) and ``acceptance``: the issue's
+        ``relative`` (the Hausdorff distances / object size), ``empty_ball`` (for a bpa.Mesh:
+        :func:`empty_ball_check` on 5000 sampled faces) and ``acceptance``: the issue's
         target, Hausdorff < 1 % of the object size, no non-manifold edges, consistently oriented,
         checked for each direction.
     """
     tm = mesh.to_trimesh(drop_unused=True) if hasattr(mesh, "stats") else mesh
     rep = edge_report(np.asarray(tm.faces))
+    if hasattr(mesh, "face_radius"):
+        rep["empty_ball"] = empty_ball_check(mesh, seed=seed)
     size = float(np.max(truth.extents))
     dist = surface_distances(tm, truth, samples=samples, seed=seed)
     rep.update({"area_mm2": float(tm.area) if len(tm.faces) else 0.0, "true_area_mm2": float(truth.area),
@@ -558,9 +595,11 @@ def audit(mesh, truth, *, samples: int = 20_000, seed: int = 0) -> dict:
     rep["relative"] = {"mesh_to_truth_hausdorff": m2t / size, "truth_to_mesh_hausdorff": t2m / size,
                        "mesh_to_truth_rms": (dist["mesh_to_truth"]["rms"] / size) if dist["mesh_to_truth"] else None}
     clean = rep["faces"] > 0 and rep["non_manifold_edges"] == 0 and rep["misoriented_edges"] == 0
+    ball_ok = rep.get("empty_ball", {}).get("violations", 0) == 0 and rep.get("empty_ball", {}).get("no_ball", 0) == 0
     rep["acceptance"] = {
         "target": "Hausdorff distance < 1 % of the object size, no non-manifold edges, consistently oriented",
         "edge_manifold_and_oriented": bool(clean),
+        "empty_balls": bool(ball_ok),
         "mesh_to_truth": bool(clean and m2t < 0.01 * size),
         "truth_to_mesh": bool(clean and t2m < 0.01 * size),
         "symmetric": bool(clean and max(m2t, t2m) < 0.01 * size),

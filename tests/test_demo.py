@@ -43,6 +43,7 @@ def test_demo_report_is_consistent_with_the_files(demo_dir):
     mesh = trimesh.load(demo_dir / "mesh.ply", process=False, force="mesh")
     assert r["mesh"]["faces"] == len(mesh.faces) > 1000
     assert r["mesh"]["non_manifold_edges"] == 0 and r["mesh"]["misoriented_edges"] == 0
+    assert r["mesh"]["empty_ball"]["checked"] > 1000 and r["mesh"]["empty_ball"]["violations"] == 0
     assert r["mesh"]["boundary_edges"] > 0 and r["mesh"]["holes"] > 0
     m2t = r["distance"]["mesh_to_truth"]
     assert m2t["mean"] <= m2t["rms"] <= m2t["hausdorff"]

@@ -46,6 +46,7 @@ def test_experiment_results_follow_the_paper_rules(run):
         base = d["P_prime_estimate"] if r["set"] == "a" else d["P"]
         assert r["r"] == pytest.approx(r["c"] * base)
         assert r["non_manifold_edges"] == 0 and r["misoriented_edges"] == 0
+        assert r["empty_ball"]["violations"] == 0 and r["empty_ball"]["no_ball"] == 0
     cov = {(r["set"], r["c"]): r["area_fraction"] for r in rows}
     # the paper's finding on this scan too: the averaged cloud with c*d(P') covers far more
     assert max(v for (s, _), v in cov.items() if s == "a") > 0.1

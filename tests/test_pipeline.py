@@ -244,3 +244,21 @@ def test_save_preview_and_tile(tmp_path):
     im = np.zeros((10, 20, 3), np.uint8)
     grid = tile([im] * 5, 3, pad=2)
     assert grid.shape == (2 * 10 + 3 * 2, 3 * 20 + 4 * 2, 3)
+
+
+def test_empty_ball_check_finds_a_point_inside_a_ball():
+    import bpa
+
+    g = np.stack(np.meshgrid(np.arange(8.0), np.arange(8.0), [0.0]), -1).reshape(-1, 3)
+    mesh = bpa.reconstruct(g, 0.8, normals=np.tile([0.0, 0.0, 1.0], (len(g), 1)))
+    ok = P.empty_ball_check(mesh)
+    assert ok == {"checked": mesh.n_faces, "violations": 0, "no_ball": 0}
+    # a point just above the middle of the first face sits inside its ball (on the normal side)
+    f0 = mesh.faces[0]
+    extra = g[f0].mean(axis=0) + [0.0, 0.0, 0.3]
+    bad = bpa.Mesh(np.vstack([g, extra]), mesh.faces[:1], np.vstack([mesh.normals, [0, 0, 1.0]]),
+                   mesh.stats, mesh.face_radius[:1])
+    assert P.empty_ball_check(bad)["violations"] == 1
+    # a radius smaller than the circumradius: no ball at all
+    tiny = bpa.Mesh(g, mesh.faces[:1], mesh.normals, mesh.stats, np.array([0.1]))
+    assert P.empty_ball_check(tiny)["no_ball"] == 1

@@ -66,6 +66,10 @@ def _run(args) -> int:
         print(f"radius  : r = {res.radius:.4g} mm ({r['ball']['rule']}, c = {r['ball']['c']:g})")
         print(f"mesh    : {m['faces']} faces, {m['boundary_edges']} boundary edges, {m['holes']} holes, "
               f"{m['non_manifold_edges']} non-manifold, {m['misoriented_edges']} misoriented edges")
+        if "empty_ball" in m:
+            eb = m["empty_ball"]
+            print(f"          empty-ball check: {eb['violations']} of {eb['checked']} sampled faces hold a point "
+                  f"in their ball ({eb['no_ball']} have no ball of their radius)")
         if dist["mesh_to_truth"]:
             a, b = dist["mesh_to_truth"], dist["truth_to_mesh"]
             print(f"distance: mesh->truth mean {a['mean']:.3g}, RMS {a['rms']:.3g}, Hausdorff "

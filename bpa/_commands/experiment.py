@@ -148,15 +148,16 @@ def _fmt(x, digits=3):
 
 def _table(rows, size):
     head = ("| set | c | r (mm) | faces | covered area (% of true) | truth within 0.5 % (%) | mesh→truth "
-            "mean / RMS / Hausdorff (mm) | truth→mesh Hausdorff (mm) | boundary loops | BPA (s) |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
+            "mean / RMS / Hausdorff (mm) | truth→mesh Hausdorff (mm) | boundary loops | empty-ball violations | BPA (s) |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         dist = r["distance"]
         m2t = dist["mesh_to_truth"]
         m2t_s = (f"{_fmt(m2t['mean'])} / {_fmt(m2t['rms'])} / {_fmt(m2t['hausdorff'])}" if m2t else "–")
         lines.append(f"| ({r['set']}) | {r['c']:g} | {r['r']:.4g} | {r['faces']} | "
                      f"{100 * r['area_fraction']:.1f} | {100 * dist['covered_fraction']:.1f} | {m2t_s} | "
-                     f"{_fmt(dist['truth_to_mesh']['hausdorff'])} | {r['holes']} | {r['seconds']:.2f} |")
+                     f"{_fmt(dist['truth_to_mesh']['hausdorff'])} | {r['holes']} | "
+                     f"{r['empty_ball']['violations']} / {r['empty_ball']['checked']} | {r['seconds']:.2f} |")
     return lines
 
 
