@@ -5,8 +5,16 @@ the NaN checks all depend on IEEE semantics.
 """
 
 #: Flags for every jitted kernel of ``bpa``. ``cache=True`` so that a second process does not
-#: pay the compile time; ``nogil=True`` so that kernels can run in threads side by side.
-NUMBA_OPTS = dict(cache=True, nogil=True)
+#: pay the compile time; ``nogil=True`` so that kernels can run in threads side by side;
+#: ``error_model="numpy"``: a float division by zero gives inf instead of raising, which spares
+#: the hot loops a check per division (the kernels guard their divisors themselves).
+NUMBA_OPTS = dict(cache=True, nogil=True, error_model="numpy")
+
+#: Flags for the small helpers of the hot loops, which allocate nothing: without Numba's
+#: reference counting (``_nrt=False``). Incrementing and decrementing the counts of every array
+#: in a grid or front tuple on each call cost more than the pivot's arithmetic (measured: 1.1 s
+#: against 0.3 s for 5.7 M neighbour-cell lookups on the 1 M point bunny).
+NUMBA_LEAF_OPTS = dict(cache=True, nogil=True, error_model="numpy", _nrt=False)
 
 #: A point lies strictly inside a ρ-ball when |q - c|² < ρ² · (1 - EMPTY_BALL_RTOL). Points on
 #: the sphere (co-spherical lattices) do not count as inside, so that Delaunay ties stay valid.

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from bpa._config import NUMBA_OPTS
+from bpa._config import NUMBA_LEAF_OPTS, NUMBA_OPTS
 
 
 class Grid(NamedTuple):
@@ -62,7 +62,7 @@ class Grid(NamedTuple):
     perm: np.ndarray
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _mix(key):
     # murmur3 finaliser: spreads consecutive cell keys over the table
     h = np.uint64(key)
@@ -85,7 +85,7 @@ def _fill_table(cell_keys, table_keys, table_cells):
         table_cells[slot] = c
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def lookup_cell(key, table_keys, table_cells):
     """Cell index of a linear cell key, or -1 when the cell holds no point."""
     mask = np.uint64(table_keys.shape[0] - 1)

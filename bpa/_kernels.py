@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from bpa._config import (ANGLE_TIE, COLLINEAR_RTOL, EMPTY_BALL_RTOL, NUMBA_OPTS,
+from bpa._config import (ANGLE_TIE, COLLINEAR_RTOL, EMPTY_BALL_RTOL, NUMBA_LEAF_OPTS, NUMBA_OPTS,
                          SEED_MAX_NEIGHBOURS, SEED_TRIES_PER_CELL)
 from bpa._grid import lookup_cell
 
@@ -88,7 +88,7 @@ class Front(NamedTuple):
     nb_d2: np.ndarray
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _cell_coords(x, y, z, g):
     inv = 1.0 / g.geometry[3]
     c0 = int(math.floor((x - g.geometry[0]) * inv))
@@ -101,7 +101,7 @@ def _cell_coords(x, y, z, g):
     return i, j, k
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _cells_around(x, y, z, hint_a, hint_b, g, out):
     """The non-empty cells among the 27 around the cell of (x, y, z), into ``out``; returns count.
 
@@ -135,7 +135,7 @@ def _cells_around(x, y, z, hint_a, hint_b, g, out):
     return m
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _find_he(u, w, v_head, he):
     e = v_head[u]
     while e != -1:
@@ -145,7 +145,7 @@ def _find_he(u, w, v_head, he):
     return -1
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _on_front(v, v_head, he):
     """True when vertex v has a half-edge that is not interior (it lies on the front)."""
     e = v_head[v]
@@ -156,14 +156,14 @@ def _on_front(v, v_head, he):
     return False
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _push(e, f):
     cap = f.queue.shape[0]
     f.queue[(f.sc[SC_QHEAD] + f.sc[SC_QCOUNT]) % cap] = e
     f.sc[SC_QCOUNT] += 1
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _add_half_edge(u, w, o, f):
     e = f.sc[SC_NHE]
     f.sc[SC_NHE] += 1
@@ -183,7 +183,7 @@ def _add_half_edge(u, w, o, f):
         _push(e, f)
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _add_face(i, j, k, f):
     n = f.sc[SC_NFACES]
     f.faces[n, 0] = i
@@ -198,7 +198,7 @@ def _add_face(i, j, k, f):
     f.v_used[k] = True
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _ball_center(points, a, b, c, rho2, slack, out):
     """Centre of the ρ-ball through a, b, c on the side of (b - a) × (c - a), into ``out``.
 
@@ -243,7 +243,7 @@ def _ball_center(points, a, b, c, rho2, slack, out):
     return True
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _ball_is_empty(cx, cy, cz, rho, a, b, c, hint, g, cells):
     """True when no point other than a, b, c lies strictly inside the ρ-ball at (cx, cy, cz)."""
     lim = rho * rho * (1.0 - EMPTY_BALL_RTOL)
@@ -261,7 +261,7 @@ def _ball_is_empty(cx, cy, cz, rho, a, b, c, hint, g, cells):
     return True
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _normals_agree(points, normals, i, j, k):
     """Face (i, j, k) counter-clockwise agrees with the normals of all three of its vertices."""
     ax = points[j, 0] - points[i, 0]
@@ -280,18 +280,6 @@ def _normals_agree(points, normals, i, j, k):
     if nx * normals[k, 0] + ny * normals[k, 1] + nz * normals[k, 2] <= 0.0:
         return False
     return True
-
-
-@nb.njit(**NUMBA_OPTS)
-def _diamond(c, s):
-    """A monotone, trig-free stand-in for the angle of the unit vector (c, s), in [0, 4)."""
-    if s >= 0.0:
-        if c >= 0.0:
-            return s / (c + s)
-        return 1.0 - c / (s - c)
-    if c < 0.0:
-        return 2.0 - s / (-c - s)
-    return 3.0 + c / (c - s)
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -348,7 +336,7 @@ def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, cent
     return False, -1, -1
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _glues(q, a, b, owner, me, f):
     """1 when face (b, a, q) would glue to an existing front edge at q, else 0."""
     if me >= 0 and owner[q] != me:
@@ -358,7 +346,7 @@ def _glues(q, a, b, owner, me, f):
     return 0
 
 
-@nb.njit(inline="always", **NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _pivot(e, points, rho, g, owner, me, f, center, cells):
     """Roll the ρ-ball of half-edge e about its edge; return the first point hit.
 
@@ -404,6 +392,7 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
     vz = ex * uy - ey * ux
     reach = rg + rho
     reach2 = reach * reach
+    inv_2rg = 0.5 / rg
     best = -1
     best_t = np.inf
     best_glue = -1
@@ -425,14 +414,20 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
             r2 = xu * xu + xv * xv
             if r2 <= 1e-24 * rho2:
                 continue  # on the edge's line: never touched
-            kk = (rg * rg + d2 - rho2) / (2.0 * rg)
+            kk = (rg * rg + d2 - rho2) * inv_2rg
             if kk * kk > r2:
                 continue  # the sphere around q never meets γ
             sq = math.sqrt(r2 - kk * kk)
-            # direction of the entry point φ - α on γ: (cos, sin) without trigonometry
-            ct = (xu * kk + xv * sq) / r2
-            st = (xv * kk - xu * sq) / r2
-            t = _diamond(ct, st)
+            # direction of the entry point φ - α on γ, (cos, sin) times r2 > 0: the pseudo-
+            # angle does not depend on the length, so neither trigonometry nor division
+            c_ = xu * kk + xv * sq
+            s_ = xv * kk - xu * sq
+            # a monotone, trig-free stand-in for the angle of (c_, s_) in [0, 4) (the 'diamond
+            # angle'); it depends on the direction only, so (c_, s_) need not be normalised
+            if s_ >= 0.0:
+                t = s_ / (c_ + s_) if c_ >= 0.0 else 1.0 - c_ / (s_ - c_)
+            else:
+                t = 2.0 - s_ / (-c_ - s_) if c_ < 0.0 else 3.0 + c_ / (c_ - s_)
             if t > 4.0 - ANGLE_TIE:
                 t -= 4.0   # entry just before the start: a co-spherical point, hit at once
             if t < best_t - ANGLE_TIE:
@@ -543,7 +538,7 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
             return STATUS_DONE
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def v_used_or_foreign(q, v_used, owner, me):
     if me >= 0 and owner[q] != me:
         return True
