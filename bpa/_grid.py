@@ -100,26 +100,47 @@ def lookup_cell(key, table_keys, table_cells):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _neighbour_lists(cell_ijk, dims, table_keys, table_cells):
-    nc = cell_ijk.shape[0]
+def _neighbour_lists(cell_keys, cell_ijk, dims):
+    """Non-empty cells among the 27 around each cell, as CSR (start, cells).
+
+    No hashing: in linear-key order, the cells (i + di, j + dj, k - 1 .. k + 1) are one
+    contiguous run, and its start only moves forward as the cell's key grows, so each of the
+    nine (di, dj) columns is a single forward sweep through the sorted keys. (27 hash lookups a
+    cell were random memory accesses: 6 s of the grid's 6.6 s at 5 M points.)
+    """
+    nc = cell_keys.shape[0]
+    lin = np.argsort(cell_keys)          # cells in linear-key order
+    keys = cell_keys[lin]
+    d12 = dims[1] * dims[2]
+    counts = np.zeros(nc, dtype=np.int64)
+    out = np.empty(0, dtype=np.int32)
     start = np.zeros(nc + 1, dtype=np.int64)
     for pass_ in range(2):
         if pass_ == 1:
             for c in range(nc):
-                start[c + 1] += start[c]
+                start[c + 1] = start[c] + counts[c]
             out = np.empty(start[nc], dtype=np.int32)
-        for c in range(nc):
-            fill = start[c]
-            for i in range(max(cell_ijk[c, 0] - 1, 0), min(cell_ijk[c, 0] + 2, dims[0])):
-                for j in range(max(cell_ijk[c, 1] - 1, 0), min(cell_ijk[c, 1] + 2, dims[1])):
-                    for k in range(max(cell_ijk[c, 2] - 1, 0), min(cell_ijk[c, 2] + 2, dims[2])):
-                        nbr = lookup_cell((i * dims[1] + j) * dims[2] + k, table_keys, table_cells)
-                        if nbr >= 0:
-                            if pass_ == 0:
-                                start[c + 1] += 1
-                            else:
-                                out[fill] = nbr
-                                fill += 1
+            counts[:] = 0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                p = 0
+                for r in range(nc):
+                    c = lin[r]
+                    i = cell_ijk[c, 0] + di
+                    j = cell_ijk[c, 1] + dj
+                    if i < 0 or i >= dims[0] or j < 0 or j >= dims[1]:
+                        continue
+                    k = cell_ijk[c, 2]
+                    lo = i * d12 + j * dims[2] + max(k - 1, 0)
+                    hi = i * d12 + j * dims[2] + min(k + 1, dims[2] - 1)
+                    while p < nc and keys[p] < lo:
+                        p += 1
+                    q = p
+                    while q < nc and keys[q] <= hi:
+                        if pass_ == 1:
+                            out[start[c] + counts[c]] = lin[q]
+                        counts[c] += 1
+                        q += 1
     return start, out
 
 
@@ -185,7 +206,7 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
     table_keys = np.full(size, -1, dtype=np.int64)
     table_cells = np.full(size, -1, dtype=np.int64)
     _fill_table(cell_keys, table_keys, table_cells)
-    nbr_start, nbr_cells = _neighbour_lists(cell_ijk, dims, table_keys, table_cells)
+    nbr_start, nbr_cells = _neighbour_lists(cell_keys, cell_ijk, dims)
     point_cell = np.empty(len(points), dtype=np.int32)
     point_cell[order] = np.repeat(np.arange(len(cell_keys), dtype=np.int32), np.diff(cell_start))
     grid = Grid(

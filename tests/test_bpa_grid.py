@@ -1,0 +1,37 @@
+"""The bucket-sorted grid behind BPA's queries, against brute force."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from bpa._grid import build_grid, lookup_cell
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), cell=st.floats(0.05, 2.0),
+       slabs=st.integers(1, 3))
+def test_grid_cells_hash_and_neighbour_lists_match_brute_force(seed, n, cell, slabs):
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(n, 3)) * rng.uniform(0.1, 3.0, size=3)
+    g, slab_cells = build_grid(points, cell, slabs=slabs)
+    # every point sits in the cell whose box holds it, and ids is a permutation
+    assert sorted(g.ids.tolist()) == list(range(n))
+    np.testing.assert_array_equal(g.points, points[g.ids])
+    ijk = np.floor((points - g.geometry[:3]) / cell).astype(np.int64)[:, g.perm]
+    for c in range(len(g.cell_start) - 1):
+        members = g.ids[g.cell_start[c]:g.cell_start[c + 1]]
+        assert (ijk[members] == g.cell_ijk[c]).all()
+        assert (g.point_cell[members] == c).all()
+        key = (g.cell_ijk[c, 0] * g.dims[1] + g.cell_ijk[c, 1]) * g.dims[2] + g.cell_ijk[c, 2]
+        assert lookup_cell(key, g.table_keys, g.table_cells) == c
+        # neighbour list = all non-empty cells within one step in each axis
+        near = np.flatnonzero(np.abs(g.cell_ijk - g.cell_ijk[c]).max(axis=1) <= 1)
+        got = np.sort(g.nbr_cells[g.nbr_start[c]:g.nbr_start[c + 1]])
+        np.testing.assert_array_equal(got, near)
+    # slabs are contiguous, ordered along the major axis and cover every cell
+    assert slab_cells[0] == 0 and slab_cells[-1] == len(g.cell_start) - 1
+    for w in range(len(slab_cells) - 2):
+        left = g.cell_ijk[slab_cells[w]:slab_cells[w + 1], 0].max()
+        right = g.cell_ijk[slab_cells[w + 1]:slab_cells[w + 2], 0].min()
+        assert left < right
+    assert lookup_cell(-5, g.table_keys, g.table_cells) == -1
