@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import report, sizes  # benchmarks/ is on sys.path (rootdir conftest, prepend mode)
+from benchconf import report, sizes  # benchmarks/ is on sys.path (rootdir conftest, prepend mode)
 
 from averaging import average_clouds, average_minimum_distance
 

@@ -14,7 +14,7 @@ import importlib.util
 import pytest
 
 from bpa.benchmarking import compile_times, make_cloud, run_inline, run_isolated
-from conftest import FULL, report, sizes
+from benchconf import FULL, report, sizes
 
 SIZES = sizes([20_000], [100_000, 1_000_000, 5_000_000])
 MESHLAB_MAX = 100_000   # superlinear: 500 k did not finish in 10 minutes here

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import report, sizes
+from benchconf import report, sizes
 from triangulation.profiler import find_laser_line  # (submodule import: works under a stale editable install too)
 from triangulation.synthetic import stripe_image, to_dtype
 

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from conftest import report, sizes
+from benchconf import report, sizes
 from hardware.scan import scan
 from hardware.virtual import virtual_rig
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import bpa
-from conftest import MESHES, sample_mesh
+from bpa.samples import sample_cloud
 from naive import edge_report, empty_ball_violations
 
 o3d = pytest.importorskip("open3d")
@@ -13,7 +13,7 @@ o3d = pytest.importorskip("open3d")
 
 @pytest.fixture(scope="module")
 def bunny_100k():
-    points, normals, _ = sample_mesh(MESHES / "stanford-bunny.obj", 100_000, seed=1)
+    points, normals = sample_cloud("bunny", 100_000, seed=1)
     from scipy.spatial import cKDTree
 
     d = cKDTree(points).query(points, k=2)[0][:, 1].mean()
