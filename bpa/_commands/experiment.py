@@ -209,7 +209,7 @@ def _page(results, rows, best, grid_path, page, args):
             cmd += f" --mesh {args.mesh}"
     if args.measured_d:
         cmd += " --measured-d"
-    cmd += f" --out {args.out}"
+    # --out only says where the scan and results.json go; the numbers do not depend on it
     if args.page != "docs/experiment.md":
         cmd += f" --page {args.page}"
     grid_rel = os.path.relpath(grid_path, page.parent)
@@ -292,6 +292,10 @@ def _page(results, rows, best, grid_path, page, args):
         L.append(f"- Across set (a) the covered area ranges from {100 * lo_a:.1f} % to {100 * hi_a:.1f} %, "
                  f"the RMS distance to the surface from {min(rms):.3g} to {max(rms):.3g} mm, the boundary "
                  f"loops from {min(loops.values())} (c = {fewest:g}) to {max(loops.values())}.")
+        if hi_a - lo_a < 0.02:
+            L.append(f"  The covered area is flat across c (within {100 * (hi_a - lo_a):.1f} percentage "
+                     f"points): on this scan every c of the range bridges the laser lines (see the last "
+                     f"findings), so the best c wins by a small margin and the choice hardly matters here.")
         paper_row = next((r for r in a if r["c"] == 2.5), None)
         if best["c"] == 2.5:
             L.append("  The best c is the paper's c = 2.5.")
@@ -335,6 +339,7 @@ def _page(results, rows, best, grid_path, page, args):
              f"{min(r['distance']['truth_to_mesh']['hausdorff'] for r in a):.3g} mm for every c, and only "
              f"the mesh→truth direction can meet a 1 % target.")
     L.append("")
-    L.append(f"Raw numbers: `{args.out}/results.json`. Reproduce: `{cmd} --force`.")
+    L.append(f"Raw numbers: `results.json` in the `--out` folder (default `./experiment`), with the scan. "
+             f"Reproduce (the virtual scan is deterministic): `{cmd} --force`.")
     L.append("")
     return "\n".join(L)
