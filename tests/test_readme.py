@@ -14,7 +14,7 @@ def _commands():
 
 def test_readme_opens_with_the_two_setup_commands():
     main_job, tests = _commands()[:2]
-    assert "pip install" in main_job and "bpa " in main_job
+    assert "pip install" in main_job and "bpa demo" in main_job
     assert "pip install" in tests and "pytest" in tests
 
 
