@@ -1,0 +1,295 @@
+"""Ball pivoting on one tile of a larger cloud, and the stitch across a seam between tiles.
+
+Two functions on local, in-memory arrays (no Dask here; :mod:`bpa.distributed` ships them to
+workers). They reuse the single-machine kernels of :mod:`bpa._kernels` unchanged, through the
+``owner``/``me`` mechanism of the slab threads:
+
+* :func:`reconstruct_tile` runs the radius passes on a tile's points with ``owner = 0`` for the
+  points the tile owns (its core) and ``1`` for its halo. ``advance(me=0)`` then only makes faces
+  whose three vertices are owned, reads only owned vertices' chains, seeds only in grid cells whose
+  points are all owned, and freezes an edge whose pivot lands on a halo point. A pivot only sees
+  the points within 2ρ of its edge's midpoint and a seed ball the points within 2ρ of the seed, so
+  a halo at least 2ρ wide (the caller uses 4ρ) makes every ball test exactly the one the whole
+  cloud would give.
+* :func:`stitch` rebuilds the front from the faces that tiles made around a seam, re-opens the
+  frozen edges and continues pivoting with ``owner = 0`` for the *editable* points (those whose
+  faces it holds completely) and ``1`` for the rest, so that it never edits a chain it does not
+  fully hold; then the larger radii re-open boundary edges between editable points.
+
+Why the results are valid: every face made here passed the same kernel tests as in
+:func:`bpa.reconstruct` against all points that can touch its ball; a face is only added if none
+of its directed half-edges exists among the faces that share its (editable) vertices, which are
+all present, so the union over tiles and seams stays edge-manifold and consistently oriented as
+long as the editable sets of different seams are disjoint (the caller guarantees that).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from bpa import _kernels as K
+from bpa._config import NUMBA_OPTS
+from bpa._grid import build_grid
+from bpa.pivoting import _grown, _new_front, _run
+
+__all__ = ["TileResult", "StitchResult", "reconstruct_tile", "stitch"]
+
+
+class TileResult(NamedTuple):
+    """What :func:`reconstruct_tile` returns.
+
+    Attributes
+    ----------
+    faces : (m, 3) int64
+        Faces in the tile's local indices; all three vertices are owned.
+    face_radius : (m,) float64
+        The radius of the pass that made each face.
+    frozen : (k, 2) int64
+        Directed half-edges u→w (local indices, both owned) whose pivot landed on a halo point:
+        the stitch continues from them.
+    counters : (NCOUNTERS,) int64
+        The kernel counters (seeds, pivots, rejections; see :mod:`bpa._kernels`).
+    """
+
+    faces: np.ndarray
+    face_radius: np.ndarray
+    frozen: np.ndarray
+    counters: np.ndarray
+
+
+class StitchResult(NamedTuple):
+    """What :func:`stitch` returns: only the new faces (local indices) and their radii."""
+
+    faces: np.ndarray
+    face_radius: np.ndarray
+    counters: np.ndarray
+
+
+@nb.njit(**NUMBA_OPTS)
+def _reactivate(points, rho, g, f, editable):
+    """Like :func:`bpa._kernels.reactivate`, but leaves FROZEN edges and edges with a
+    non-editable end alone, so that frozen edges survive the larger radii for the stitch."""
+    center = np.empty(3)
+    cells = np.empty(27, dtype=np.int64)
+    rho2 = rho * rho
+    he = f.he
+    for e in range(f.sc[K.SC_NHE]):
+        st = he[e, K.HE_STATE]
+        if st == K.INTERIOR or st == K.FROZEN:
+            continue
+        a = he[e, K.HE_FROM]
+        b = he[e, K.HE_TO]
+        if not (editable[a] and editable[b]):
+            continue
+        o = he[e, K.HE_OPP]
+        if (K._ball_center(points, a, b, o, rho2, 0.0, center) and
+                K._ball_is_empty(center[0], center[1], center[2], rho, a, b, o,
+                                 g.point_cell[a], g, cells)):
+            if st != K.ACTIVE:
+                f.counters[K.C_REACTIVATED] += 1
+            he[e, K.HE_STATE] = K.ACTIVE
+            K._push(e, f)
+        else:
+            he[e, K.HE_STATE] = K.BOUNDARY
+
+
+@nb.njit(**NUMBA_OPTS)
+def _load_faces(faces, f):
+    """Add existing faces (m, 3) int32 to an empty front: half-edges chained per vertex, twins
+    glued to INTERIOR, every other edge BOUNDARY; nothing queued. Returns the number of directed
+    half-edges that already existed (0 for an edge-manifold, oriented input)."""
+    clashes = 0
+    he = f.he
+    for t in range(faces.shape[0]):
+        n = f.sc[K.SC_NFACES]
+        for c in range(3):
+            f.faces[n, c] = faces[t, c]
+        f.sc[K.SC_NFACES] += 1
+        for c in range(3):
+            u = faces[t, c]
+            w = faces[t, (c + 1) % 3]
+            o = faces[t, (c + 2) % 3]
+            if K._find_he(u, w, f.v_head, he) != -1:
+                clashes += 1
+            e = f.sc[K.SC_NHE]
+            f.sc[K.SC_NHE] += 1
+            he[e, K.HE_FROM] = u
+            he[e, K.HE_TO] = w
+            he[e, K.HE_OPP] = o
+            he[e, K.HE_NEXT] = f.v_head[u]
+            f.v_head[u] = e
+            twin = K._find_he(w, u, f.v_head, he)
+            if twin != -1:
+                he[e, K.HE_STATE] = K.INTERIOR
+                he[twin, K.HE_STATE] = K.INTERIOR
+            else:
+                he[e, K.HE_STATE] = K.BOUNDARY
+            f.v_used[u] = True
+    return clashes
+
+
+@nb.njit(**NUMBA_OPTS)
+def _open_frozen(frozen, editable, f):
+    """Queue the half-edges u→w of ``frozen`` (k, 2) that exist, are on the front and have two
+    editable ends. Returns how many were queued."""
+    m = 0
+    for t in range(frozen.shape[0]):
+        u = frozen[t, 0]
+        w = frozen[t, 1]
+        if not (editable[u] and editable[w]):
+            continue
+        e = K._find_he(u, w, f.v_head, f.he)
+        if e == -1 or f.he[e, K.HE_STATE] == K.INTERIOR:
+            continue
+        f.he[e, K.HE_STATE] = K.ACTIVE
+        K._push(e, f)
+        m += 1
+    return m
+
+
+def _internal_order(points, normals, mask, rho0):
+    """The cell-sorted internal order of :func:`bpa.reconstruct` for a tile's points."""
+    grid0, _ = build_grid(points, 2.0 * rho0)
+    order = grid0.ids
+    n = len(points)
+    grid = grid0._replace(ids=np.arange(n, dtype=np.int64), point_cell=grid0.point_cell[order])
+    P = grid0.points
+    N = np.ascontiguousarray(normals[order])
+    m = np.ascontiguousarray(mask[order])
+    return order, grid0.perm, grid, P, N, m
+
+
+def _passes(f, P, N, radii, grid, perm, mine, start_with_run):
+    """Run radius passes (the first one already prepared in ``f`` when ``start_with_run``)."""
+    owner = np.where(mine, 0, 1).astype(np.int8)
+    counts = []
+    for i, rho in enumerate(radii):
+        if i > 0:
+            grid, _ = build_grid(P, 2.0 * rho, perm=perm)
+            f = _grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
+            _reactivate(P, rho, grid, f, mine)
+        f = _run(f, P, N, rho, grid, owner, 0, 0, len(grid.cell_start) - 1, None)
+        counts.append(int(f.sc[K.SC_NFACES]))
+    return f, counts
+
+
+def _check(points, normals, mask, radii, name):
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    nrm = np.ascontiguousarray(normals, dtype=np.float64)
+    msk = np.ascontiguousarray(mask, dtype=np.bool_)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1:
+        raise ValueError(f"points must be of shape (n, 3) with n >= 1, got {pts.shape}")
+    if nrm.shape != pts.shape:
+        raise ValueError(f"normals must be of shape {pts.shape}, got {nrm.shape}")
+    if msk.shape != (len(pts),):
+        raise ValueError(f"{name} must be of shape ({len(pts)},), got {msk.shape}")
+    r = np.atleast_1d(np.asarray(radii, dtype=np.float64))
+    if r.ndim != 1 or len(r) == 0 or not np.all(np.isfinite(r)) or np.any(r <= 0) or \
+            np.any(np.diff(r) <= 0):
+        raise ValueError(f"radii must be positive, finite and strictly increasing, got {radii!r}")
+    return pts, nrm, msk, tuple(float(x) for x in r)
+
+
+def reconstruct_tile(points, normals, owned, radii) -> TileResult:
+    """Ball pivoting on one tile: faces among the owned points, frozen edges toward the halo.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        The tile's core points and its halo (at least 2·max(radii) wide around the core).
+    normals : (n, 3) float64
+        Oriented normals, non-zero (not normalised here: the kernels only use their signs).
+    owned : (n,) bool
+        True for the core points. With all True the result equals
+        ``bpa.reconstruct(points, radii, normals=normals, workers=1)``.
+    radii : sequence of float
+        Positive, strictly increasing.
+
+    Returns
+    -------
+    TileResult
+        Every face has three owned vertices and an empty ball of its radius among ``points``;
+        the faces are edge-manifold and consistently oriented.
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, or radii not positive and increasing.
+    """
+    pts, nrm, own, radii = _check(points, normals, owned, radii, "owned")
+    n = len(pts)
+    order, perm, grid, P, N, mine = _internal_order(pts, nrm, own, radii[0])
+    f = _new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
+    f, counts = _passes(f, P, N, radii, grid, perm, mine, True)
+    nf = int(f.sc[K.SC_NFACES])
+    he = f.he[: int(f.sc[K.SC_NHE])]
+    fr = he[he[:, K.HE_STATE] == K.FROZEN]
+    return TileResult(
+        faces=order[f.faces[:nf]].astype(np.int64),
+        face_radius=np.repeat(np.asarray(radii), np.diff(np.concatenate(([0], counts)))),
+        frozen=np.stack([order[fr[:, K.HE_FROM]], order[fr[:, K.HE_TO]]], axis=1).astype(np.int64),
+        counters=f.counters.copy(),
+    )
+
+
+def stitch(points, normals, faces, frozen, editable, radii) -> StitchResult:
+    """Continue the fronts of existing faces across a seam; return only the new faces.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        The points around the seam: the editable ones and every point within 2·max(radii) of
+        them.
+    normals : (n, 3) float64
+        Their oriented normals.
+    faces : (m, 3) int
+        Existing faces (local indices), edge-manifold and oriented; they must include every
+        existing face that has an editable vertex.
+    frozen : (k, 2) int
+        Directed half-edges u→w of ``faces`` whose pivot left their tile; those with two
+        editable ends are pivoted again at the first radius.
+    editable : (n,) bool
+        The points the stitch may add faces to.
+    radii : sequence of float
+        The radii of the tiles' passes, positive and strictly increasing.
+
+    Returns
+    -------
+    StitchResult
+        New faces (local indices, three editable vertices each, none of their directed edges in
+        ``faces``), each with an empty ball of its radius among ``points``.
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, radii not positive and increasing, face indices out of range,
+        or ``faces`` that are not edge-manifold and oriented.
+    """
+    pts, nrm, edit, radii = _check(points, normals, editable, radii, "editable")
+    n = len(pts)
+    fc = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    fz = np.asarray(frozen, dtype=np.int64).reshape(-1, 2)
+    for name, arr in (("faces", fc), ("frozen", fz)):
+        if arr.size and (arr.min() < 0 or arr.max() >= n):
+            raise ValueError(f"{name} index out of range for {n} points")
+    order, perm, grid, P, N, mine = _internal_order(pts, nrm, edit, radii[0])
+    inv = np.empty(n, dtype=np.int64)
+    inv[order] = np.arange(n)
+    f = _new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
+    cap = len(fc) + f.faces.shape[0]
+    f = f._replace(faces=np.empty((cap, 3), np.int32), he=np.empty((3 * cap, 5), np.int32),
+                   queue=np.empty(len(fz) + f.queue.shape[0], np.int32))
+    clashes = _load_faces(np.ascontiguousarray(inv[fc].astype(np.int32)), f)
+    if clashes:
+        raise ValueError(f"faces are not edge-manifold and oriented: {clashes} directed edges repeat")
+    n0 = int(f.sc[K.SC_NFACES])
+    _open_frozen(np.ascontiguousarray(inv[fz].astype(np.int32)), mine, f)
+    f, counts = _passes(f, P, N, radii, grid, perm, mine, True)
+    nf = int(f.sc[K.SC_NFACES])
+    return StitchResult(
+        faces=order[f.faces[n0:nf]].astype(np.int64),
+        face_radius=np.repeat(np.asarray(radii), np.diff(np.concatenate(([n0], counts)))),
+        counters=f.counters.copy(),
+    )
