@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bpa.audit import edge_report, empty_ball_check
+
 CASES = ("bunny", "bunny-3radii", "five-scans", "two-cameras")
 IMPLEMENTATIONS = ("bpa", "open3d", "meshlab")
 
@@ -83,47 +85,10 @@ def make_cloud(case: str, n: int, seed: int = 0):
     return points, np.concatenate([normals, normals])[: len(points)], (2.5 * d,)
 
 
-def _edge_counts(faces):
-    if len(faces) == 0:
-        return 0, 0
-    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    key = e[:, 0].astype(np.int64) * (int(e.max()) + 1) + e[:, 1]
-    _, counts = np.unique(key, return_counts=True)
-    return int((counts == 1).sum()), int((counts > 2).sum())
-
-
-def _violations(points, faces, radii, sample=2000, seed=0):
-    """Faces (of a seeded sample) with no empty ball on their normal side for any of ``radii``.
-
-    With several radii a face only needs an empty ball of the radius of the pass that made
-    it; an implementation does not tell which pass that was, so any radius will do.
-    """
-    from scipy.spatial import cKDTree
-
-    if len(faces) == 0:
-        return 0
-    rng = np.random.default_rng(seed)
-    f = faces[rng.choice(len(faces), size=min(sample, len(faces)), replace=False)]
-    tree = cKDTree(points)
-    bad = np.ones(len(f), dtype=bool)
-    for radius in radii:
-        bad &= _ball_not_empty(points, f, radius, tree)
-    return int(bad.sum())
-
-
-def _ball_not_empty(points, f, radius, tree):
-    a, b, c = points[f[:, 0]], points[f[:, 1]], points[f[:, 2]]
-    ab, ac = b - a, c - a
-    n = np.cross(ab, ac)
-    n2 = np.einsum("ij,ij->i", n, n)
-    ok = n2 > 0
-    n2 = np.where(ok, n2, 1.0)
-    off = (np.cross(n, ab) * np.einsum("ij,ij->i", ac, ac)[:, None]
-           + np.cross(ac, n) * np.einsum("ij,ij->i", ab, ab)[:, None]) / (2 * n2[:, None])
-    h2 = radius ** 2 - np.einsum("ij,ij->i", off, off)
-    centre = a + off + n / np.sqrt(n2)[:, None] * np.sqrt(np.clip(h2, 0, None))[:, None]
-    inside = tree.query_ball_point(centre, radius * (1 - 1e-7), return_length=True)
-    return (inside > 0) | ~(ok & (h2 > -1e-9 * radius ** 2))
+def _ball_failures(points, faces, radii):
+    """Sampled faces (2,000) with no empty ball of any of the radii, existing or not."""
+    check = empty_ball_check(points, faces, tuple(radii), sample=2000)
+    return check["violations"] + check["no_ball"]
 
 
 def reconstruct_with(impl: str, points, normals, radii, workers=None):
@@ -159,10 +124,10 @@ def run_inline(impl, case, n, *, workers=None, cloud=None) -> BenchResult:
     t = time.perf_counter()
     faces = reconstruct_with(impl, points, normals, radii, workers)
     seconds = time.perf_counter() - t
-    boundary, nonmanifold = _edge_counts(faces)
+    edges = edge_report(faces)
     return BenchResult(impl, case, len(points), workers or 0, seconds, 1e6 * seconds / len(points),
-                       float("nan"), len(faces), boundary, nonmanifold,
-                       _violations(points, faces, radii))
+                       float("nan"), len(faces), edges["boundary_edges"], edges["non_manifold_edges"],
+                       _ball_failures(points, faces, radii))
 
 
 def _rss_mb():
@@ -191,10 +156,11 @@ def _child(args):
     faces = reconstruct_with(impl, points, normals, radii, workers or None)
     seconds = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 - base
-    boundary, nonmanifold = _edge_counts(faces)
+    edges = edge_report(faces)
     print(json.dumps(asdict(BenchResult(
         impl, case, len(points), workers, seconds, 1e6 * seconds / len(points), peak, len(faces),
-        boundary, nonmanifold, _violations(points, faces, radii))), allow_nan=True))
+        edges["boundary_edges"], edges["non_manifold_edges"],
+        _ball_failures(points, faces, radii))), allow_nan=True))
 
 
 def run_isolated(impl, case, n, *, workers=0, timeout=None, cloud=None) -> BenchResult:

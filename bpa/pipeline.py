@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bpa.audit import edge_report
+
 __all__ = [
     "Placement", "VirtualScan", "DemoResult", "place_object", "virtual_scan", "average",
     "paper_radius", "mesh_from_cloud", "audit", "edge_report", "empty_ball_check", "surface_distances", "scan_to_mesh",
@@ -438,42 +440,6 @@ def mesh_from_cloud(points, *, normals=None, radius=None, c: float = 2.5, worker
     return reconstruct(points, normals=normals, radius_factor=c, workers=workers, progress=progress)
 
 
-def edge_report(faces) -> dict:
-    """Edge counts of a triangle mesh.
-
-    Returns
-    -------
-    dict
-        ``faces``; ``boundary_edges`` (used by one face); ``non_manifold_edges`` (more than
-        two); ``misoriented_edges`` (interior edges whose two faces run the same way: 0 means
-        consistently oriented); ``holes`` (connected components of the boundary-edge graph,
-        i.e. boundary loops, the outer rim of an open surface included).
-    """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    if len(f) == 0:
-        return {"faces": 0, "boundary_edges": 0, "non_manifold_edges": 0, "misoriented_edges": 0,
-                "holes": 0}
-    directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    und, inv, cnt = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True,
-                              return_counts=True)
-    inv = inv.ravel()
-    signed = np.zeros(len(cnt), np.int64)
-    np.add.at(signed, inv, np.where(directed[:, 0] < directed[:, 1], 1, -1))
-    bnd = und[cnt == 1]
-    holes = 0
-    if len(bnd):
-        ids, local = np.unique(bnd, return_inverse=True)
-        local = local.reshape(-1, 2)
-        g = coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(len(ids), len(ids)))
-        holes = int(connected_components(g, directed=False)[0])
-    return {"faces": int(len(f)), "boundary_edges": int(len(bnd)),
-            "non_manifold_edges": int((cnt > 2).sum()),
-            "misoriented_edges": int((signed[cnt == 2] != 0).sum()), "holes": holes}
-
-
 def _point_to_mesh(points, triangles, k=16):
     """Distance from each point to a mesh of small triangles: exact distance to the k triangles
     with the nearest centroids (an upper bound of the true distance, equal to it unless a
@@ -531,30 +497,13 @@ def empty_ball_check(mesh, *, sample: int = 5000, seed: int = 0) -> dict:
     -------
     dict
         ``checked`` faces, ``violations`` (faces whose ball holds a point, 1e-7 relative slack),
-        ``no_ball`` (faces whose circumradius exceeds their radius: cannot be a BPA face).
+        ``no_ball`` (faces whose circumradius exceeds their radius: cannot be a BPA face); see
+        :func:`bpa.audit.empty_ball_check`.
     """
-    from scipy.spatial import cKDTree
+    from bpa.audit import empty_ball_check as check
 
-    pts = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces, dtype=np.int64)
-    if len(f) == 0:
-        return {"checked": 0, "violations": 0, "no_ball": 0}
-    rng = np.random.default_rng(seed)
-    pick = rng.choice(len(f), size=min(int(sample), len(f)), replace=False)
-    f, rad = f[pick], np.asarray(mesh.face_radius, dtype=np.float64)[pick]
-    a, b, c = pts[f[:, 0]], pts[f[:, 1]], pts[f[:, 2]]
-    ab, ac = b - a, c - a
-    n = np.cross(ab, ac)
-    n2 = (n * n).sum(1)
-    good = n2 > 0
-    n2 = np.where(good, n2, 1.0)
-    cc = a + (np.cross(n, ab) * (ac * ac).sum(1)[:, None] + np.cross(ac, n) * (ab * ab).sum(1)[:, None]) / (2 * n2[:, None])
-    h2 = rad * rad - ((cc - a) ** 2).sum(1)
-    no_ball = ~good | (h2 < -1e-9 * rad * rad)
-    centre = cc + n / np.sqrt(n2)[:, None] * np.sqrt(np.clip(h2, 0, None))[:, None]
-    inside = cKDTree(pts).query_ball_point(centre, rad * (1 - 1e-7), return_length=True)
-    return {"checked": int(len(f)), "violations": int(((inside > 0) & ~no_ball).sum()),
-            "no_ball": int(no_ball.sum())}
+    return check(mesh.vertices, mesh.faces, np.asarray(mesh.face_radius, dtype=np.float64),
+                 sample=sample, seed=seed)
 
 
 def audit(mesh, truth, *, samples: int = 20_000, seed: int = 0) -> dict:
