@@ -96,9 +96,19 @@ class RigCalibration:
 
     @classmethod
     def from_dict(cls, data: dict) -> "RigCalibration":
-        """Inverse of :meth:`to_dict`; raises ``ValueError`` naming the missing key."""
+        """Inverse of :meth:`to_dict`; raises ``ValueError`` naming the missing key.
+
+        Also reads the file that calibration writes
+        (:meth:`triangulation.calibration.RigCalibration.save`: one ``laser_plane``), so that a
+        rig calibrated with :mod:`triangulation` can scan with ``bpa scan --calibration``.
+        """
         from triangulation import Camera as CameraModel, LaserPlane, Turntable as TurntableModel
 
+        if isinstance(data, dict) and "planes" not in data and "laser_plane" in data:
+            from triangulation.calibration import RigCalibration as Calibrated
+
+            calibrated = Calibrated.from_dict(data)
+            return cls(list(calibrated.cameras), [calibrated.laser], calibrated.turntable)
         try:
             cameras = [CameraModel.from_dict(c) for c in data["cameras"]]
             planes = [LaserPlane(np.asarray(p["normal"], dtype=np.float64), float(p["offset"]))

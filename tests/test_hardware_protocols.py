@@ -57,3 +57,25 @@ def test_rig_close_is_best_effort():
         pass
     assert all(c.closed for c in cams)     # a failing laser did not stop the rest
     assert not has_capability(cams[0], "exposure") and has_capability(cams[0], "capture")
+
+
+def test_rig_calibration_reads_the_file_that_calibration_writes(tmp_path):
+    """A rig calibrated with triangulation.calibration scans with bpa scan --calibration."""
+    from hardware.protocols import RigCalibration as RigFile
+    from triangulation import Camera, LaserPlane, Turntable
+    from triangulation.calibration import RigCalibration as Calibrated
+
+    cams = [Camera.look_at((x, 120.0, 300.0), (0.0, 50.0, 0.0), fx=900.0, width=640, height=480)
+            for x in (-120.0, 120.0)]
+    calibrated = Calibrated(cams, LaserPlane((1.0, 0.0, 0.0), 0.0), Turntable((0, 0, 0), (0, 1, 0)),
+                            {"units": "mm"})
+    path = tmp_path / "calibration.json"
+    calibrated.save(path)
+    import json
+
+    rig = RigFile.from_dict(json.loads(path.read_text()))
+    assert len(rig.cameras) == 2 and len(rig.planes) == 1
+    np.testing.assert_allclose(rig.planes[0].normal, [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(rig.cameras[1].center, cams[1].center)
+    with pytest.raises(ValueError, match="missing key 'turntable'"):
+        RigFile.from_dict({"cameras": [], "planes": []})
