@@ -27,6 +27,12 @@ def register(sub):
     p.add_argument("--stats", metavar="JSON", help="also write the reconstruction statistics as JSON")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    p.add_argument("--distributed", action="store_true",
+                   help="run on Dask in tiles (bpa.distributed; needs the 'distributed' extra and normals)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --distributed: a Dask scheduler to attach to (default: a local cluster)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="with --distributed and no --scheduler: worker processes (default: all cores)")
     p.set_defaults(func=_run)
 
 
@@ -52,8 +58,11 @@ def _run(args) -> int:
     if args.estimate_normals:
         normals = None
     radii = sorted(args.radius) if args.radius else None
-    mesh = bpa.reconstruct(points, radii, normals=normals, radius_factor=args.radius_factor,
-                           progress=not args.quiet and len(points) >= 50_000)
+    if args.distributed:
+        mesh = _run_distributed(args, points, normals, radii)
+    else:
+        mesh = bpa.reconstruct(points, radii, normals=normals, radius_factor=args.radius_factor,
+                               progress=not args.quiet and len(points) >= 50_000)
     mesh.save(out, force=args.force)
     if args.stats:
         Path(args.stats).write_text(json.dumps(mesh.stats.as_dict(), indent=2))
@@ -65,3 +74,23 @@ def _run(args) -> int:
         if s.reason:
             print(f"note: {s.reason}", file=sys.stderr)
     return 0
+
+
+def _run_distributed(args, points, normals, radii):
+    from bpa.cli import CommandError
+
+    try:
+        import bpa.distributed
+        from distributed import Client
+    except ImportError:
+        raise CommandError("--distributed needs dask: pip install 'bpa-scan[distributed]'") from None
+    if normals is None:
+        raise CommandError("--distributed needs normals in the input (it does not estimate them)")
+    client = Client(args.scheduler) if args.scheduler else None
+    try:
+        return bpa.distributed.reconstruct(points, radii, normals=normals, client=client,
+                                           workers=args.workers, radius_factor=args.radius_factor,
+                                           progress=not args.quiet)
+    finally:
+        if client is not None:
+            client.close()

@@ -1,0 +1,196 @@
+"""bpa.distributed on a LocalCluster of 2 worker processes, against the single-machine results."""
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+import bpa  # noqa: E402
+import bpa.distributed as bd  # noqa: E402
+from averaging import average_clouds  # noqa: E402
+from bpa.samples import sample_cloud  # noqa: E402
+from naive import empty_ball_violations, normal_disagreements  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _edge_checks(faces, n):
+    """(non-manifold undirected edges, repeated directed edges, repeated faces), in NumPy."""
+    d = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    directed = np.unique(d[:, 0] * n + d[:, 1], return_counts=True)[1]
+    s = np.sort(d, axis=1)
+    undirected = np.unique(s[:, 0] * n + s[:, 1], return_counts=True)[1]
+    f = np.sort(faces, axis=1)
+    fk = (f[:, 0] * n + f[:, 1]) * n + f[:, 2]
+    return int((undirected > 2).sum()), int((directed > 1).sum()), len(fk) - len(np.unique(fk))
+
+
+@pytest.fixture(scope="module")
+def million():
+    points, normals = sample_cloud("bunny", 1_000_000, seed=0)
+    ref = bpa.reconstruct(points, normals=normals)
+    return points, normals, ref
+
+
+def test_million_points_match_the_single_machine_mesh(client, million):
+    points, normals, ref = million
+    mesh = bd.reconstruct(points, ref.stats.radii, normals=normals, client=client, tile=250_000)
+    assert mesh.stats.workers >= 4      # tiles, so at least three seams were stitched
+    assert mesh.vertices is points
+    assert abs(mesh.n_faces - ref.n_faces) <= 0.005 * ref.n_faces
+    nonmanifold, repeated_directed, repeated_faces = _edge_checks(mesh.faces, len(points))
+    assert nonmanifold == 0 and repeated_directed == 0 and repeated_faces == 0
+    assert mesh.stats.boundary_edges <= ref.stats.boundary_edges + 0.001 * ref.n_faces
+    assert len(normal_disagreements(points, normals, mesh.faces)) == 0
+    # empty balls by brute force on a sample, half of it from the seam faces
+    rng = np.random.default_rng(0)
+    seam = np.arange(mesh.n_faces - 100, mesh.n_faces)  # the seams' faces come last
+    audit = np.concatenate([rng.choice(mesh.n_faces, 100, replace=False), seam])
+    r = ref.stats.radii[0]
+    assert len(empty_ball_violations(points, mesh.faces[audit], r)) == 0
+
+
+def test_default_radius_and_tiles_written_to_disk(client, tmp_path):
+    points, normals = sample_cloud("bunny", 150_000, seed=1)
+    ref = bpa.reconstruct(points, normals=normals)
+    mesh = bd.reconstruct(points, normals=normals, client=client, tile=40_000)
+    # d(P) from 20,000 sampled points: within 2 % of the exact mean
+    assert abs(mesh.stats.radii[0] / ref.stats.radii[0] - 1) < 0.02
+    assert "d(P)" in mesh.stats.radius_rule
+    assert abs(mesh.n_faces - ref.n_faces) <= 0.01 * ref.n_faces
+    # written tile by tile, from a memmap: the same faces as gathered from memory
+    mm_path = tmp_path / "cloud.npy"
+    np.save(mm_path, np.hstack([points, normals]))
+    mm = np.load(mm_path, mmap_mode="r")
+    gathered = bd.reconstruct(points, mesh.stats.radii, normals=normals, client=client, tile=40_000)
+    tiled = bd.reconstruct(mm, mesh.stats.radii, client=client, tile=40_000, gather=False,
+                           out=tmp_path / "tiles")
+    faces, radius = bd.read_tiles(tiled.path)
+    assert tiled.n_faces == len(faces) == gathered.n_faces
+    np.testing.assert_array_equal(faces, gathered.faces)
+    np.testing.assert_array_equal(radius, gathered.face_radius)
+    assert tiled.manifest["n_points"] == len(points)
+
+
+def test_folder_of_chunks_and_zarr_give_the_same_mesh(client, tmp_path):
+    points, normals = sample_cloud("bunny", 60_000, seed=2)
+    r = (0.0025,)
+    ref = bd.reconstruct(points, r, normals=normals, client=client, tile=20_000)
+    folder = tmp_path / "chunks"
+    folder.mkdir()
+    for i, a in enumerate(range(0, len(points), 25_000)):
+        np.save(folder / f"part{i:03d}.npy", np.hstack([points, normals])[a:a + 25_000])
+    got = bd.reconstruct(folder, r, client=client, tile=20_000)
+    np.testing.assert_array_equal(got.faces, ref.faces)
+    np.testing.assert_allclose(got.vertices, points)
+    zarr = pytest.importorskip("zarr")
+    z = zarr.open(str(tmp_path / "c.zarr"), mode="w", shape=points.shape, chunks=(10_000, 3), dtype="f8")
+    z[:] = points
+    got = bd.reconstruct(z, r, normals=normals, client=client, tile=20_000)
+    np.testing.assert_array_equal(got.faces, ref.faces)
+
+
+def _die_soon():
+    # the worker process ends right after answering, while its tile is running
+    threading.Timer(0.05, os._exit, args=(1,)).start()
+    return os.getpid()
+
+
+def test_a_worker_killed_mid_run_gives_the_same_mesh(client):
+    points, normals = sample_cloud("bunny", 400_000, seed=3)
+    r = (0.0012,)
+    expected = bd.reconstruct(points, r, normals=normals, client=client, tile=100_000)
+    result, errors = {}, []
+
+    def run():
+        try:
+            result["mesh"] = bd.reconstruct(points, r, normals=normals, client=client, tile=100_000)
+        except BaseException as exc:  # re-raised below
+            errors.append(exc)
+
+    th = threading.Thread(target=run)
+    th.start()
+    killed = None
+    deadline = time.monotonic() + 60
+    while killed is None and th.is_alive() and time.monotonic() < deadline:
+        for worker, keys in client.processing().items():
+            if any(str(k).startswith("bpa-tile-") for k in keys):
+                client.run(_die_soon, workers=[worker])
+                killed = worker
+                break
+        time.sleep(0.005)
+    th.join(120)
+    assert not errors, errors
+    assert killed is not None, "no tile was seen running"
+    np.testing.assert_array_equal(result["mesh"].faces, expected.faces)
+    client.wait_for_workers(2, timeout=60)
+
+
+def test_grid_averaging_is_identical_to_the_single_machine_call(client):
+    a, na = sample_cloud("bunny", 120_000, seed=4)
+    b, nb = sample_cloud("bunny", 90_000, seed=5)
+    b = b + np.random.default_rng(0).normal(scale=2e-4, size=b.shape)
+    for kw in ({}, {"region_size": 0.003, "origin": (0.001, -0.002, 0.0)}):
+        ref = average_clouds([a, b], normals=[na, nb], method="grid", **kw)
+        got = bd.average_clouds([a, b], normals=[na, nb], method="grid", client=client, tiles=7, **kw)
+        np.testing.assert_array_equal(got.points, ref.points)
+        np.testing.assert_array_equal(got.normals, ref.normals)
+        np.testing.assert_array_equal(got.counts, ref.counts)
+        for gi, ri in zip(got.inverse, ref.inverse):
+            np.testing.assert_array_equal(gi, ri)
+        assert (got.region_size, got.max_shift, got.d_clouds, got.d_estimate, got.d_measured) == \
+            (ref.region_size, ref.max_shift, ref.d_clouds, ref.d_estimate, ref.d_measured)
+
+
+def test_validation(client, tmp_path):
+    p, n = sample_cloud("bunny", 5_000, seed=0)
+    with pytest.raises(ValueError, match="normals are required"):
+        bd.reconstruct(p, 0.01, client=client)
+    with pytest.raises(ValueError, match="source must be of shape"):
+        bd.reconstruct(p[:, :2], 0.01, client=client)
+    with pytest.raises(ValueError, match="normals must be of shape"):
+        bd.reconstruct(p, 0.01, normals=n[:10], client=client)
+    with pytest.raises(ValueError, match="halo must be at least"):
+        bd.reconstruct(p, 0.01, normals=n, halo=0.01, client=client)
+    with pytest.raises(ValueError, match="tile must be an integer"):
+        bd.reconstruct(p, 0.01, normals=n, tile=10, client=client)
+    with pytest.raises(ValueError, match="out must be given"):
+        bd.reconstruct(p, 0.01, normals=n, gather=False, client=client)
+    with pytest.raises(ValueError, match="radii"):
+        bd.reconstruct(p, [0.02, 0.01], normals=n, client=client)
+    bad = p.copy()
+    bad[7, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        bd.reconstruct(bad, 0.01, normals=n, client=client)
+    with pytest.raises(ValueError, match="holds no .npy"):
+        bd.reconstruct(tmp_path, 0.01, client=client)
+    with pytest.raises(ValueError, match="method must be 'grid'"):
+        bd.average_clouds([p], method="match", client=client)
+
+
+def test_cli_reconstruct_distributed(tmp_path):
+    from bpa.cli import main
+
+    out = tmp_path / "m.ply"
+    rc = main(["reconstruct", "--sample", "bunny", "--sample-points", "60000", "--distributed",
+               "--workers", "2", "-o", str(out), "-q", "--radius", "0.0025"])
+    assert rc == 0
+    import trimesh
+
+    mesh = trimesh.load(out, process=False)
+    ref = bpa.reconstruct(*sample_cloud("bunny", 60_000, seed=0)[:1], 0.0025,
+                          normals=sample_cloud("bunny", 60_000, seed=0)[1])
+    assert abs(len(mesh.faces) - ref.n_faces) <= 0.005 * ref.n_faces
