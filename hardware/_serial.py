@@ -195,3 +195,67 @@ class SerialLink:
             self.ser.close()
         except Exception:  # noqa: BLE001 - closing a dead port must not raise
             pass
+
+
+class SerialBoard:
+    """What the Horus and FabScan boards share: raw commands, motor enable, lasers, closing.
+
+    A subclass sets ``self.link`` (:class:`SerialLink`), ``self.port``, ``self.laser_state`` and
+    ``self.enabled``, and defines :meth:`_laser_command` (the firmware's codes for a laser).
+    """
+
+    def command(self, cmd: str, *, timeout: float | None = None) -> list[str]:
+        """Send one raw command and return the lines before its ``ok``."""
+        return self.link.command(cmd, timeout=timeout)
+
+    def close(self) -> None:
+        """Lasers off, motor off (best effort), then close the port."""
+        for i, state in enumerate(self.laser_state):
+            if state:
+                try:
+                    self.laser_off(i)
+                except Exception:  # noqa: BLE001 - closing must not hide the original failure
+                    pass
+        if self.enabled:
+            try:
+                self.disable()
+            except Exception:  # noqa: BLE001
+                pass
+        self.link.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.port!r})"
+
+    def enable(self) -> None:
+        """Turntable motor on (``M17`` in both firmwares)."""
+        self.command("M17")
+        self.enabled = True
+
+    def disable(self) -> None:
+        """Turntable motor off (``M18``)."""
+        self.command("M18")
+        self.enabled = False
+
+    def _check_laser(self, index: int) -> int:
+        if not 0 <= int(index) < len(self.laser_state):
+            raise ValueError(f"laser index must be in 0..{len(self.laser_state) - 1}, got {index}")
+        return int(index)
+
+    def _laser_command(self, index: int, on: bool) -> str:
+        raise NotImplementedError
+
+    def laser_on(self, index: int = 0) -> None:
+        i = self._check_laser(index)
+        self.command(self._laser_command(i, True))
+        self.laser_state[i] = True
+
+    def laser_off(self, index: int = 0) -> None:
+        i = self._check_laser(index)
+        self.command(self._laser_command(i, False))
+        self.laser_state[i] = False

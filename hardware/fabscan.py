@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from ._serial import SerialLink, open_serial
+from ._serial import SerialBoard, SerialLink, open_serial
 from .errors import BoardTimeoutError, HandshakeError
 from .horus import BoardLaser
 
@@ -28,7 +28,7 @@ __all__ = ["FabScanBoard"]
 _LASER_CODES = {0: ("M21", "M22"), 1: ("M19", "M20")}
 
 
-class FabScanBoard:
+class FabScanBoard(SerialBoard):
     """A FabScan turntable + laser board.
 
     Parameters
@@ -105,41 +105,7 @@ class FabScanBoard:
         self.version = line
         return line
 
-    def command(self, cmd: str, *, timeout: float | None = None) -> list[str]:
-        return self.link.command(cmd, timeout=timeout)
-
-    def close(self) -> None:
-        for i, state in enumerate(self.laser_state):
-            if state:
-                try:
-                    self.laser_off(i)
-                except Exception:  # noqa: BLE001
-                    pass
-        if self.enabled:
-            try:
-                self.disable()
-            except Exception:  # noqa: BLE001
-                pass
-        self.link.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __repr__(self):
-        return f"FabScanBoard({self.port!r})"
-
     # -- turntable ----------------------------------------------------------------------------
-    def enable(self) -> None:
-        self.command("M17")
-        self.enabled = True
-
-    def disable(self) -> None:
-        self.command("M18")
-        self.enabled = False
-
     def move_to(self, angle_deg: float) -> None:
         """Move to the absolute platform angle ``angle_deg`` (nearest micro-step), blocking.
 
@@ -169,17 +135,5 @@ class FabScanBoard:
         return self._steps * 360.0 / self.steps_per_revolution
 
     # -- lasers -------------------------------------------------------------------------------
-    def _check_laser(self, index: int) -> int:
-        if not 0 <= int(index) < len(self.laser_state):
-            raise ValueError(f"laser index must be in 0..{len(self.laser_state) - 1}, got {index}")
-        return int(index)
-
-    def laser_on(self, index: int = 0) -> None:
-        i = self._check_laser(index)
-        self.command(_LASER_CODES[i][0])
-        self.laser_state[i] = True
-
-    def laser_off(self, index: int = 0) -> None:
-        i = self._check_laser(index)
-        self.command(_LASER_CODES[i][1])
-        self.laser_state[i] = False
+    def _laser_command(self, index: int, on: bool) -> str:
+        return _LASER_CODES[index][0 if on else 1]

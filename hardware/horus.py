@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from ._serial import SerialLink, open_serial
+from ._serial import SerialBoard, SerialLink, open_serial
 from .errors import BoardTimeoutError, HandshakeError
 
 __all__ = ["HorusBoard", "BoardLaser"]
@@ -49,7 +49,7 @@ class BoardLaser:
         return f"BoardLaser({self.board!r}, {self.index})"
 
 
-class HorusBoard:
+class HorusBoard(SerialBoard):
     """A Ciclop turntable + laser board running the Horus firmware.
 
     The board is also the rig's :class:`~hardware.protocols.Turntable`; its lasers are
@@ -151,34 +151,6 @@ class HorusBoard:
                                 f"{link.timeout:g} s ({link.retries + 1} attempts): check that "
                                 f"the board is powered and plugged in and the baud rate is 115200")
 
-    def command(self, cmd: str, *, timeout: float | None = None) -> list[str]:
-        """Send one raw command and return the lines before its ``ok``."""
-        return self.link.command(cmd, timeout=timeout)
-
-    def close(self) -> None:
-        """Lasers off, motor off (best effort), then close the port."""
-        for i, state in enumerate(self.laser_state):
-            if state:
-                try:
-                    self.laser_off(i)
-                except Exception:  # noqa: BLE001 - closing must not hide the original failure
-                    pass
-        if self.enabled:
-            try:
-                self.disable()
-            except Exception:  # noqa: BLE001
-                pass
-        self.link.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __repr__(self):
-        return f"HorusBoard({self.port!r})"
-
     # -- settings -----------------------------------------------------------------------------
     def set_speed(self, deg_per_s: float) -> None:
         if not deg_per_s > 0:
@@ -191,14 +163,6 @@ class HorusBoard:
         self.command(f"$120={deg_per_s2:g}")
 
     # -- turntable ----------------------------------------------------------------------------
-    def enable(self) -> None:
-        self.command("M17")
-        self.enabled = True
-
-    def disable(self) -> None:
-        self.command("M18")
-        self.enabled = False
-
     def reset_origin(self) -> None:
         """Make the current position angle 0 (``G50``)."""
         self.command("G50")
@@ -219,20 +183,8 @@ class HorusBoard:
         return self._angle
 
     # -- lasers and sensor --------------------------------------------------------------------
-    def _check_laser(self, index: int) -> int:
-        if not 0 <= int(index) < len(self.laser_state):
-            raise ValueError(f"laser index must be in 0..{len(self.laser_state) - 1}, got {index}")
-        return int(index)
-
-    def laser_on(self, index: int = 0) -> None:
-        i = self._check_laser(index)
-        self.command(f"M71T{i + 1}")
-        self.laser_state[i] = True
-
-    def laser_off(self, index: int = 0) -> None:
-        i = self._check_laser(index)
-        self.command(f"M70T{i + 1}")
-        self.laser_state[i] = False
+    def _laser_command(self, index: int, on: bool) -> str:
+        return f"M71T{index + 1}" if on else f"M70T{index + 1}"   # 1-based in the firmware
 
     def read_ldr(self, pin: int = 0) -> int:
         """Read the light sensor on analog ``pin`` (``M50T<pin>``)."""
