@@ -20,6 +20,7 @@ import re
 import sys
 import time
 import uuid
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -99,7 +100,9 @@ def _chunks_of(obj, name):
         shape = tuple(obj.shape)
         kind = "zarr"
     elif isinstance(obj, np.memmap) and getattr(obj, "filename", None) and obj.flags.c_contiguous \
-            and obj.base is not None:
+            and os.path.isfile(obj.filename) \
+            and obj.offset + obj.nbytes == os.path.getsize(obj.filename):
+        # a whole-file memmap (a slice of one keeps its parent's offset: read as an array)
         shape = obj.shape
         kind = "memmap"
     else:
@@ -253,11 +256,14 @@ def _stitch_task(c, xc, axis, band, radii, out, a, b):
     faces = loc(np.concatenate([a[3], b[3]]).reshape(-1, 3))
     frozen = loc(np.concatenate([a[4], b[4]]).reshape(-1, 2))
     editable = np.abs(pts[:, axis] - xc) < band
-    s = stitch(pts, nrm, faces, frozen, editable, radii)
-    gfaces, frad = gid[s.faces], s.face_radius
+    if editable.any():
+        s = stitch(pts, nrm, faces, frozen, editable, radii)
+        gfaces, frad, counters = gid[s.faces], s.face_radius, s.counters
+    else:
+        gfaces, frad, counters = np.zeros((0, 3), np.int64), np.zeros(0), np.zeros(K.NCOUNTERS, np.int64)
     info = {"seam": c, "points": len(pts), "editable": int(editable.sum()),
             "frozen": len(frozen), "faces": len(gfaces), "seconds": time.perf_counter() - t0,
-            "counters": s.counters}
+            "counters": counters}
     if out is not None:
         np.save(Path(out) / f"faces_seam_{c:05d}.npy", gfaces)
         np.save(Path(out) / f"radius_seam_{c:05d}.npy", frad)
@@ -407,10 +413,12 @@ def reconstruct(source, radii=None, *, normals=None, client=None, tile: int | No
     try:
         # in-memory chunks travel inside the task graph rather than by scatter, so that the
         # scheduler can recompute them when the worker holding them dies
-        pdata = [client.submit(_hold, np.array(s[1][s[2]:s[3]]), key=f"bpa-points-{i}-{uid}")
-                 if s[0] == "mem" else None for i, s in enumerate(pspecs)]
-        ndata = [client.submit(_hold, np.array(s[1][s[2]:s[3]]), key=f"bpa-normals-{i}-{uid}")
-                 if s is not None and s[0] == "mem" else None for i, s in enumerate(nchunks)]
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sending large graph")
+            pdata = [client.submit(_hold, np.array(s[1][s[2]:s[3]]), key=f"bpa-points-{i}-{uid}")
+                     if s[0] == "mem" else None for i, s in enumerate(pspecs)]
+            ndata = [client.submit(_hold, np.array(s[1][s[2]:s[3]]), key=f"bpa-normals-{i}-{uid}")
+                     if s is not None and s[0] == "mem" else None for i, s in enumerate(nchunks)]
         pspecs = [(s[0], None, s[2], s[3], s[4]) if s[0] == "mem" else s for s in pspecs]
         nchunks = [(s[0], None, s[2], s[3], s[4]) if s is not None and s[0] == "mem" else s
                    for s in nchunks]

@@ -96,6 +96,13 @@ def test_folder_of_chunks_and_zarr_give_the_same_mesh(client, tmp_path):
     got = bd.reconstruct(folder, r, client=client, tile=20_000)
     np.testing.assert_array_equal(got.faces, ref.faces)
     np.testing.assert_allclose(got.vertices, points)
+    # a slice of a memmap is read as an array (its offset attribute is its parent's)
+    mm = np.load(folder / "part001.npy", mmap_mode="r")[5_000:]
+    part = np.array(mm)
+    got = bd.reconstruct(mm, r, client=client, tile=20_000)
+    want = bd.reconstruct(part, r, client=client, tile=20_000)
+    np.testing.assert_array_equal(got.faces, want.faces)
+    np.testing.assert_array_equal(got.vertices, part[:, :3])
     zarr = pytest.importorskip("zarr")
     z = zarr.open(str(tmp_path / "c.zarr"), mode="w", shape=points.shape, chunks=(10_000, 3), dtype="f8")
     z[:] = points
