@@ -4,7 +4,7 @@ CI: 200,000 points, once. Full (``BPA_BENCH_FULL=1``): 10 M and 100 M points, wr
 (n, 6) float64 .npy memmap under $BPA_BENCH_DIR (default: the pytest tmp dir; 100 M points take
 4.8 GB) and read by the workers chunk by chunk; 2 workers of one thread with a 5 GiB memory
 limit each, so that the run completes by spilling to disk rather than by holding the cloud; the
-faces are written tile by tile (``gather=False``). Reports wall time, peak RSS per worker and
+faces are written tile by tile (``reconstruct_to_folder``). Reports wall time, peak RSS per worker and
 points per second per worker; docs/distributed.md turns them into a model of the time on N
 machines.
 """
@@ -60,8 +60,8 @@ def test_distributed_reconstruct_from_memmap(benchmark, n, tmp_path_factory):
     try:
         out = folder / f"tiles_{n}_{time.time_ns()}"
         t = time.perf_counter()
-        res = benchmark.pedantic(bd.reconstruct, args=(mm,),
-                                 kwargs=dict(client=client, gather=False, out=out),
+        res = benchmark.pedantic(bd.reconstruct_to_folder, args=(mm, out),
+                                 kwargs=dict(client=client),
                                  rounds=1, iterations=1)
         wall = time.perf_counter() - t
         rss = client.run(_peak_rss_mib)

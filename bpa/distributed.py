@@ -31,7 +31,7 @@ from bpa._config import DEFAULT_RADIUS_FACTOR
 from bpa._mesh import Mesh, ReconstructionStats
 from bpa._validate import as_radii
 
-__all__ = ["reconstruct", "read_tiles", "TiledMesh", "average_clouds"]
+__all__ = ["reconstruct", "reconstruct_to_folder", "read_tiles", "TiledMesh", "average_clouds"]
 
 _CHUNK = 1_000_000          # rows per chunk when cutting an array source
 _TILE = 2_000_000           # default points per tile
@@ -41,7 +41,7 @@ _BAND = 6.0                 # editable half-width of a seam, in units of max(rad
 
 
 class TiledMesh(NamedTuple):
-    """A mesh written tile by tile (``gather=False``): see :func:`read_tiles`.
+    """A mesh written tile by tile (:func:`reconstruct_to_folder`): see :func:`read_tiles`.
 
     Attributes
     ----------
@@ -297,8 +297,35 @@ def _cuts(sample_x, ntiles, min_gap):
 
 
 def reconstruct(source, radii=None, *, normals=None, client=None, tile: int | None = None,
-                halo: float | None = None, gather: bool = True, out=None, workers: int | None = None,
-                radius_factor: float = DEFAULT_RADIUS_FACTOR, progress: bool = False, seed: int = 0):
+                halo: float | None = None, workers: int | None = None,
+                radius_factor: float = DEFAULT_RADIUS_FACTOR, progress: bool = False,
+                seed: int = 0) -> Mesh:
+    """Ball-Pivoting on a Dask cluster, gathered into one :class:`~bpa.Mesh`.
+
+    The same as :func:`reconstruct_to_folder` (see there for every parameter), but the faces
+    come back to this process, with the input points as vertices, in input order.
+    """
+    return _reconstruct(source, radii, normals=normals, client=client, tile=tile, halo=halo,
+                        gather=True, out=None, workers=workers, radius_factor=radius_factor,
+                        progress=progress, seed=seed)
+
+
+def reconstruct_to_folder(source, out, radii=None, *, normals=None, client=None,
+                          tile: int | None = None, halo: float | None = None,
+                          workers: int | None = None, radius_factor: float = DEFAULT_RADIUS_FACTOR,
+                          progress: bool = False, seed: int = 0) -> TiledMesh:
+    """Ball-Pivoting on a Dask cluster, written tile by tile by the workers (nothing gathered).
+
+    For outputs too large for one process; :func:`read_tiles` reads the folder back.
+    """
+    return _reconstruct(source, radii, normals=normals, client=client, tile=tile, halo=halo,
+                        gather=False, out=out, workers=workers, radius_factor=radius_factor,
+                        progress=progress, seed=seed)
+
+
+def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | None = None,
+                 halo: float | None = None, gather: bool = True, out=None, workers: int | None = None,
+                 radius_factor: float = DEFAULT_RADIUS_FACTOR, progress: bool = False, seed: int = 0):
     """Ball-Pivoting on a Dask cluster: tiles with halos on workers, then the seams stitched.
 
     Parameters
@@ -325,10 +352,12 @@ def reconstruct(source, radii=None, *, normals=None, client=None, tile: int | No
     halo : float, optional
         Halo width around each tile, >= 2·max(radii) (default 4·max(radii)).
     gather : bool
-        True: return a :class:`~bpa.Mesh`. False: write the faces tile by tile to ``out``.
+        True (:func:`reconstruct`): return a :class:`~bpa.Mesh`. False
+        (:func:`reconstruct_to_folder`): write the faces tile by tile to ``out``.
     out : str or Path, optional
-        With ``gather=False``, an empty or new folder for ``faces_*.npy`` (global int64 vertex
-        indices), ``radius_*.npy`` and ``manifest.json``; it must be reachable from every worker.
+        For :func:`reconstruct_to_folder`: an empty or new folder for ``faces_*.npy`` (global
+        int64 vertex indices), ``radius_*.npy`` and ``manifest.json``; it must be reachable from
+        every worker.
     workers : int, optional
         Worker processes of the LocalCluster started when ``client`` is None.
     radius_factor : float
@@ -360,6 +389,7 @@ def reconstruct(source, radii=None, *, normals=None, client=None, tile: int | No
     >>> import bpa.distributed, bpa.samples
     >>> p, n = bpa.samples.sample_cloud("bunny", 200_000, seed=0)
     >>> mesh = bpa.distributed.reconstruct(p, normals=n, workers=2)  # doctest: +SKIP
+    >>> tiles = bpa.distributed.reconstruct_to_folder(p, "tiles", normals=n)  # doctest: +SKIP
     """
     t_start = time.perf_counter()
     if tile is not None and (not isinstance(tile, (int, np.integer)) or tile < 1000):
@@ -372,7 +402,7 @@ def reconstruct(source, radii=None, *, normals=None, client=None, tile: int | No
         radii = as_radii(radii)
     if not gather:
         if out is None:
-            raise ValueError("out must be given when gather=False")
+            raise ValueError("out must be given: the folder to write the tiles to")
         out = Path(out)
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise ValueError(f"out {str(out)!r} must be a new or empty folder")

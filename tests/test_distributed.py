@@ -76,8 +76,8 @@ def test_default_radius_and_tiles_written_to_disk(client, tmp_path):
     np.save(mm_path, np.hstack([points, normals]))
     mm = np.load(mm_path, mmap_mode="r")
     gathered = bd.reconstruct(points, mesh.stats.radii, normals=normals, client=client, tile=40_000)
-    tiled = bd.reconstruct(mm, mesh.stats.radii, client=client, tile=40_000, gather=False,
-                           out=tmp_path / "tiles")
+    tiled = bd.reconstruct_to_folder(mm, tmp_path / "tiles", mesh.stats.radii, client=client,
+                                     tile=40_000)
     faces, radius = bd.read_tiles(tiled.path)
     assert tiled.n_faces == len(faces) == gathered.n_faces
     np.testing.assert_array_equal(faces, gathered.faces)
@@ -175,7 +175,7 @@ def test_validation(client, tmp_path):
     with pytest.raises(ValueError, match="tile must be an integer"):
         bd.reconstruct(p, 0.01, normals=n, tile=10, client=client)
     with pytest.raises(ValueError, match="out must be given"):
-        bd.reconstruct(p, 0.01, normals=n, gather=False, client=client)
+        bd.reconstruct_to_folder(p, None, 0.01, normals=n, client=client)
     with pytest.raises(ValueError, match="radii"):
         bd.reconstruct(p, [0.02, 0.01], normals=n, client=client)
     bad = p.copy()
