@@ -11,14 +11,15 @@ import argparse
 import importlib
 import sys
 
-# Order is the order shown by ``bpa --help``. A module missing here is a bug, not an option.
+# Order is the order shown by ``bpa --help``: the main job first, then the stages in the order
+# data flows through them (scan -> average -> reconstruct), then the tools.
 _COMMAND_MODULES = (
-    "bpa._commands.reconstruct",
-    "bpa._commands.average",
-    "bpa._commands.scan",
-    "bpa._commands.devices",
     "bpa._commands.demo",
+    "bpa._commands.scan",
+    "bpa._commands.average",
+    "bpa._commands.reconstruct",
     "bpa._commands.experiment",
+    "bpa._commands.devices",
     "bpa._commands.bench",
 )
 
@@ -34,9 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bpa",
         description="Laser-line turntable scanning to triangle meshes (Ball-Pivoting).",
+        epilog="Start with 'bpa demo': a virtual scan of a pencil holder through to a mesh. "
+               "'bpa COMMAND --help' explains each command.",
     )
     parser.add_argument("--version", action="version", version=f"bpa {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     for name in _COMMAND_MODULES:
         try:
             module = importlib.import_module(name)
