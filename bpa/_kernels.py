@@ -396,6 +396,14 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
     best = -1
     best_t = np.inf
     best_glue = -1
+    # A point that enters the ball at angle θ is within ρ + (chord of γ from the start to θ) of
+    # the start centre c. Once a contact at θ_b is known, points farther from c than
+    # ρ + 2·r_γ·sin(min(θ_b, π)/2) cannot come first and skip the rest of the test; in merged,
+    # dense clouds most touching points fall there. (Slack keeps co-spherical ties.)
+    cx = center[0]
+    cy = center[1]
+    cz = center[2]
+    bound2 = np.inf
     ncell = _cells_around(mx, my, mz, g.point_cell[a], g.point_cell[b], g, cells)
     for t_ in range(ncell):
         cell = cells[t_]
@@ -408,6 +416,11 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
                 continue
             q = g.ids[s]
             if q == a or q == b:
+                continue
+            dcx = g.points[s, 0] - cx
+            dcy = g.points[s, 1] - cy
+            dcz = g.points[s, 2] - cz
+            if dcx * dcx + dcy * dcy + dcz * dcz > bound2:
                 continue
             xu = xx * ux + xy * uy + xz * uz
             xv = xx * vx + xy * vy + xz * vz
@@ -434,6 +447,13 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
                 best = q
                 best_t = t
                 best_glue = -1   # not known yet: only ties need it, and it costs chain walks
+                if t < 2.0:      # θ < π: the chord bound prunes
+                    cos_t = c_ / math.sqrt(c_ * c_ + s_ * s_)
+                    if t < 0.0:
+                        cos_t = 1.0
+                    chord = 2.0 * rg * math.sqrt(max(0.5 * (1.0 - cos_t), 0.0))
+                    lim = (rho + chord) * (1.0 + 1e-9) + 1e-12 * rho
+                    bound2 = lim * lim
             elif t <= best_t + ANGLE_TIE:
                 # co-spherical tie: prefer a point that glues to the front, then the lowest
                 # index, so that lattices give the same mesh every time
