@@ -73,14 +73,17 @@ def _grown(f: K.Front, queue_room: int = 3) -> K.Front:
 
 def _run(f, pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, progress):
     f.sc[K.SC_CURSOR] = cell_lo
+    reported = int(f.sc[K.SC_NFACES])
     while True:
         status = K.advance(pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, f, _BUDGET)
+        if progress is not None:
+            now = int(f.sc[K.SC_NFACES])
+            progress(now - reported)
+            reported = now
         if status == K.STATUS_DONE:
             return f
         if status == K.STATUS_FULL:
             f = _grown(f)
-        if progress is not None:
-            progress()
 
 
 def _merge(fronts, slab_points):
@@ -134,10 +137,10 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
     errors = []
     lock = threading.Lock()
 
-    def tick():
+    def tick(new_faces):
         if progress is not None:
             with lock:
-                progress()
+                progress(new_faces)
 
     def work(w):
         try:
@@ -333,14 +336,12 @@ def _progress_bar(enabled, n):
         return None, None
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=n, unit="pt", desc="ball pivoting", leave=False)
-    state = {"last": time.perf_counter()}
+    # a closed surface of n points has 2n - 4 faces: the total is an estimate, raised if passed
+    bar = tqdm(total=2 * n, unit="face", unit_scale=True, desc="ball pivoting", leave=False)
 
-    def update():
-        now = time.perf_counter()
-        if now - state["last"] > 0.2:
-            state["last"] = now
-            bar.n = bar.total  # refreshed below from the shared used-vertex count when known
-            bar.refresh()
+    def update(new_faces):
+        if bar.n + new_faces > bar.total:
+            bar.total = bar.n + new_faces
+        bar.update(new_faces)
 
     return bar, update
