@@ -262,17 +262,21 @@ def _ball_is_empty(cx, cy, cz, rho, a, b, c, hint, g, cells):
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
-def _normals_agree(points, normals, i, j, k):
-    """Face (i, j, k) counter-clockwise agrees with the normals of all three of its vertices."""
+def _face_normal(points, i, j, k):
+    """(j - i) × (k - i), unnormalised: the normal of face (i, j, k) counter-clockwise."""
     ax = points[j, 0] - points[i, 0]
     ay = points[j, 1] - points[i, 1]
     az = points[j, 2] - points[i, 2]
     bx = points[k, 0] - points[i, 0]
     by = points[k, 1] - points[i, 1]
     bz = points[k, 2] - points[i, 2]
-    nx = ay * bz - az * by
-    ny = az * bx - ax * bz
-    nz = ax * by - ay * bx
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _normals_agree(points, normals, i, j, k):
+    """Face (i, j, k) counter-clockwise agrees with the normals of all three of its vertices."""
+    nx, ny, nz = _face_normal(points, i, j, k)
     if nx * normals[i, 0] + ny * normals[i, 1] + nz * normals[i, 2] <= 0.0:
         return False
     if nx * normals[j, 0] + ny * normals[j, 1] + nz * normals[j, 2] <= 0.0:
@@ -316,15 +320,7 @@ def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, cent
             b = nb_ids[order[ii]]
             c = nb_ids[order[jj]]
             # orient the face to agree with p's normal, then require all three to agree
-            abx = points[b, 0] - px
-            aby = points[b, 1] - py
-            abz = points[b, 2] - pz
-            acx = points[c, 0] - px
-            acy = points[c, 1] - py
-            acz = points[c, 2] - pz
-            nx = aby * acz - abz * acy
-            ny = abz * acx - abx * acz
-            nz = abx * acy - aby * acx
+            nx, ny, nz = _face_normal(points, p, b, c)
             if nx * normals[p, 0] + ny * normals[p, 1] + nz * normals[p, 2] < 0.0:
                 b, c = c, b
             if not _normals_agree(points, normals, p, b, c):
