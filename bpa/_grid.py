@@ -12,6 +12,7 @@ alone made the pivot scan 2-3x faster than the plain linear key order on a 1 M p
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba as nb
@@ -144,15 +145,92 @@ def _neighbour_lists(cell_keys, cell_ijk, dims):
     return start, out
 
 
-def _spread_bits(v):
-    """Insert two zero bits between each of the low 21 bits of v (uint64), for Morton codes."""
-    v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
-    v = (v | (v << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
-    v = (v | (v << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
-    v = (v | (v << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
-    v = (v | (v << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
-    v = (v | (v << np.uint64(2))) & np.uint64(0x1249249249249249)
-    return v
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _spread21(v):
+    """Insert two zero bits between each of the low 21 bits of v, for Morton codes."""
+    x = np.uint64(v) & np.uint64(0x1FFFFF)
+    x = (x | (x << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+    x = (x | (x << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+    x = (x | (x << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+    x = (x | (x << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+    x = (x | (x << np.uint64(2))) & np.uint64(0x1249249249249249)
+    return x
+
+
+@nb.njit(**NUMBA_OPTS)
+def _cell_coordinates(points, lo, inv_cell, perm, dims):
+    """Integer cell coordinates (n, 3) int64 in key-axis order, clipped to the grid."""
+    n = points.shape[0]
+    ijk = np.empty((n, 3), dtype=np.int64)
+    for p in range(n):
+        for axis in range(3):
+            c = perm[axis]
+            v = int(math.floor((points[p, c] - lo[c]) * inv_cell))
+            ijk[p, axis] = min(max(v, 0), dims[axis] - 1)
+    return ijk
+
+
+@nb.njit(**NUMBA_OPTS)
+def _sort_keys(ijk, dims, cuts, morton):
+    """Linear cell key (n,) int64, and the memory-order key (n,) uint64: slab, then Morton code.
+
+    Without ``morton`` (too many cells per axis for 3 x 19 bits) the order key holds the slab
+    alone; the caller then orders by (slab, linear key).
+    """
+    n = ijk.shape[0]
+    keys = np.empty(n, dtype=np.int64)
+    order_key = np.empty(n, dtype=np.uint64)
+    for p in range(n):
+        i = ijk[p, 0]
+        key = (i * dims[1] + ijk[p, 1]) * dims[2] + ijk[p, 2]
+        keys[p] = key
+        slab = 0
+        while slab < cuts.shape[0] and i >= cuts[slab]:
+            slab += 1
+        if morton:
+            order_key[p] = (np.uint64(slab) << np.uint64(58)) | (_spread21(i) << np.uint64(2)) | \
+                (_spread21(ijk[p, 1]) << np.uint64(1)) | _spread21(ijk[p, 2])
+        else:
+            order_key[p] = np.uint64(slab) << np.uint64(58)
+    return keys, order_key
+
+
+@nb.njit(**NUMBA_OPTS)
+def _gather(points, ijk, keys, order_key, order):
+    """Everything indexed by sorted position, in one pass over ``order``.
+
+    Returns points in order, cell_start, cell keys, cell ijk, the slab key of each cell, and
+    the cell of each point (indexed like ``points``).
+    """
+    n = order.shape[0]
+    gpoints = np.empty((n, 3), dtype=np.float64)
+    point_cell = np.empty(n, dtype=np.int32)
+    starts = np.empty(n + 1, dtype=np.int64)
+    ncells = 0
+    prev = -1
+    for s in range(n):
+        p = order[s]
+        gpoints[s, 0] = points[p, 0]
+        gpoints[s, 1] = points[p, 1]
+        gpoints[s, 2] = points[p, 2]
+        if s == 0 or keys[p] != prev:
+            starts[ncells] = s
+            ncells += 1
+            prev = keys[p]
+        point_cell[p] = ncells - 1
+    starts[ncells] = n
+    cell_start = starts[: ncells + 1].copy()
+    cell_keys = np.empty(ncells, dtype=np.int64)
+    cell_ijk = np.empty((ncells, 3), dtype=np.int64)
+    cell_slab = np.empty(ncells, dtype=np.int64)
+    for c in range(ncells):
+        p = order[cell_start[c]]
+        cell_keys[c] = keys[p]
+        cell_ijk[c, 0] = ijk[p, 0]
+        cell_ijk[c, 1] = ijk[p, 1]
+        cell_ijk[c, 2] = ijk[p, 2]
+        cell_slab[c] = np.int64(order_key[p] >> np.uint64(58))
+    return gpoints, cell_start, cell_keys, cell_ijk, cell_slab, point_cell
 
 
 def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
@@ -179,38 +257,31 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
         raise ValueError(
             f"radius {cell / 2:g} is too small for a cloud of extent {np.ptp(points, axis=0).max():g}: "
             "the grid would need more than 2^62 cells")
-    ijk = np.floor((points - lo) / cell).astype(np.int64)[:, perm]
-    np.clip(ijk, 0, dims - 1, out=ijk)
-    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    ijk = _cell_coordinates(points, lo, 1.0 / cell, perm, dims)
+    cuts = np.zeros(0, dtype=np.int64)
     if slabs > 1:
-        cuts = np.unique(np.quantile(ijk[:, 0], np.arange(1, slabs) / slabs).astype(np.int64))
-        slab = np.searchsorted(cuts, ijk[:, 0], side="right").astype(np.uint64)
-    else:
-        slab = np.zeros(len(points), dtype=np.uint64)
-    if dims.max() < (1 << 19):
-        # slab in the top bits, then the Morton code of the cell (3 x 19 bits)
-        order_key = (slab << np.uint64(58)) | (_spread_bits(ijk[:, 0]) << np.uint64(2)) | \
-            (_spread_bits(ijk[:, 1]) << np.uint64(1)) | _spread_bits(ijk[:, 2])
+        # cut the major axis where the cumulative point count passes w / slabs of the cloud
+        counts = np.cumsum(np.bincount(ijk[:, 0], minlength=int(dims[0])))
+        cuts = np.unique(np.searchsorted(counts, len(points) * np.arange(1, slabs) / slabs,
+                                         side="right").astype(np.int64))
+        cuts = cuts[(cuts > 0) & (cuts < dims[0])]
+    morton = bool(dims.max() < (1 << 19))
+    keys, order_key = _sort_keys(ijk, dims, cuts, morton)
+    if morton:
         order = np.argsort(order_key, kind="stable")
-    else:  # too many cells per axis for a 57-bit Morton code: plain key order within slabs
-        order = np.lexsort((keys, slab))
-    sorted_keys = keys[order]
-    boundaries = np.flatnonzero(np.diff(sorted_keys)) + 1
-    cell_start = np.concatenate(([0], boundaries, [len(points)])).astype(np.int64)
-    cell_keys = sorted_keys[cell_start[:-1]]
-    cell_slab = slab[order[cell_start[:-1]]].astype(np.int64)
+    else:  # plain key order within slabs
+        order = np.lexsort((keys, order_key))
+    gpoints, cell_start, cell_keys, cell_ijk, cell_slab, point_cell = _gather(
+        points, ijk, keys, order_key, order)
     slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
                                  [len(cell_keys)])).astype(np.int64)
-    cell_ijk = np.ascontiguousarray(ijk[order[cell_start[:-1]]])
     size = 1 << int(max(4, int(np.ceil(np.log2(2 * len(cell_keys) + 1)))))
     table_keys = np.full(size, -1, dtype=np.int64)
     table_cells = np.full(size, -1, dtype=np.int64)
     _fill_table(cell_keys, table_keys, table_cells)
     nbr_start, nbr_cells = _neighbour_lists(cell_keys, cell_ijk, dims)
-    point_cell = np.empty(len(points), dtype=np.int32)
-    point_cell[order] = np.repeat(np.arange(len(cell_keys), dtype=np.int32), np.diff(cell_start))
     grid = Grid(
-        points=np.ascontiguousarray(points[order]),
+        points=gpoints,
         ids=order.astype(np.int64),
         cell_start=cell_start,
         cell_ijk=cell_ijk,

@@ -35,3 +35,18 @@ def test_grid_cells_hash_and_neighbour_lists_match_brute_force(seed, n, cell, sl
         right = g.cell_ijk[slab_cells[w + 1]:slab_cells[w + 2], 0].min()
         assert left < right
     assert lookup_cell(-5, g.table_keys, g.table_cells) == -1
+
+
+def test_grid_with_too_many_cells_for_morton_codes_keeps_slabs_in_key_order():
+    # 2^19 or more cells along the long axis: plain key order within each slab
+    rng = np.random.default_rng(0)
+    points = np.column_stack([rng.uniform(0, 1, 5000), rng.uniform(0, 1e-6, 5000),
+                              rng.uniform(0, 1e-6, 5000)])
+    g, slab_cells = build_grid(points, 1.5e-6, slabs=3)
+    assert g.dims[0] >= 1 << 19 and len(slab_cells) == 4
+    keys = (g.cell_ijk[:, 0] * g.dims[1] + g.cell_ijk[:, 1]) * g.dims[2] + g.cell_ijk[:, 2]
+    for w in range(3):
+        assert (np.diff(keys[slab_cells[w]:slab_cells[w + 1]]) > 0).all()
+    for c in range(0, len(g.cell_start) - 1, 97):
+        members = g.ids[g.cell_start[c]:g.cell_start[c + 1]]
+        assert (g.point_cell[members] == c).all()
