@@ -1,0 +1,18 @@
+"""The examples in the public docstrings of bpa run and print what they say."""
+from __future__ import annotations
+
+import doctest
+
+import pytest
+
+import bpa.audit
+import bpa.normals
+import bpa.pivoting
+
+
+@pytest.mark.parametrize("module", [bpa.pivoting, bpa.normals, bpa.audit])
+def test_docstring_examples(module):
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0
+    if module is not bpa.audit:
+        assert result.attempted > 0
