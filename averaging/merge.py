@@ -206,6 +206,27 @@ def _candidate_edges(pts, trees, offsets, radius, method):
     return np.concatenate(eu), np.concatenate(ev), np.concatenate(ed)
 
 
+def default_region_size(d_clouds, region_size=None) -> float:
+    """The paper's region size s = min d(P_i) over the clouds with d > 0, unless one is given.
+
+    Shared by :func:`average_clouds` and ``bpa.distributed.average_clouds`` so that the rule
+    cannot drift between the single-machine and the tiled call.
+    """
+    if region_size is not None:
+        return region_size
+    positive = [d for d in d_clouds if d > 0.0]
+    if not positive:
+        raise ValueError("region_size cannot be derived: every cloud has d = 0 (a single point or "
+                         "coincident points); pass region_size")
+    return min(positive)
+
+
+def paper_d_estimate(d_clouds) -> float:
+    """The paper's d(P') = 2·min d(P_i) over the clouds with d > 0 (0.0 when there are none)."""
+    positive = [d for d in d_clouds if d > 0.0]
+    return 2.0 * min(positive) if positive else 0.0
+
+
 def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEFAULT_METHOD,
                    match_radius=None, origin=None) -> AveragedCloud:
     """Fuse the cameras' clouds into one averaged cloud P'.
@@ -276,13 +297,7 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
 
     trees = [_tree(p) for p in pts]
     d_clouds = tuple(_mean_nn(p, t) for p, t in zip(pts, trees))
-    positive = [d for d in d_clouds if d > 0.0]
-    if region_size is None:
-        if not positive:
-            raise ValueError("region_size cannot be derived: every cloud has d = 0 (a single point or "
-                             "coincident points); pass region_size")
-        region_size = min(positive)
-    s = region_size
+    s = region_size = default_region_size(d_clouds, region_size)
 
     sizes = [len(p) for p in pts]
     offsets = np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
@@ -326,6 +341,6 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
         region_size=float(s),
         max_shift=float(max_shift),
         d_clouds=d_clouds,
-        d_estimate=2.0 * min(positive) if positive else 0.0,
+        d_estimate=paper_d_estimate(d_clouds),
         d_measured=d_measured,
     )

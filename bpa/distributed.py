@@ -646,7 +646,8 @@ def average_clouds(clouds, *, normals=None, region_size=None, method="grid", ori
     """
     from averaging import _config as acfg
     from averaging.distance import _mean_nn
-    from averaging.merge import AveragedCloud, _validate_clouds
+    from averaging.merge import (AveragedCloud, _validate_clouds, default_region_size,
+                                 paper_d_estimate)
     from averaging._checks import positive_scalar
 
     if method != "grid":
@@ -664,13 +665,7 @@ def average_clouds(clouds, *, normals=None, region_size=None, method="grid", ori
     try:
         futs = [client.submit(_hold, p, pure=False) for p in pts]
         d_clouds = tuple(client.gather(client.map(_mean_nn_task, futs, pure=False)))
-        positive = [d for d in d_clouds if d > 0.0]
-        if region_size is None:
-            if not positive:
-                raise ValueError("region_size cannot be derived: every cloud has d = 0 (a single point "
-                                 "or coincident points); pass region_size")
-            region_size = min(positive)
-        s = region_size
+        s = region_size = default_region_size(d_clouds, region_size)
         allx = np.concatenate([p[:, 0] for p in pts])
         if np.abs((allx - origin[0]) / s).max(initial=0.0) >= acfg.MAX_CELL_INDEX:
             raise ValueError(f"region_size {s!r} is too small for the coordinate range of the clouds")
@@ -705,4 +700,4 @@ def average_clouds(clouds, *, normals=None, region_size=None, method="grid", ori
     counts = np.concatenate([r[2] for r in res])
     return AveragedCloud(points=out, normals=out_n, counts=counts, inverse=tuple(inverse), method="grid",
                          region_size=float(s), max_shift=float(s * np.sqrt(3.0)), d_clouds=d_clouds,
-                         d_estimate=2.0 * min(positive) if positive else 0.0, d_measured=_mean_nn(out))
+                         d_estimate=paper_d_estimate(d_clouds), d_measured=_mean_nn(out))

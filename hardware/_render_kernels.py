@@ -55,6 +55,16 @@ def _slice_plane(verts, faces, normal, offset, out_a, out_b, out_face):
     return k
 
 
+
+@nb.njit(**NUMBA_FLAGS)
+def _bin_range(wraps, lo, hi, tmin, width, nbins):
+    """First and last angular bin a segment spans (all of them when it wraps round)."""
+    if wraps:
+        return 0, nbins - 1
+    b0 = min(max(int((lo - tmin) / width), 0), nbins - 1)
+    b1 = min(max(int((hi - tmin) / width), 0), nbins - 1)
+    return b0, b1
+
 @nb.njit(**NUMBA_FLAGS)
 def _laser_lit(a2, b2, samples2, sample_seg, nbins, tol_rel, fan_half, lit):
     """In-plane occlusion test from the laser source (the 2-D origin).
@@ -91,12 +101,7 @@ def _laser_lit(a2, b2, samples2, sample_seg, nbins, tol_rel, fan_half, lit):
     width = (tmax - tmin) / nbins
     counts = np.zeros(nbins + 1, dtype=np.int64)
     for j in range(k):
-        if wrap[j]:
-            b0 = 0
-            b1 = nbins - 1
-        else:
-            b0 = min(max(int((lo[j] - tmin) / width), 0), nbins - 1)
-            b1 = min(max(int((hi[j] - tmin) / width), 0), nbins - 1)
+        b0, b1 = _bin_range(wrap[j], lo[j], hi[j], tmin, width, nbins)
         for b in range(b0, b1 + 1):
             counts[b + 1] += 1
     for b in range(nbins):
@@ -104,12 +109,7 @@ def _laser_lit(a2, b2, samples2, sample_seg, nbins, tol_rel, fan_half, lit):
     fill = counts[:-1].copy()
     index = np.empty(counts[nbins], dtype=np.int32)
     for j in range(k):
-        if wrap[j]:
-            b0 = 0
-            b1 = nbins - 1
-        else:
-            b0 = min(max(int((lo[j] - tmin) / width), 0), nbins - 1)
-            b1 = min(max(int((hi[j] - tmin) / width), 0), nbins - 1)
+        b0, b1 = _bin_range(wrap[j], lo[j], hi[j], tmin, width, nbins)
         for b in range(b0, b1 + 1):
             index[fill[b]] = j
             fill[b] += 1
