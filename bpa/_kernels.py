@@ -531,7 +531,7 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
             s1 = g.cell_start[c + 1]
             used = False
             for s in range(s0, s1):
-                if v_used_or_foreign(g.ids[s], f.v_used, owner, me):
+                if _v_used_or_foreign(g.ids[s], f.v_used, owner, me):
                     used = True
                     break
             if not used:
@@ -555,7 +555,7 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
-def v_used_or_foreign(q, v_used, owner, me):
+def _v_used_or_foreign(q, v_used, owner, me):
     if me >= 0 and owner[q] != me:
         return True
     return v_used[q]
