@@ -34,7 +34,14 @@ from bpa._validate import as_radii
 __all__ = ["reconstruct", "reconstruct_to_folder", "read_tiles", "TiledMesh", "average_clouds"]
 
 _CHUNK = 1_000_000          # rows per chunk when cutting an array source
-_TILE = 2_000_000           # default points per tile
+_TILE = 2_000_000           # default points per tile (the most when tile=None)
+#: Peak memory of one tile task per owned point, its inputs included: measured 336-399 B of
+#: working memory above its 57 B/point pieces (bunny, 0.5 M and 1.5 M owned points,
+#: VmHWM after /proc/self/clear_refs), plus the pieces' concatenated copy. The default tile
+#: keeps it to _TILE_SHARE of the worker's memory limit; the rest is the interpreter, the pieces
+#: waiting for other tiles (spilled beyond Dask's target) and Dask's pause margin.
+_TILE_BYTES = 520
+_TILE_SHARE = 0.25
 _SAMPLE = 200_000           # points sampled for the cuts
 _NN_QUERIES = 20_000        # sampled points whose exact nearest-neighbour distance gives d(P)
 _BAND = 6.0                 # editable half-width of a seam, in units of max(radii)
@@ -124,6 +131,37 @@ def _chunks_of(obj, name):
     return out
 
 
+def _read_rows(fn, dtype, width, offset, a, b):
+    """Rows a..b of a C-ordered (n, width) array stored at byte ``offset`` of file ``fn``.
+
+    Read with ``os.pread`` into a fresh array rather than through a mapping: the pages of a
+    memmap count in the reading process's RSS while mapped, and a worker's memory limit is
+    enforced on RSS, so a mapping would be charged to the worker for every chunk it read.
+    """
+    dtype = np.dtype(dtype)
+    arr = np.empty((b - a, width), dtype=dtype)
+    buf = memoryview(arr.reshape(-1).view(np.uint8))
+    pos = offset + a * width * dtype.itemsize
+    with open(fn, "rb", buffering=0) as fh:
+        done = 0
+        while done < len(buf):
+            got = os.preadv(fh.fileno(), [buf[done:]], pos + done)
+            if got <= 0:
+                raise ValueError(f"source: {fn!r} ends before row {b}")
+            done += got
+    return arr
+
+
+def _npy_layout(path):
+    """(dtype, shape, data offset) of a C-ordered .npy file, or None (Fortran order)."""
+    with open(path, "rb") as fh:
+        fmt = np.lib.format
+        version = fmt.read_magic(fh)
+        read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+        shape, fortran, dtype = read(fh)
+        return None if fortran and len(shape) > 1 else (dtype, shape, fh.tell())
+
+
 def _load(spec, data, cols):
     """Rows of one chunk, columns ``cols`` (slice), as C-contiguous float64."""
     kind, ref, a, b, width = spec
@@ -131,9 +169,13 @@ def _load(spec, data, cols):
         arr = data[:, cols]
     elif kind == "memmap":
         fn, dt, shape, off = ref
-        arr = np.memmap(fn, dtype=np.dtype(dt), mode="r", offset=off, shape=shape)[a:b, cols]
+        arr = _read_rows(fn, dt, shape[1], off, a, b)[:, cols]
     elif kind == "npy":
-        arr = np.load(ref, mmap_mode="r")[a:b, cols]
+        layout = _npy_layout(ref)
+        if layout is None:
+            arr = np.load(ref, mmap_mode="r")[a:b, cols]
+        else:
+            arr = _read_rows(ref, layout[0], layout[1][1], layout[2], a, b)[:, cols]
     elif kind == "zarr":
         arr = np.asarray(ref[a:b])[:, cols]
     else:  # ply
@@ -285,6 +327,16 @@ def _client(client, workers):
     return Client(cluster), cluster
 
 
+def _default_tile(workers, bytes_per_point):
+    """Points per tile for ``tile=None``: ``_TILE``, or fewer where the smallest worker memory
+    limit L asks for it: _TILE_SHARE · L / ``bytes_per_point`` (3 GiB: 1.5 M points)."""
+    limits = [w.get("memory_limit") or 0 for w in workers]
+    limits = [x for x in limits if x > 0]
+    if not limits:
+        return _TILE
+    return int(max(10_000, min(_TILE, _TILE_SHARE * min(limits) / bytes_per_point)))
+
+
 def _cuts(sample_x, ntiles, min_gap):
     """Cut positions at quantiles of the sample, dropping cuts closer than ``min_gap``."""
     qs = np.quantile(sample_x, np.arange(1, ntiles) / ntiles) if ntiles > 1 else np.zeros(0)
@@ -347,8 +399,10 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
         The cluster to use. ``None`` starts a ``LocalCluster`` (``workers`` processes, one
         thread each) and closes it afterwards.
     tile : int, optional
-        Target points per tile (default 2,000,000, and at least one tile per worker). Cuts closer
-        than 2·(6 + 4)·max(radii) are dropped, so thin clouds get fewer tiles.
+        Target points per tile, and at least one tile per worker. ``None``: 2,000,000, or fewer
+        so that a tile's peak (about 520 bytes per point, measured) stays within a quarter of
+        the smallest worker ``memory_limit`` (3 GiB: 1.5 M points). Cuts closer than
+        2·(6 + 4)·max(radii) are dropped, so thin clouds get fewer tiles.
     halo : float, optional
         Halo width around each tile, >= 2·max(radii) (default 4·max(radii)).
     gather : bool
@@ -479,8 +533,11 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
             raise ValueError(f"halo must be at least 2 * max(radii) = {2 * rmax:g}, got {halo!r}")
         band = _BAND * rmax
         reach = band + halo
-        nw = max(1, len(client.scheduler_info()["workers"]))
-        ntiles = max(nw, math.ceil(n / (tile or _TILE)))
+        winfo = client.scheduler_info()["workers"]
+        nw = max(1, len(winfo))
+        if tile is None:
+            tile = _default_tile(winfo.values(), _TILE_BYTES)
+        ntiles = max(nw, math.ceil(n / tile))
         axis = int(np.argmax(np.ptp(sp, axis=0)))
         cuts = _cuts(sp[:, axis], ntiles, 2.0 * reach)
         timings["sample"] = time.perf_counter() - t
