@@ -101,7 +101,7 @@ def lookup_cell(key, table_keys, table_cells):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _neighbour_lists(cell_keys, cell_ijk, dims):
+def _neighbour_lists(cell_keys, lin, cell_ijk, dims):
     """Non-empty cells among the 27 around each cell, as CSR (start, cells).
 
     No hashing: in linear-key order, the cells (i + di, j + dj, k - 1 .. k + 1) are one
@@ -110,8 +110,7 @@ def _neighbour_lists(cell_keys, cell_ijk, dims):
     cell were random memory accesses: 6 s of the grid's 6.6 s at 5 M points.)
     """
     nc = cell_keys.shape[0]
-    lin = np.argsort(cell_keys)          # cells in linear-key order
-    keys = cell_keys[lin]
+    keys = cell_keys[lin]                # ``lin``: the cells in linear-key order
     d12 = dims[1] * dims[2]
     counts = np.zeros(nc, dtype=np.int64)
     out = np.empty(0, dtype=np.int32)
@@ -159,9 +158,13 @@ def _spread21(v):
 
 @nb.njit(**NUMBA_OPTS)
 def _cell_coordinates(points, lo, inv_cell, perm, dims):
-    """Integer cell coordinates (n, 3) int64 in key-axis order, clipped to the grid."""
+    """Integer cell coordinates (n, 3) int32 in key-axis order, clipped to the grid.
+
+    int32 (a grid has fewer than 2^31 cells per axis, 2^62 in all): half the memory of int64
+    for the largest temporary of the build.
+    """
     n = points.shape[0]
-    ijk = np.empty((n, 3), dtype=np.int64)
+    ijk = np.empty((n, 3), dtype=np.int32)
     for p in range(n):
         for axis in range(3):
             c = perm[axis]
@@ -171,15 +174,20 @@ def _cell_coordinates(points, lo, inv_cell, perm, dims):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _sort_keys(ijk, dims, cuts, morton):
-    """Linear cell key (n,) int64, and the memory-order key (n,) uint64: slab, then Morton code.
+def _sort_keys(ijk, dims, cuts, axis_bits, index_bits):
+    """Linear cell key (n,) int64, and the memory-order key (n,) uint64 of each point.
 
-    Without ``morton`` (too many cells per axis for 3 x 19 bits) the order key holds the slab
-    alone; the caller then orders by (slab, linear key).
+    The order key is (slab, Morton code of the cell) in its high bits and, when ``index_bits``
+    > 0, the point's own index in the low ``index_bits`` bits, so that sorting the keys alone
+    yields the permutation (see :func:`_radix_sort`). ``axis_bits`` = 0 (too many cells per
+    axis for a Morton code in 64 bits) leaves the slab alone; the caller then orders by
+    (slab, linear key).
     """
     n = ijk.shape[0]
     keys = np.empty(n, dtype=np.int64)
     order_key = np.empty(n, dtype=np.uint64)
+    morton_bits = np.uint64(3 * axis_bits)
+    shift = np.uint64(index_bits)
     for p in range(n):
         i = ijk[p, 0]
         key = (i * dims[1] + ijk[p, 1]) * dims[2] + ijk[p, 2]
@@ -187,20 +195,60 @@ def _sort_keys(ijk, dims, cuts, morton):
         slab = 0
         while slab < cuts.shape[0] and i >= cuts[slab]:
             slab += 1
-        if morton:
-            order_key[p] = (np.uint64(slab) << np.uint64(58)) | (_spread21(i) << np.uint64(2)) | \
+        if axis_bits > 0:
+            code = (np.uint64(slab) << morton_bits) | (_spread21(i) << np.uint64(2)) | \
                 (_spread21(ijk[p, 1]) << np.uint64(1)) | _spread21(ijk[p, 2])
         else:
-            order_key[p] = np.uint64(slab) << np.uint64(58)
+            code = np.uint64(slab)
+        order_key[p] = (code << shift) | np.uint64(p) if index_bits > 0 else code
     return keys, order_key
 
 
 @nb.njit(**NUMBA_OPTS)
-def _gather(points, ijk, keys, order_key, order):
+def _radix_sort(values, lo_bit, nbits):
+    """``values`` (n,) uint64 sorted by bits ``lo_bit .. lo_bit + nbits - 1``, stably.
+
+    Least-significant digit first, 8 to 12 bits a digit: O(n) where ``np.argsort`` is
+    O(n log n) (measured on 20 M points: 4.3 s for the argsort of the grid order). Returns a
+    new array; ``values`` is left as it was. Digits that are equal for every value are skipped.
+    """
+    n = values.shape[0]
+    src = values.copy()
+    if n < 2 or nbits <= 0:
+        return src
+    passes = (nbits + 11) // 12
+    digit = (nbits + passes - 1) // passes
+    buckets = 1 << digit
+    mask = np.uint64(buckets - 1)
+    hist = np.zeros((passes, buckets), dtype=np.int64)
+    for p in range(n):
+        v = src[p] >> np.uint64(lo_bit)
+        for d in range(passes):
+            hist[d, (v >> np.uint64(d * digit)) & mask] += 1
+    dst = np.empty_like(src)
+    for d in range(passes):
+        if hist[d].max() == n:      # one bucket: this digit orders nothing
+            continue
+        pos = np.empty(buckets, dtype=np.int64)
+        total = 0
+        for b in range(buckets):
+            pos[b] = total
+            total += hist[d, b]
+        shift = np.uint64(lo_bit + d * digit)
+        for p in range(n):
+            b = (src[p] >> shift) & mask
+            dst[pos[b]] = src[p]
+            pos[b] += 1
+        src, dst = dst, src
+    return src
+
+
+@nb.njit(**NUMBA_OPTS)
+def _gather(points, ijk, keys, order):
     """Everything indexed by sorted position, in one pass over ``order``.
 
-    Returns points in order, cell_start, cell keys, cell ijk, the slab key of each cell, and
-    the cell of each point (indexed like ``points``).
+    Returns points in order, cell_start, cell keys, cell ijk, and the cell of each point
+    (indexed like ``points``).
     """
     n = order.shape[0]
     gpoints = np.empty((n, 3), dtype=np.float64)
@@ -222,15 +270,26 @@ def _gather(points, ijk, keys, order_key, order):
     cell_start = starts[: ncells + 1].copy()
     cell_keys = np.empty(ncells, dtype=np.int64)
     cell_ijk = np.empty((ncells, 3), dtype=np.int64)
-    cell_slab = np.empty(ncells, dtype=np.int64)
     for c in range(ncells):
         p = order[cell_start[c]]
         cell_keys[c] = keys[p]
         cell_ijk[c, 0] = ijk[p, 0]
         cell_ijk[c, 1] = ijk[p, 1]
         cell_ijk[c, 2] = ijk[p, 2]
-        cell_slab[c] = np.int64(order_key[p] >> np.uint64(58))
-    return gpoints, cell_start, cell_keys, cell_ijk, cell_slab, point_cell
+    return gpoints, cell_start, cell_keys, cell_ijk, point_cell
+
+
+def _linear_order(cell_keys):
+    """Cells in order of their linear key: one radix sort when key and index fit 64 bits."""
+    nc = len(cell_keys)
+    key_bits = int(cell_keys.max(initial=0)).bit_length()
+    index_bits = max(1, (nc - 1).bit_length())
+    if key_bits + index_bits > 64:
+        return np.argsort(cell_keys, kind="stable")
+    packed = (cell_keys.astype(np.uint64) << np.uint64(index_bits)) | np.arange(nc, dtype=np.uint64)
+    lin = _radix_sort(packed, index_bits, key_bits)
+    lin &= np.uint64((1 << index_bits) - 1)
+    return lin.view(np.int64)
 
 
 def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
@@ -265,24 +324,41 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
         cuts = np.unique(np.searchsorted(counts, len(points) * np.arange(1, slabs) / slabs,
                                          side="right").astype(np.int64))
         cuts = cuts[(cuts > 0) & (cuts < dims[0])]
-    morton = bool(dims.max() < (1 << 19))
-    keys, order_key = _sort_keys(ijk, dims, cuts, morton)
-    if morton:
+    # Memory order: slab, then Morton code, then input index (a stable sort). The index rides
+    # in the low bits of the key when everything fits in 64 bits, so one linear radix sort
+    # gives the permutation; otherwise a comparison sort does.
+    n = len(points)
+    axis_bits = max(1, int(dims.max() - 1).bit_length())
+    slab_bits = max(0, len(cuts)).bit_length()
+    index_bits = max(1, (n - 1).bit_length())
+    morton = axis_bits <= 19
+    if not morton:
+        axis_bits = 0
+    code_bits = 3 * axis_bits + slab_bits
+    packed = morton and code_bits + index_bits <= 64
+    keys, order_key = _sort_keys(ijk, dims, cuts, axis_bits, index_bits if packed else 0)
+    if packed:
+        order = _radix_sort(order_key, index_bits, code_bits)
+        order &= np.uint64((1 << index_bits) - 1)
+        order = order.view(np.int64)
+    elif morton:
         order = np.argsort(order_key, kind="stable")
     else:  # plain key order within slabs
         order = np.lexsort((keys, order_key))
-    gpoints, cell_start, cell_keys, cell_ijk, cell_slab, point_cell = _gather(
-        points, ijk, keys, order_key, order)
+    del order_key
+    gpoints, cell_start, cell_keys, cell_ijk, point_cell = _gather(points, ijk, keys, order)
+    del ijk, keys
+    cell_slab = np.searchsorted(cuts, cell_ijk[:, 0], side="right")
     slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
                                  [len(cell_keys)])).astype(np.int64)
     size = 1 << int(max(4, int(np.ceil(np.log2(2 * len(cell_keys) + 1)))))
     table_keys = np.full(size, -1, dtype=np.int64)
     table_cells = np.full(size, -1, dtype=np.int64)
     _fill_table(cell_keys, table_keys, table_cells)
-    nbr_start, nbr_cells = _neighbour_lists(cell_keys, cell_ijk, dims)
+    nbr_start, nbr_cells = _neighbour_lists(cell_keys, _linear_order(cell_keys), cell_ijk, dims)
     grid = Grid(
         points=gpoints,
-        ids=order.astype(np.int64),
+        ids=order.astype(np.int64, copy=False),
         cell_start=cell_start,
         cell_ijk=cell_ijk,
         table_keys=table_keys,
