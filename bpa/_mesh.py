@@ -43,7 +43,10 @@ class ReconstructionStats:
         Threads that ran the first pass side by side.
     seam_pivots : int
         Pivots that crossed from one thread's slab into another's and were finished by the
-        serial stitch.
+        serial stitch (or, in the sweep, by a seam's stitch).
+    slabs : int
+        Slabs of the out-of-core sweep (``bpa.reconstruct(max_memory=...)``); 0 when the whole
+        cloud was reconstructed at once.
     """
 
     radii: tuple = ()
@@ -60,6 +63,7 @@ class ReconstructionStats:
     faces_per_radius: tuple = ()
     workers: int = 1
     seam_pivots: int = 0
+    slabs: int = 0
 
     def as_dict(self) -> dict:
         return {
@@ -69,7 +73,7 @@ class ReconstructionStats:
             "rejections": dict(self.rejections), "normals_estimated": self.normals_estimated,
             "timings": {k: float(v) for k, v in self.timings.items()}, "reason": self.reason,
             "faces_per_radius": list(self.faces_per_radius), "workers": self.workers,
-            "seam_pivots": self.seam_pivots,
+            "seam_pivots": self.seam_pivots, "slabs": self.slabs,
         }
 
 

@@ -19,6 +19,8 @@ from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR
 from bpa._grid import build_grid
 from bpa._mesh import Mesh, ReconstructionStats
+from bpa._sweep import (IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory,
+                        count_boundary_edges)
 from bpa._validate import as_normals, as_points, as_radii
 
 __all__ = ["reconstruct", "mean_spacing"]
@@ -29,6 +31,9 @@ _BUDGET = 200_000
 
 # Below this many points per thread, a thread's start-up and the seam cost more than they save.
 _MIN_POINTS_PER_WORKER = 50_000
+
+# The smallest slab of the out-of-core sweep: below it, the halo and the seams dominate.
+_MIN_SLAB_POINTS = 100_000
 
 
 def mean_spacing(points: np.ndarray) -> float:
@@ -164,7 +169,7 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
                 radius_factor: float = DEFAULT_RADIUS_FACTOR, workers: int | None = None,
-                progress: bool = False) -> Mesh:
+                max_memory: float | None = None, progress: bool = False) -> Mesh:
     """Reconstruct a triangle mesh from a point cloud with the Ball-Pivoting Algorithm.
 
     Bernardini, Mittleman, Rushmeier, Silva, Taubin (1999): a ball of radius ρ that touches
@@ -194,6 +199,15 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         continued across the seams, so the result is one mesh with the same guarantees. The
         result is deterministic for a given number of workers; clouds under 50,000 points per
         worker use fewer threads.
+    max_memory : float, optional
+        Bytes the reconstruction may use beyond the cloud and its normals (default: 80 % of
+        the memory the system has available at the call). When the in-memory path would need
+        more (about 500 bytes per point), the cloud is swept in slabs along its longest axis
+        instead (Bernardini et al. §4.5): ``workers`` slabs at a time, each with its own grid
+        and front, the seams stitched afterwards, so that only about 120 bytes per point of
+        the whole cloud stay in memory besides the slabs being worked on. The guarantees are
+        the same; ``stats.slabs`` says how many slabs ran (0: in memory). ``points`` may be
+        a read-only memmap.
     progress : bool
         Show a progress bar (tqdm) while pivoting.
 
@@ -213,7 +227,8 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     ValueError
         ``points`` not of shape (n, 3), fewer than 3 points, NaN or infinite coordinates;
         ``radii`` not positive, not finite or not increasing; ``normals`` of another shape,
-        non-finite or of zero length; ``radius_factor`` not positive; ``workers`` < 1.
+        non-finite or of zero length; ``radius_factor`` not positive; ``workers`` < 1;
+        ``max_memory`` not a positive number.
     TypeError
         Non-numeric input.
 
@@ -236,7 +251,11 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         workers = os.cpu_count() or 1
     if not isinstance(workers, (int, np.integer)) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    threads = int(min(workers, 127))
     workers = int(min(workers, max(1, n // _MIN_POINTS_PER_WORKER), 127))
+    if max_memory is not None and not (isinstance(max_memory, (int, float, np.integer, np.floating))
+                                       and not isinstance(max_memory, bool) and max_memory > 0):
+        raise ValueError(f"max_memory must be a positive number of bytes, got {max_memory!r}")
     if radii is not None:
         radii = as_radii(radii)
     if normals is not None:
@@ -263,6 +282,11 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         radii = (radius_factor * spacing,)
     else:
         rule = "given"
+
+    budget = 0.8 * available_memory() if max_memory is None else float(max_memory)
+    if n * IN_MEMORY_BYTES_PER_POINT > budget and n >= 2 * _MIN_SLAB_POINTS:
+        return _reconstruct_in_slabs(caller_points, pts, nrm, tuple(radii), rule, estimated,
+                                     budget, threads, timings, t_start)
 
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
@@ -327,6 +351,37 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
             stats.reason = (f"no seed triangle found with radii {[round(r, 9) for r in radii]} "
                             f"(d(P) = {spacing:.6g}): the points may be collinear, their normals may "
                             "disagree with every candidate triangle, or the radius is too small")
+    stats.timings["total"] = time.perf_counter() - t_start
+    return Mesh(caller_points, faces, nrm, stats, face_radius)
+
+
+def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budget, threads,
+                          timings, t_start):
+    """The out-of-core sweep (:mod:`bpa._sweep`), with slabs sized to the memory budget."""
+    from bpa._sweep import sweep
+
+    n = len(pts)
+    spare = budget - n * SWEEP_BYTES_PER_POINT
+    slab_points = int(spare / (max(1, threads) * IN_MEMORY_BYTES_PER_POINT))
+    slab_points = min(max(slab_points, _MIN_SLAB_POINTS), n)
+    t = time.perf_counter()
+    faces, face_radius, c, slabs, frozen = sweep(pts, nrm, radii, slab_points=slab_points,
+                                                 workers=threads)
+    timings["sweep"] = time.perf_counter() - t
+    stats = ReconstructionStats(
+        radii=radii, radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
+        seed_candidates=int(c[K.C_SEED_TRIED]), reactivated=int(c[K.C_REACTIVATED]),
+        boundary_edges=count_boundary_edges(faces, n),
+        rejections={"no_hit": int(c[K.C_NO_HIT]), "normal": int(c[K.C_NORMAL]),
+                    "interior_vertex": int(c[K.C_INTERIOR]),
+                    "non_manifold": int(c[K.C_NONMANIFOLD]), "degenerate": int(c[K.C_DEGENERATE])},
+        normals_estimated=estimated, timings=timings,
+        faces_per_radius=tuple(int((face_radius == r).sum()) for r in radii),
+        workers=min(threads, slabs), seam_pivots=frozen, slabs=slabs,
+    )
+    if len(faces) == 0:
+        stats.reason = (f"no seed triangle found in any of the {slabs} slabs with radii "
+                        f"{[round(r, 9) for r in radii]}")
     stats.timings["total"] = time.perf_counter() - t_start
     return Mesh(caller_points, faces, nrm, stats, face_radius)
 

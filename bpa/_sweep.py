@@ -1,0 +1,170 @@
+"""The out-of-core slab sweep of :func:`bpa.reconstruct` (Bernardini et al. 1999, §4.5).
+
+When the in-memory reconstruction would need more memory than it may use, the cloud is cut into
+slabs along its longest axis and the slabs are reconstructed a few at a time (``workers`` side
+by side), each from its own points plus a halo, by the tile functions that
+:mod:`bpa.distributed` ships to Dask workers (:func:`bpa._tiles.reconstruct_tile`, then
+:func:`bpa._tiles.stitch` across each cut). Only the current slabs' grids and fronts are in memory
+at any time; what stays is the cloud, the faces so far and a thin band of points around each cut
+(for the stitch). Every face passes the same kernel tests as in the in-memory path, so the
+guarantees are the same (empty balls, normal agreement, edge-manifold and oriented across the
+cuts); the mesh is not face-for-face the in-memory one, because the pivots near a cut run in
+another order (measured: within 0.01 % of the faces on the bunny).
+"""
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+
+import numba as nb
+import numpy as np
+
+from bpa import _kernels as K
+from bpa._config import NUMBA_OPTS
+
+__all__ = ["IN_MEMORY_BYTES_PER_POINT", "SWEEP_BYTES_PER_POINT", "sweep", "count_boundary_edges"]
+
+#: Peak memory of the in-memory path beyond the cloud and its normals, per point (measured with
+#: ``benchmarks/bpa_scale.py``: 327 B/point on one thread, 439-467 on two; rounded up).
+IN_MEMORY_BYTES_PER_POINT = 500
+
+#: What the sweep keeps per point of the whole cloud while it runs: the faces so far (int64,
+#: about 2 per point), the slab bookkeeping and the final face array.
+SWEEP_BYTES_PER_POINT = 120
+
+# Seams, in units of the largest radius, as in bpa.distributed: a halo of 4ρ (2ρ is the least
+# that keeps every ball test exact) and an editable band of 6ρ on each side of a cut.
+_HALO = 4.0
+_BAND = 6.0
+
+
+def sweep(points, normals, radii, *, slab_points: int, workers: int):
+    """Reconstruct ``points`` slab by slab.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        C-contiguous (a memmap is fine: slabs are read from it).
+    normals : (n, 3) float64
+        Unit normals.
+    radii : tuple of float
+        Increasing radii.
+    slab_points : int
+        Points per slab (about; the cuts are quantiles of a sample).
+    workers : int
+        Slabs reconstructed side by side (threads), and seams stitched side by side.
+
+    Returns
+    -------
+    faces : (m, 3) int64
+        Indices into ``points``: the slabs' faces in slab order, then the seams'.
+    face_radius : (m,) float64
+    counters : (NCOUNTERS,) int64
+        The kernel counters summed over slabs and seams.
+    slabs : int
+        Slabs used (1 when the cloud is too short along its axis to cut).
+    frozen : int
+        Edges whose pivot crossed a cut and was continued by a seam's stitch.
+    """
+    from bpa.distributed import _cuts, _stitch_task, _tile_task
+
+    n = len(points)
+    rmax = float(max(radii))
+    halo, band = _HALO * rmax, _BAND * rmax
+    reach = band + halo
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    axis = int(np.argmax(hi - lo))
+    x = np.ascontiguousarray(points[:, axis])
+    wanted = max(1, math.ceil(n / slab_points))
+    rng = np.random.default_rng(0)
+    sample = x[rng.choice(n, size=min(n, 200_000), replace=False)] if n > 200_000 else x
+    cuts = _cuts(sample, wanted, 2.0 * reach)
+    slabs = len(cuts) + 1
+    # Points of each slab, ascending (a stable sort of small integers is a radix sort in NumPy).
+    home = np.searchsorted(cuts, x, side="right").astype(np.uint16)
+    order = np.argsort(home, kind="stable")
+    start = np.concatenate(([0], np.cumsum(np.bincount(home, minlength=slabs))))
+    del home
+    cut_lo = np.concatenate(([-np.inf], cuts))
+    cut_hi = np.concatenate((cuts, [np.inf]))
+
+    def slab_task(t):
+        own = order[start[t]:start[t + 1]]
+        parts = [own]
+        if t > 0:            # halo from the left neighbour (slabs are wider than the halo)
+            left = order[start[t - 1]:start[t]]
+            parts.append(left[x[left] >= cut_lo[t] - halo])
+        if t + 1 < slabs:
+            right = order[start[t + 1]:start[t + 2]]
+            parts.append(right[x[right] < cut_hi[t] + halo])
+        ids = np.concatenate(parts)
+        owned = np.zeros(len(ids), bool)
+        owned[: len(own)] = True
+        keep = np.argsort(ids, kind="stable")  # the cloud's order, as the tile task expects
+        ids, owned = ids[keep], owned[keep]
+        piece = (np.ascontiguousarray(points[ids]), np.ascontiguousarray(normals[ids]), ids, owned)
+        return _tile_task(t, cut_lo[t], cut_hi[t], axis, radii, reach, None, False, piece)
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        tiles = list(pool.map(slab_task, range(slabs)))
+        seams = list(pool.map(
+            lambda c: _stitch_task(c, cuts[c], axis, band, radii, None,
+                                   tiles[c]["right"], tiles[c + 1]["left"]),
+            range(slabs - 1)))
+    results = tiles + seams
+    faces = np.concatenate([r["faces"] for r in results]).astype(np.int64, copy=False)
+    face_radius = np.concatenate([r["radius"] for r in results]).astype(np.float64, copy=False)
+    counters = np.sum([r["info"]["counters"] for r in results], axis=0).astype(np.int64)
+    frozen = int(sum(r["info"]["frozen"] for r in tiles))
+    return faces, face_radius, counters, slabs, frozen
+
+
+@nb.njit(**NUMBA_OPTS)
+def _boundary_edges(faces, n):
+    # directed edges by their first vertex (CSR), then: u→w is on the boundary when no w→u exists
+    m = faces.shape[0]
+    start = np.zeros(n + 1, dtype=np.int64)
+    for f in range(m):
+        for k in range(3):
+            start[faces[f, k] + 1] += 1
+    for v in range(n):
+        start[v + 1] += start[v]
+    fill = start[:n].copy()
+    to = np.empty(3 * m, dtype=np.int64)
+    for f in range(m):
+        for k in range(3):
+            u = faces[f, k]
+            to[fill[u]] = faces[f, (k + 1) % 3]
+            fill[u] += 1
+    boundary = 0
+    for u in range(n):
+        for e in range(start[u], start[u + 1]):
+            w = to[e]
+            back = False
+            for e2 in range(start[w], start[w + 1]):
+                if to[e2] == u:
+                    back = True
+                    break
+            if not back:
+                boundary += 1
+    return boundary
+
+
+def count_boundary_edges(faces: np.ndarray, n: int) -> int:
+    """Directed edges of ``faces`` (m, 3) int64 whose reverse is not an edge: the boundary of an
+    oriented, edge-manifold mesh. Linear time, 32 bytes per face (no sort of all edges)."""
+    if len(faces) == 0:
+        return 0
+    return int(_boundary_edges(np.ascontiguousarray(faces, dtype=np.int64), int(n)))
+
+
+def available_memory() -> float:
+    """Bytes the kernel says are available for new allocations (MemAvailable), or inf."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return math.inf
