@@ -12,11 +12,12 @@ import os
 import threading
 import time
 
+import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
 from bpa import _kernels as K
-from bpa._config import DEFAULT_RADIUS_FACTOR
+from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
 from bpa._grid import build_grid
 from bpa._mesh import Mesh, ReconstructionStats
 from bpa._sweep import (IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory,
@@ -31,6 +32,10 @@ _BUDGET = 200_000
 
 # Below this many points per thread, a thread's start-up and the seam cost more than they save.
 _MIN_POINTS_PER_WORKER = 50_000
+
+# Faces room per point of each thread's region of the shared front arrays: a surface has about
+# two faces per vertex; a thread that needs more grows into a private array (then copied).
+_REGION_FACES_PER_POINT = 2.2
 
 # The smallest slab of the out-of-core sweep: below it, the halo and the seams dominate.
 _MIN_SLAB_POINTS = 100_000
@@ -91,32 +96,60 @@ def _run(f, pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, progress):
             f = _grown(f)
 
 
-def _merge(fronts, slab_points):
-    """One front from the slab threads' fronts: concatenate, renumbering half-edge ids."""
+@nb.njit(**NUMBA_OPTS)
+def _move_down(rows, src, dst, count, next_offset):
+    """rows[dst:dst+count] = rows[src:src+count] with dst <= src (a forward copy, no temporary),
+    adding ``next_offset`` to the HE_NEXT column when it is >= 0 (pass -1 for faces)."""
+    for i in range(count):
+        for j in range(rows.shape[1]):
+            rows[dst + i, j] = rows[src + i, j]
+        if next_offset >= 0 and rows[dst + i, K.HE_NEXT] >= 0:
+            rows[dst + i, K.HE_NEXT] += next_offset
+
+
+def _merge(fronts, slab_points, regions):
+    """One front from the slab threads' fronts, in place where they still live in their regions.
+
+    Each thread started in its own region of one shared faces and one shared half-edge array;
+    the regions are closed up (each moved down onto the end of the previous one, its half-edge
+    links renumbered) so that no copy of the whole front is made: at 20 M points that copy was
+    2.8 GB of fresh memory. A thread that outgrew its region has a private array, copied in.
+    """
+    faces_all, he_all, face_off = regions
     n_he = [int(f.sc[K.SC_NHE]) for f in fronts]
     n_faces = [int(f.sc[K.SC_NFACES]) for f in fronts]
-    offsets = np.concatenate(([0], np.cumsum(n_he)))
-    first = fronts[0]
-    v_head = first.v_head
-    total = int(offsets[-1])
-    spare_faces = max(1024, total // 20)
-    he = np.empty((total + 3 * spare_faces, 5), np.int32)
+    total_he, total_faces = sum(n_he), sum(n_faces)
+    in_place = all(f.he.base is he_all and f.faces.base is faces_all for f in fronts)
+    spare = max(1024, total_faces // 20)
+    if in_place and faces_all.shape[0] - total_faces >= spare:
+        faces, he = faces_all, he_all
+    else:
+        faces = np.empty((total_faces + spare, 3), np.int32)
+        he = np.empty((total_he + 3 * spare, 5), np.int32)
+        in_place = False
+    v_head = fronts[0].v_head
+    pos_he = pos_f = 0
     for w, f in enumerate(fronts):
-        part = he[offsets[w]:offsets[w + 1]]
-        part[:] = f.he[: n_he[w]]
-        nxt = part[:, K.HE_NEXT]
-        nxt[nxt >= 0] += offsets[w]
+        if in_place and w > 0:   # the first region is in place already
+            _move_down(he, 3 * face_off[w], pos_he, n_he[w], pos_he)
+            _move_down(faces, face_off[w], pos_f, n_faces[w], -1)
+        else:
+            part = he[pos_he:pos_he + n_he[w]]
+            part[:] = f.he[: n_he[w]]
+            nxt = part[:, K.HE_NEXT]
+            nxt[nxt >= 0] += pos_he
+            faces[pos_f:pos_f + n_faces[w]] = f.faces[: n_faces[w]]
         lo, hi = slab_points[w]
         heads = v_head[lo:hi]
-        heads[heads >= 0] += offsets[w]
-    faces = np.concatenate([f.faces[: n_faces[w]] for w, f in enumerate(fronts)])
-    merged_faces = np.empty((len(faces) + spare_faces, 3), np.int32)
-    merged_faces[: len(faces)] = faces
-    frozen = int((he[:total, K.HE_STATE] == K.FROZEN).sum())
+        heads[heads >= 0] += pos_he
+        pos_he += n_he[w]
+        pos_f += n_faces[w]
+    frozen = int((he[:total_he, K.HE_STATE] == K.FROZEN).sum())
     sc = np.zeros(K.NSC, np.int64)
-    sc[K.SC_NHE] = total
-    sc[K.SC_NFACES] = len(faces)
-    return K.Front(faces=merged_faces, queue=np.empty(frozen + 4096, np.int32),
+    sc[K.SC_NHE] = total_he
+    sc[K.SC_NFACES] = total_faces
+    first = fronts[0]
+    return K.Front(faces=faces, queue=np.empty(frozen + 4096, np.int32),
                    v_head=v_head, v_used=first.v_used, sc=sc,
                    counters=np.sum([f.counters for f in fronts], axis=0),
                    nb_ids=first.nb_ids, nb_d2=first.nb_d2, he=he)
@@ -138,6 +171,12 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
         p0, p1 = int(grid.cell_start[c0]), int(grid.cell_start[c1])
         owner[p0:p1] = w
         slab_points.append((p0, p1))
+    # one faces and one half-edge array, a region per thread (untouched capacity costs no
+    # memory), so that the merge can close the regions up in place instead of copying
+    caps = [int(_REGION_FACES_PER_POINT * (p1 - p0)) + 1024 for p0, p1 in slab_points]
+    face_off = np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
+    faces_all = np.empty((int(face_off[-1]), 3), np.int32)
+    he_all = np.empty((3 * int(face_off[-1]), 5), np.int32)
     fronts = [None] * len(slabs)
     errors = []
     lock = threading.Lock()
@@ -150,6 +189,8 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
     def work(w):
         try:
             f = _new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
+            a, b = int(face_off[w]), int(face_off[w + 1])
+            f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
             fronts[w] = _run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
         except BaseException as exc:  # re-raised in the caller's thread
             errors.append(exc)
@@ -161,7 +202,8 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
         t.join()
     if errors:
         raise errors[0]
-    f = _merge(fronts, slab_points)
+    f = _merge(fronts, slab_points, (faces_all, he_all, face_off))
+    del faces_all, he_all
     K.thaw(f)
     ncells = len(grid.cell_start) - 1
     return _run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), len(slabs)
