@@ -184,8 +184,8 @@ def test_validation(client, tmp_path):
         bd.reconstruct(bad, 0.01, normals=n, client=client)
     with pytest.raises(ValueError, match="holds no .npy"):
         bd.reconstruct(tmp_path, 0.01, client=client)
-    with pytest.raises(ValueError, match="method must be 'grid'"):
-        bd.average_clouds([p], method="match", client=client)
+    with pytest.raises(ValueError, match="method must be one of"):
+        bd.average_clouds([p], method="nearest", client=client)
 
 
 def test_cli_reconstruct_distributed(tmp_path):
