@@ -209,11 +209,12 @@ def _radix_sort(values, lo_bit, nbits):
     """``values`` (n,) uint64 sorted by bits ``lo_bit .. lo_bit + nbits - 1``, stably.
 
     Least-significant digit first, 8 to 12 bits a digit: O(n) where ``np.argsort`` is
-    O(n log n) (measured on 20 M points: 4.3 s for the argsort of the grid order). Returns a
-    new array; ``values`` is left as it was. Digits that are equal for every value are skipped.
+    O(n log n) (measured on 20 M points: 4.3 s for the argsort of the grid order). ``values``
+    serves as one of the two buffers, so its contents are lost; the sorted values are returned
+    (in ``values`` itself or in the second buffer). Digits equal for every value are skipped.
     """
     n = values.shape[0]
-    src = values.copy()
+    src = values
     if n < 2 or nbits <= 0:
         return src
     passes = (nbits + 11) // 12

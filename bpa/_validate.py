@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import numbers
 
+import numba as nb
 import numpy as np
+
+from bpa._config import NUMBA_OPTS
 
 
 def as_points(points, name: str = "points", min_points: int = 3) -> np.ndarray:
@@ -34,14 +37,31 @@ def as_normals(normals, n: int, name: str = "normals") -> np.ndarray:
         raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
     if arr.shape != (n, 3):
         raise ValueError(f"{name} must have shape ({n}, 3) to match points, got {arr.shape}")
-    arr = np.array(arr, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contain NaN or infinite values")
-    length = np.linalg.norm(arr, axis=1)
-    if (length <= 1e-12).any():
-        bad = int(np.flatnonzero(length <= 1e-12)[0])
-        raise ValueError(f"{name} must be non-zero; row {bad} has zero length")
-    return arr / length[:, None]
+    out = np.empty((n, 3), dtype=np.float64)
+    bad_kind, bad_row = _unit_rows(np.ascontiguousarray(arr, dtype=np.float64), out)
+    if bad_kind == 1:
+        raise ValueError(f"{name} contain NaN or infinite values (first at row {bad_row})")
+    if bad_kind == 2:
+        raise ValueError(f"{name} must be non-zero; row {bad_row} has zero length")
+    return out
+
+
+@nb.njit(**NUMBA_OPTS)
+def _unit_rows(arr, out):
+    """out = arr / |arr| row by row, in one pass and no temporaries (NumPy's version made three
+    arrays the size of the input: 1.4 GB of fresh memory at 20 M points). Returns (0, -1), or
+    (1, row) for the first non-finite row, or (2, row) for the first of length <= 1e-12."""
+    for i in range(arr.shape[0]):
+        x, y, z = arr[i, 0], arr[i, 1], arr[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            return 1, i
+        length = np.sqrt(x * x + y * y + z * z)
+        if length <= 1e-12:
+            return 2, i
+        out[i, 0] = x / length
+        out[i, 1] = y / length
+        out[i, 2] = z / length
+    return 0, -1
 
 
 def as_radii(radii, name: str = "radii") -> tuple:
