@@ -14,6 +14,7 @@ another order (measured: within 0.01 % of the faces on the bunny).
 from __future__ import annotations
 
 import math
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numba as nb
@@ -38,7 +39,7 @@ _HALO = 4.0
 _BAND = 6.0
 
 
-def sweep(points, normals, radii, *, slab_points: int, workers: int):
+def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=None):
     """Reconstruct ``points`` slab by slab.
 
     Parameters
@@ -53,6 +54,8 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int):
         Points per slab (about; the cuts are quantiles of a sample).
     workers : int
         Slabs reconstructed side by side (threads), and seams stitched side by side.
+    progress : callable, optional
+        Called with the number of new faces each time a slab or a seam is done.
 
     Returns
     -------
@@ -103,14 +106,23 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int):
         keep = np.argsort(ids, kind="stable")  # the cloud's order, as the tile task expects
         ids, owned = ids[keep], owned[keep]
         piece = (np.ascontiguousarray(points[ids]), np.ascontiguousarray(normals[ids]), ids, owned)
-        return _tile_task(t, cut_lo[t], cut_hi[t], axis, radii, reach, None, False, piece)
+        return ticked(_tile_task(t, cut_lo[t], cut_hi[t], axis, radii, reach, None, False, piece))
+
+    def seam_task(c):
+        return ticked(_stitch_task(c, cuts[c], axis, band, radii, None,
+                                   tiles[c]["right"], tiles[c + 1]["left"]))
+
+    lock = threading.Lock()
+
+    def ticked(result):
+        if progress is not None:
+            with lock:
+                progress(len(result["faces"]))
+        return result
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         tiles = list(pool.map(slab_task, range(slabs)))
-        seams = list(pool.map(
-            lambda c: _stitch_task(c, cuts[c], axis, band, radii, None,
-                                   tiles[c]["right"], tiles[c + 1]["left"]),
-            range(slabs - 1)))
+        seams = list(pool.map(seam_task, range(slabs - 1)))
     results = tiles + seams
     faces = np.concatenate([r["faces"] for r in results]).astype(np.int64, copy=False)
     face_radius = np.concatenate([r["radius"] for r in results]).astype(np.float64, copy=False)

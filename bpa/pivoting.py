@@ -328,7 +328,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     budget = 0.8 * available_memory() if max_memory is None else float(max_memory)
     if n * IN_MEMORY_BYTES_PER_POINT > budget and n >= 2 * _MIN_SLAB_POINTS:
         return _reconstruct_in_slabs(caller_points, pts, nrm, tuple(radii), rule, estimated,
-                                     budget, threads, timings, t_start)
+                                     budget, threads, timings, t_start, progress)
 
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
@@ -398,7 +398,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
 
 
 def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budget, threads,
-                          timings, t_start):
+                          timings, t_start, progress):
     """The out-of-core sweep (:mod:`bpa._sweep`), with slabs sized to the memory budget."""
     from bpa._sweep import sweep
 
@@ -407,8 +407,13 @@ def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budge
     slab_points = int(spare / (max(1, threads) * IN_MEMORY_BYTES_PER_POINT))
     slab_points = min(max(slab_points, _MIN_SLAB_POINTS), n)
     t = time.perf_counter()
-    faces, face_radius, c, slabs, frozen = sweep(pts, nrm, radii, slab_points=slab_points,
-                                                 workers=threads)
+    bar, update = _progress_bar(progress, n)
+    try:
+        faces, face_radius, c, slabs, frozen = sweep(pts, nrm, radii, slab_points=slab_points,
+                                                     workers=threads, progress=update)
+    finally:
+        if bar is not None:
+            bar.close()
     timings["sweep"] = time.perf_counter() - t
     stats = ReconstructionStats(
         radii=radii, radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
