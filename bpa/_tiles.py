@@ -16,6 +16,15 @@ workers). They reuse the single-machine kernels of :mod:`bpa._kernels` unchanged
   faces it holds completely) and ``1`` for the rest, so that it never edits a chain it does not
   fully hold; then the larger radii re-open boundary edges between editable points.
 
+Two more for normal estimation without a global neighbour graph:
+
+* :func:`tile_normals` estimates PCA normals on a tile with a halo, exactly those of
+  :func:`bpa.estimate_normals` for every point whose k nearest neighbours all lie in the tile
+  (checked: the k-th neighbour is closer than the tile's outer edge), and orients them by
+  propagation over the minimum spanning forest of those points' neighbour graph;
+* :func:`join_components` turns the sign votes of the points that neighbouring tiles share into
+  one relative sign per tile component.
+
 Why the results are valid: every face made here passed the same kernel tests as in
 :func:`bpa.reconstruct` against all points that can touch its ball; a face is only added if none
 of its directed half-edges exists among the faces that share its (editable) vertices, which are
@@ -30,11 +39,12 @@ import numba as nb
 import numpy as np
 
 from bpa import _kernels as K
-from bpa._config import NUMBA_OPTS
+from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._grid import build_grid
 from bpa.pivoting import _grown, _new_front, _run
 
-__all__ = ["TileResult", "StitchResult", "reconstruct_tile", "stitch"]
+__all__ = ["TileResult", "StitchResult", "TileNormals", "reconstruct_tile", "stitch",
+           "tile_normals", "join_components"]
 
 
 class TileResult(NamedTuple):
@@ -293,3 +303,165 @@ def stitch(points, normals, faces, frozen, editable, radii) -> StitchResult:
         face_radius=np.repeat(np.asarray(radii), np.diff(np.concatenate(([n0], counts)))),
         counters=f.counters.copy(),
     )
+
+
+class TileNormals(NamedTuple):
+    """What :func:`tile_normals` returns, per point of the tile (core and halo).
+
+    Attributes
+    ----------
+    exact : (n,) bool
+        The point's k nearest neighbours all lie in the tile, so its normal is the one that
+        :func:`bpa.estimate_normals` computes on the whole cloud (up to sign).
+    normals : (n, 3) float64
+        Unit normals, oriented consistently within each component; NaN where not ``exact``.
+    labels : (n,) int32
+        Component of the neighbour graph among the exact points; -1 where not ``exact``.
+    ncomp : int
+    grow : float
+        0 when every owned point is exact; else how much wider the halo must be (on both
+        sides) so that they are: the most by which an owned point's k-th neighbour distance
+        exceeds its distance to the tile's outer edge, or ``inf`` when the tile holds fewer
+        than k points.
+    """
+
+    exact: np.ndarray
+    normals: np.ndarray
+    labels: np.ndarray
+    ncomp: int
+    grow: float
+
+
+def tile_normals(points, owned, axis, lo, hi, *, k=NORMAL_NEIGHBOURS, viewpoint=None,
+                 whole=False) -> TileNormals:
+    """PCA normals on one tile, oriented by an MST over its exactly known neighbour graph.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        The tile's points, core and halo, every one with ``lo <= points[:, axis] < hi``; in the
+        order of the whole cloud (neighbour ties then break as in :func:`bpa.estimate_normals`).
+    owned : (n,) bool
+        The core: every owned point must be exact, else ``grow`` > 0 and nothing is oriented.
+    axis : int
+    lo, hi : float
+        The slab the tile's points were taken from (``-inf``/``inf`` at the ends of the cloud).
+    k : int
+        Neighbours per PCA fit, the point itself included (``min(k, n_cloud)``, as the single
+        machine takes it).
+    viewpoint : (3,) float64, optional
+        Orient every normal toward it instead (one component).
+    whole : bool
+        The tile holds the whole cloud: every point is exact.
+
+    Returns
+    -------
+    TileNormals
+        Each exact point's normal equals :func:`bpa.estimate_normals`'s up to sign; within a
+        component the signs follow that function's propagation rule (agree with the parent in
+        the minimum spanning tree), from an arbitrary root: the caller fixes one sign per
+        component (:func:`join_components`).
+    """
+    from scipy.spatial import cKDTree
+
+    from bpa.normals import _mst_forest, _pca_normals, _propagate
+
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    own = np.asarray(owned, dtype=np.bool_)
+    n = len(pts)
+    kk = min(k, n)
+    dist, nb = cKDTree(pts).query(pts, k=kk)
+    dist, nb = dist.reshape(n, kk), nb.reshape(n, kk)
+    if whole:
+        exact = np.ones(n, np.bool_)
+        grow = 0.0
+    else:
+        x = pts[:, axis]
+        edge = np.minimum(x - lo, hi - x)
+        dk = dist[:, -1] if kk == k else np.full(n, np.inf)
+        exact = dk * (1.0 + 1e-9) < edge
+        short = own & ~exact
+        grow = float((dk[short] - edge[short]).max() * 1.01 + 1e-12) if short.any() else 0.0
+    del dist
+    if grow > 0:
+        return TileNormals(exact, np.zeros((0, 3)), np.zeros(0, np.int32), 0, grow)
+    ids = np.flatnonzero(exact)
+    raw = _pca_normals(pts, nb[ids])
+    normals = np.full((n, 3), np.nan)
+    labels = np.full(n, -1, np.int32)
+    if viewpoint is not None:
+        toward = np.asarray(viewpoint, dtype=np.float64) - pts[ids]
+        flip = np.einsum("ij,ij->i", raw, toward) < 0
+        raw[flip] *= -1.0
+        normals[ids] = raw / np.linalg.norm(raw, axis=1, keepdims=True)
+        labels[ids] = 0
+        return TileNormals(exact, normals, labels, 1, 0.0)
+    local = np.full(n, -1, np.int64)
+    local[ids] = np.arange(len(ids))
+    tree, ncomp, lab = _mst_forest(raw, local[nb[ids]])
+    del nb
+    roots = np.unique(lab, return_index=True)[1]
+    sign = np.ones(len(ids))
+    _propagate(tree, raw, roots, sign)
+    oriented = raw * sign[:, None]
+    normals[ids] = oriented / np.linalg.norm(oriented, axis=1, keepdims=True)
+    labels[ids] = lab
+    return TileNormals(exact, normals, labels, int(ncomp), 0.0)
+
+
+def join_components(ncomp, votes):
+    """One relative sign per tile component, from the votes of the points tiles share.
+
+    Parameters
+    ----------
+    ncomp : sequence of int
+        Components per tile.
+    votes : sequence of (tile_a, comp_a, tile_b, comp_b, agree, disagree)
+        For a pair of components of two tiles: how many shared points got the same sign in
+        both, and how many opposite signs.
+
+    Returns
+    -------
+    offsets : (T + 1,) int64
+        Node ``offsets[t] + c`` is component c of tile t.
+    parity : (N,) float64
+        ±1: flip each component by its parity and the components of one group agree.
+    group : (N,) int64
+        The group (a set of components joined by votes) of each node, numbered by its
+        smallest node.
+
+    The votes are taken strongest first (|agree - disagree|), as in Kruskal's algorithm: a vote
+    that contradicts the stronger ones already taken (a cycle of tiles with an odd number of
+    flips) is outvoted. Ties are taken in node order, so the result is deterministic.
+    """
+    offsets = np.concatenate(([0], np.cumsum(np.asarray(ncomp, dtype=np.int64))))
+    nodes = int(offsets[-1])
+    parent = np.arange(nodes)
+    rel = np.ones(nodes)              # sign relative to the parent
+
+    def find(u):
+        path = []
+        while parent[u] != u:
+            path.append(u)
+            u = parent[u]
+        root = u
+        acc = 1.0
+        for w in reversed(path):      # from the root down: compress, keeping signs to the root
+            acc *= rel[w]
+            rel[w] = acc
+            parent[w] = root
+        return root
+
+    edges = sorted(((-abs(ag - dis), int(offsets[ta] + ca), int(offsets[tb] + cb), ag >= dis)
+                    for ta, ca, tb, cb, ag, dis in votes if ag != dis))
+    for _, u, w, same in edges:
+        ru, rw = find(u), find(w)
+        if ru == rw:
+            continue
+        # sign(w) * sign(u) should be +1 when the shared points agree
+        s = rel[u] * rel[w] * (1.0 if same else -1.0)
+        lo_root, hi_root = min(ru, rw), max(ru, rw)
+        parent[hi_root] = lo_root
+        rel[hi_root] = s
+    roots = np.array([find(u) for u in range(nodes)], dtype=np.int64)
+    return offsets, rel.copy(), roots

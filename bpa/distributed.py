@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from bpa import _kernels as K
-from bpa._config import DEFAULT_RADIUS_FACTOR
+from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS
 from bpa._mesh import Mesh, ReconstructionStats
 from bpa._validate import as_radii
 
@@ -45,6 +45,11 @@ _TILE_SHARE = 0.25
 _SAMPLE = 200_000           # points sampled for the cuts
 _NN_QUERIES = 20_000        # sampled points whose exact nearest-neighbour distance gives d(P)
 _BAND = 6.0                 # editable half-width of a seam, in units of max(radii)
+#: First halo for estimating normals, in units of the largest k-th neighbour distance among the
+#: sampled points; a tile whose owned points need more is redone with a wider one.
+_NORMALS_HALO = 2.0
+#: Peak memory of one normals task per owned point (see _TILE_BYTES).
+_NORMALS_BYTES = 1000
 
 
 class TiledMesh(NamedTuple):
@@ -71,12 +76,14 @@ class TiledMesh(NamedTuple):
 
 
 def _ply_vertex_count(path):
+    """(vertices, whether they carry nx ny nz) from a PLY header."""
     with open(path, "rb") as fh:
         head = fh.read(65536).decode("latin-1")
     m = re.search(r"element\s+vertex\s+(\d+)", head)
     if m is None or "end_header" not in head:
         raise ValueError(f"source: {str(path)!r} is not a PLY file with a vertex element")
-    return int(m.group(1))
+    vertex = head[m.end():].split("element", 1)[0].split("end_header", 1)[0]
+    return int(m.group(1)), re.search(r"property\s+\w+\s+nx\b", vertex) is not None
 
 
 def _chunks_of(obj, name):
@@ -100,8 +107,8 @@ def _chunks_of(obj, name):
                     b = min(a + _CHUNK, arr.shape[0])
                     out.append((("npy", str(p), a, b, arr.shape[1]), b - a))
             else:
-                n = _ply_vertex_count(p)
-                out.append((("ply", str(p), 0, n, 0), n))
+                n, has_normals = _ply_vertex_count(p)
+                out.append((("ply", str(p), 0, n, 6 if has_normals else 3), n))
         return out
     if type(obj).__module__.split(".")[0] == "zarr":
         shape = tuple(obj.shape)
@@ -212,22 +219,29 @@ def _hold(x):
 
 def _sample_task(pspec, pdata, offset, m, seed):
     pts = _load(pspec, pdata, slice(0, 3))
+    if not np.isfinite(pts).all():
+        raise ValueError(f"source holds NaN or infinite coordinates (rows {pspec[2]}..{pspec[3]})")
     rng = np.random.default_rng([seed, offset])
     rows = np.sort(rng.choice(len(pts), size=min(m, len(pts)), replace=False))
     return pts[rows], offset + rows
 
 
-def _nn_task(pspec, pdata, offset, q, qidx):
+def _nn_task(pspec, pdata, offset, q, qidx, k):
+    """(q, k) sorted distances from each query to its k nearest points of this chunk other
+    than itself (inf where the chunk has fewer)."""
     from scipy.spatial import cKDTree
 
     pts = _load(pspec, pdata, slice(0, 3))
-    k = min(2, len(pts))
-    dist, idx = cKDTree(pts).query(q, k=[1, 2][:k])
-    dist, idx = dist.reshape(len(q), k), idx.reshape(len(q), k)
-    self_hit = (idx[:, 0] + offset) == qidx
-    if k == 2:
-        return np.where(self_hit, dist[:, 1], dist[:, 0])
-    return np.where(self_hit, np.inf, dist[:, 0])
+    kk = min(k + 1, len(pts))
+    dist, idx = cKDTree(pts).query(q, k=kk)
+    dist, idx = dist.reshape(len(q), kk), idx.reshape(len(q), kk)
+    dist = np.sort(np.where(idx + offset == qidx[:, None], np.inf, dist), axis=1)[:, :k]
+    return np.pad(dist, ((0, 0), (0, k - dist.shape[1])), constant_values=np.inf)
+
+
+def _merge_nn(a, b):
+    """The k smallest of two (q, k) sorted distance lists."""
+    return np.sort(np.concatenate([a, b], axis=1), axis=1)[:, : a.shape[1]]
 
 
 def _split_task(pspec, nspec, pdata, ndata, offset, cuts, axis, halo):
@@ -245,6 +259,108 @@ def _split_task(pspec, nspec, pdata, ndata, offset, cuts, axis, halo):
     return out
 
 
+def _split_points_task(pspec, pdata, offset, axis, cuts, tiles, lo, hi):
+    """The points of one chunk in the slab [lo[i], hi[i]) of each tile ``tiles[i]``:
+    [(points, global ids, owned)]."""
+    pts = _load(pspec, pdata, slice(0, 3))
+    if not np.isfinite(pts).all():
+        raise ValueError(f"source holds NaN or infinite coordinates (rows {pspec[2]}..{pspec[3]})")
+    x = pts[:, axis]
+    gid = offset + np.arange(len(pts), dtype=np.int64)
+    home = np.searchsorted(cuts, x, side="right")
+    out = []
+    for t, a, b in zip(tiles, lo, hi):
+        m = (x >= a) & (x < b)
+        out.append((pts[m], gid[m], home[m] == t))
+    return out
+
+
+def _normals_task(t, n, k, axis, lo, hi, cut_lo, cut_hi, halo, viewpoint, *pieces):
+    """PCA normals of one tile's owned points, oriented per component of the tile's graph.
+
+    Returns {"summary": small dict for the driver, "data": (points, normals, ids, labels) of the
+    owned points, "left"/"right": (ids, labels, normals) of the exact points within ``halo``
+    of each cut, for the votes}; "data" is None when the halo was too narrow.
+    """
+    from bpa._tiles import tile_normals
+
+    t0 = time.perf_counter()
+    pts = np.concatenate([p[0] for p in pieces])
+    gid = np.concatenate([p[1] for p in pieces])
+    own = np.concatenate([p[2] for p in pieces])
+    info = {"normals_tile": t, "halo": float(halo), "points": int(own.sum()),
+            "halo_points": int((~own).sum())}
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros((0, 3)))
+    if not own.any():
+        info["seconds"] = time.perf_counter() - t0
+        return {"summary": {"ok": True, "grow": 0.0, "ncomp": 0, "count": np.zeros(0),
+                            "sums": np.zeros((0, 3)), "info": info},
+                "data": (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64),
+                         np.zeros(0, np.int32)), "left": empty, "right": empty}
+    r = tile_normals(pts, own, axis, lo, hi, k=k, viewpoint=viewpoint, whole=len(pts) == n)
+    info["seconds"] = time.perf_counter() - t0
+    if r.grow > 0:
+        return {"summary": {"ok": False, "grow": r.grow, "info": info}, "data": None,
+                "left": empty, "right": empty}
+    lab = r.labels[own]
+    count = np.bincount(lab, minlength=r.ncomp).astype(np.float64)
+    sums = np.stack([np.bincount(lab, pts[own, a], r.ncomp) for a in range(3)], axis=1)
+    x = pts[:, axis]
+
+    def strip(m):
+        m = m & r.exact
+        return gid[m], r.labels[m], r.normals[m]
+
+    info["components"] = r.ncomp
+    return {"summary": {"ok": True, "grow": 0.0, "ncomp": r.ncomp, "count": count, "sums": sums,
+                        "info": info},
+            "data": (pts[own], r.normals[own], gid[own], lab),
+            "left": strip(x < cut_lo + halo) if np.isfinite(cut_lo) else empty,
+            "right": strip(x >= cut_hi - halo) if np.isfinite(cut_hi) else empty}
+
+
+def _vote_task(a, b):
+    """Over the exact points two neighbouring tiles share: for each pair of their components,
+    (comp_a, comp_b, agree, disagree) counts of equal and opposite normals."""
+    ga, la, na = a
+    gb, lb, nb = b
+    _, ia, ib = np.intersect1d(ga, gb, assume_unique=True, return_indices=True)
+    same = np.einsum("ij,ij->i", na[ia], nb[ib]) > 0
+    width = int(lb.max()) + 1 if len(lb) else 1
+    pair, inv = np.unique(la[ia].astype(np.int64) * width + lb[ib], return_inverse=True)
+    agree = np.bincount(inv, weights=same, minlength=len(pair)).astype(np.int64)
+    total = np.bincount(inv, minlength=len(pair))
+    return [(int(p // width), int(p % width), int(g), int(c - g))
+            for p, g, c in zip(pair, agree, total)]
+
+
+def _extreme_task(res, centroids):
+    """Per component of a tile: its owned point farthest from the component group's centroid
+    (ties: the lowest index), as (component, distance, index, normal · outward)."""
+    pts, nrm, gid, lab = res["data"]
+    cen = centroids[lab]
+    ok = np.isfinite(cen[:, 0])
+    pts, nrm, gid, lab, cen = pts[ok], nrm[ok], gid[ok], lab[ok], cen[ok]
+    out_dir = pts - cen
+    dist = np.linalg.norm(out_dir, axis=1)
+    order = np.lexsort((gid, -dist, lab))
+    first = order[np.flatnonzero(np.diff(np.concatenate(([-1], lab[order]))) != 0)]
+    dots = np.einsum("ij,ij->i", nrm[first], out_dir[first])
+    return lab[first], dist[first], gid[first], dots
+
+
+def _oriented_piece(res, signs, axis, lo, hi, owned):
+    """A tile's owned points within [lo, hi) with their final normals, as a BPA tile piece."""
+    pts, nrm, gid, lab = res["data"]
+    x = pts[:, axis]
+    m = (x >= lo) & (x < hi)
+    return pts[m], nrm[m] * signs[lab[m]][:, None], gid[m], np.full(int(m.sum()), owned)
+
+
+def _piece_normals(piece):
+    return piece[2], piece[1]
+
+
 def _band(pts, nrm, gid, faces, frozen, keep):
     """The owned points selected by ``keep`` and the faces / frozen edges among them (global)."""
     sel = gid[keep]
@@ -254,13 +370,17 @@ def _band(pts, nrm, gid, faces, frozen, keep):
     return (pts[keep], nrm[keep], sel, gid[faces[loc_ok(faces)]], gid[frozen[loc_ok(frozen)]])
 
 
-def _tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, *pieces):
+def _tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, save_normals, *pieces):
     from bpa._tiles import reconstruct_tile
 
     pts = np.concatenate([p[0] for p in pieces])
     nrm = np.concatenate([p[1] for p in pieces])
     gid = np.concatenate([p[2] for p in pieces])
     own = np.concatenate([p[3] for p in pieces])
+    if len(gid) > 1 and (np.diff(gid) <= 0).any():
+        # pieces from neighbouring tiles: the cloud's order, as the split pieces come
+        order = np.argsort(gid, kind="stable")
+        pts, nrm, gid, own = pts[order], nrm[order], gid[order], own[order]
     t0 = time.perf_counter()
     if own.any():
         r = reconstruct_tile(pts, nrm, own, radii)
@@ -278,6 +398,9 @@ def _tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, *pieces):
     if out is not None:
         np.save(Path(out) / f"faces_tile_{t:05d}.npy", gfaces)
         np.save(Path(out) / f"radius_tile_{t:05d}.npy", frad)
+        if save_normals:
+            np.save(Path(out) / f"vertex_ids_tile_{t:05d}.npy", gid[own])
+            np.save(Path(out) / f"normals_tile_{t:05d}.npy", nrm[own])
         gfaces, frad = None, None
     return {"faces": gfaces, "radius": frad, "left": left, "right": right, "info": info}
 
@@ -348,8 +471,91 @@ def _cuts(sample_x, ntiles, min_gap):
     return np.asarray(cuts, dtype=np.float64)
 
 
-def reconstruct(source, radii=None, *, normals=None, client=None, tile: int | None = None,
-                halo: float | None = None, workers: int | None = None,
+def _normals_phase(client, uid, pspecs, pdata, offsets, n, cuts, axis, halo0, k, viewpoint,
+                   infos, max_rounds=40):
+    """Estimate and orient the normals tile by tile (see docs/distributed.md, "Normals").
+
+    Returns one future per tile (the ``_normals_task`` result with its final halo) and one
+    array of signs per tile, indexed by the tile's component label.
+    """
+    from bpa._tiles import join_components
+
+    ntiles = len(cuts) + 1
+    cut_lo = np.concatenate(([-np.inf], cuts))
+    cut_hi = np.concatenate((cuts, [np.inf]))
+    halos = np.full(ntiles, float(halo0))
+    res, summary = [None] * ntiles, [None] * ntiles
+    pending = list(range(ntiles))
+    rounds = 0
+    while pending:
+        if rounds == max_rounds:
+            raise RuntimeError(f"normals: tiles {pending} still lack their points' neighbours "
+                               f"after {rounds} wider halos")
+        lo = [cut_lo[t] - halos[t] for t in pending]
+        hi = [cut_hi[t] + halos[t] for t in pending]
+        splits = [client.submit(_split_points_task, pspecs[i], pdata[i], int(offsets[i]), axis,
+                                cuts, pending, lo, hi, key=f"bpa-nsplit-{i}-{rounds}-{uid}")
+                  for i in range(len(pspecs))]
+        for j, t in enumerate(pending):
+            pieces = [client.submit(operator.getitem, sp, j, key=f"bpa-npiece-{i}-{t}-{rounds}-{uid}")
+                      for i, sp in enumerate(splits)]
+            res[t] = client.submit(_normals_task, t, n, k, axis, lo[j], hi[j], cut_lo[t], cut_hi[t],
+                                   halos[t], viewpoint, *pieces, key=f"bpa-pca-{t}-{rounds}-{uid}",
+                                   retries=2)
+        del splits, pieces
+        got = client.gather([client.submit(operator.getitem, res[t], "summary",
+                                           key=f"bpa-pca-summary-{t}-{rounds}-{uid}")
+                             for t in pending])
+        retry = []
+        for t, sm in zip(pending, got):
+            sm["info"]["round"] = rounds
+            if sm["ok"]:
+                summary[t] = sm
+                infos.append(sm["info"])
+            else:
+                # widen by what the farthest k-th neighbour needs (enough: with more points the
+                # k-th neighbour can only come closer), or double when the tile had < k points
+                halos[t] = halos[t] + sm["grow"] if np.isfinite(sm["grow"]) else 2.0 * halos[t]
+                retry.append(t)
+        pending = retry
+        rounds += 1
+    if viewpoint is not None:
+        return res, [np.ones(1)] * ntiles, rounds
+    votes = []
+    for c in range(ntiles - 1):
+        a = client.submit(operator.getitem, res[c], "right", key=f"bpa-strip-r-{c}-{uid}")
+        b = client.submit(operator.getitem, res[c + 1], "left", key=f"bpa-strip-l-{c}-{uid}")
+        votes.append(client.submit(_vote_task, a, b, key=f"bpa-vote-{c}-{uid}"))
+    votes = [(c, ca, c + 1, cb, ag, dis) for c, v in enumerate(client.gather(votes))
+             for ca, cb, ag, dis in v]
+    offs, parity, group = join_components([sm["ncomp"] for sm in summary], votes)
+    nodes = len(parity)
+    # the single-machine rule per group of components: the point farthest from the group's
+    # centroid gets the normal that points away from it
+    count = np.concatenate([sm["count"] for sm in summary])
+    sums = np.concatenate([sm["sums"] for sm in summary]).reshape(-1, 3)
+    gcount = np.bincount(group, count, nodes)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid = np.stack([np.bincount(group, sums[:, a], nodes) for a in range(3)], 1) / gcount[:, None]
+    ext = client.gather([client.submit(_extreme_task, res[t], centroid[group[offs[t]:offs[t + 1]]],
+                                       key=f"bpa-extreme-{t}-{uid}") for t in range(ntiles)])
+    best = {}
+    for t, (lab, dist, gid, dots) in enumerate(ext):
+        for c, d, g, v in zip(lab, dist, gid, dots):
+            node = offs[t] + c
+            key = (-d, g)
+            grp = group[node]
+            if grp not in best or key < best[grp][0]:
+                best[grp] = (key, v * parity[node])
+    gsign = np.ones(nodes)
+    for grp, (_, v) in best.items():
+        gsign[grp] = -1.0 if v < 0 else 1.0
+    signs = parity * gsign[group]
+    return res, [signs[offs[t]:offs[t + 1]] for t in range(ntiles)], rounds
+
+
+def reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=None,
+                tile: int | None = None, halo: float | None = None, workers: int | None = None,
                 radius_factor: float = DEFAULT_RADIUS_FACTOR, progress: bool = False,
                 seed: int = 0) -> Mesh:
     """Ball-Pivoting on a Dask cluster, gathered into one :class:`~bpa.Mesh`.
@@ -357,12 +563,12 @@ def reconstruct(source, radii=None, *, normals=None, client=None, tile: int | No
     The same as :func:`reconstruct_to_folder` (see there for every parameter), but the faces
     come back to this process, with the input points as vertices, in input order.
     """
-    return _reconstruct(source, radii, normals=normals, client=client, tile=tile, halo=halo,
-                        gather=True, out=None, workers=workers, radius_factor=radius_factor,
-                        progress=progress, seed=seed)
+    return _reconstruct(source, radii, normals=normals, viewpoints=viewpoints, client=client,
+                        tile=tile, halo=halo, gather=True, out=None, workers=workers,
+                        radius_factor=radius_factor, progress=progress, seed=seed)
 
 
-def reconstruct_to_folder(source, out, radii=None, *, normals=None, client=None,
+def reconstruct_to_folder(source, out, radii=None, *, normals=None, viewpoints=None, client=None,
                           tile: int | None = None, halo: float | None = None,
                           workers: int | None = None, radius_factor: float = DEFAULT_RADIUS_FACTOR,
                           progress: bool = False, seed: int = 0) -> TiledMesh:
@@ -370,14 +576,15 @@ def reconstruct_to_folder(source, out, radii=None, *, normals=None, client=None,
 
     For outputs too large for one process; :func:`read_tiles` reads the folder back.
     """
-    return _reconstruct(source, radii, normals=normals, client=client, tile=tile, halo=halo,
-                        gather=False, out=out, workers=workers, radius_factor=radius_factor,
-                        progress=progress, seed=seed)
+    return _reconstruct(source, radii, normals=normals, viewpoints=viewpoints, client=client,
+                        tile=tile, halo=halo, gather=False, out=out, workers=workers,
+                        radius_factor=radius_factor, progress=progress, seed=seed)
 
 
-def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | None = None,
-                 halo: float | None = None, gather: bool = True, out=None, workers: int | None = None,
-                 radius_factor: float = DEFAULT_RADIUS_FACTOR, progress: bool = False, seed: int = 0):
+def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=None,
+                 tile: int | None = None, halo: float | None = None, gather: bool = True, out=None,
+                 workers: int | None = None, radius_factor: float = DEFAULT_RADIUS_FACTOR,
+                 progress: bool = False, seed: int = 0, _normals_halo: float | None = None):
     """Ball-Pivoting on a Dask cluster: tiles with halos on workers, then the seams stitched.
 
     Parameters
@@ -393,8 +600,16 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
         nearest neighbours in the whole cloud are found chunk by chunk (standard error well
         under 1 %).
     normals : array_like, optional
-        Oriented normals, one per point, in the same kinds as ``source`` (not a folder). Required
-        unless ``source`` carries them (6 columns, or PLY files with normals).
+        Oriented normals, one per point, in the same kinds as ``source`` (not a folder). ``None``
+        with a source that carries none (3 columns, PLY files without ``nx ny nz``): estimated
+        tile by tile as :func:`bpa.estimate_normals` does (PCA over 16 neighbours, the same
+        normals up to sign), oriented toward ``viewpoints`` or, without it, by propagation over
+        minimum spanning trees within the tiles, joined across tiles by the points they share,
+        each joined component pointing away from its centroid at its farthest point (see
+        docs/distributed.md, "Normals").
+    viewpoints : (3,) array_like of float, optional
+        The scanner's position: estimated normals are turned toward it (used only when normals
+        are estimated).
     client : distributed.Client, optional
         The cluster to use. ``None`` starts a ``LocalCluster`` (``workers`` processes, one
         thread each) and closes it afterwards.
@@ -434,7 +649,8 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
     Raises
     ------
     ValueError
-        A malformed ``source``/``normals`` (shape, NaN, zero normals), radii not positive and
+        A malformed ``source``/``normals`` (shape, NaN, zero normals), a folder whose chunks
+        partly carry normals, ``viewpoints`` not one finite point, radii not positive and
         increasing, ``halo`` < 2·max(radii), ``tile`` < 1000, ``gather=False`` without ``out``
         or with a non-empty ``out``.
 
@@ -468,10 +684,20 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
     n = sum(r for _, r in pchunks)
     if n < 3:
         raise ValueError(f"source must hold at least 3 points, got {n}")
+    estimate = normals is None and any(s[4] == 3 for s, _ in pchunks)
+    if estimate and any(s[4] == 6 for s, _ in pchunks):
+        raise ValueError("source: some chunks carry normals and some do not; give all of them "
+                         "normals, or none (to estimate them)")
+    viewpoint = None
+    if viewpoints is not None:
+        try:
+            viewpoint = np.asarray(viewpoints, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"viewpoints must be one (3,) point, got {viewpoints!r}") from None
+        if viewpoint.shape != (3,) or not np.isfinite(viewpoint).all():
+            raise ValueError("viewpoints must be one finite (3,) point (the scanner's position) "
+                             f"for the distributed reconstruction, got shape {viewpoint.shape}")
     if normals is None:
-        if any(s[4] == 3 for s, _ in pchunks):
-            raise ValueError("normals are required: pass normals= or a source with 6 columns "
-                             "(or PLY chunks with normals); the distributed BPA does not estimate them")
         nchunks = [None] * len(pchunks)
     else:
         if isinstance(normals, (str, os.PathLike)):
@@ -514,13 +740,25 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
         sp = np.concatenate([s[0] for s in samples])
         sid = np.concatenate([s[1] for s in samples])
         rule = "given"
-        if radii is None:
+        knn = int(min(NORMAL_NEIGHBOURS, n))
+        if radii is None or estimate:
+            # exact distances of sampled points to their nearest neighbours (the k - 1 nearest
+            # other points when estimating normals: the halo), one KD-tree per chunk
             rng = np.random.default_rng(seed)
             pick = rng.choice(len(sp), size=min(_NN_QUERIES, len(sp)), replace=False)
             q, qid = client.scatter(sp[pick], broadcast=True, hash=False), client.scatter(sid[pick], broadcast=True, hash=False)
-            parts = client.gather(client.map(_nn_task, pspecs, pdata, list(offsets[:-1]),
-                                             [q] * len(pspecs), [qid] * len(pspecs), pure=False))
-            d = float(np.mean(np.min(np.stack(parts), axis=0)))
+            kq = max(1, knn - 1) if estimate else 1
+            parts = client.map(_nn_task, pspecs, pdata, list(offsets[:-1]), [q] * len(pspecs),
+                               [qid] * len(pspecs), [kq] * len(pspecs), pure=False)
+            while len(parts) > 1:
+                parts = [client.submit(_merge_nn, parts[i], parts[i + 1], pure=False)
+                         if i + 1 < len(parts) else parts[i] for i in range(0, len(parts), 2)]
+            nnd = parts[0].result()
+            del parts
+            dk = nnd[:, kq - 1]
+            dk_max = float(dk[np.isfinite(dk)].max()) if np.isfinite(dk).any() else np.inf
+        if radii is None:
+            d = float(np.mean(nnd[:, 0]))
             if not d > 0:
                 raise ValueError("source: the sampled points all coincide with others (d(P) = 0); pass radii")
             radii = (radius_factor * d,)
@@ -536,24 +774,54 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
         winfo = client.scheduler_info()["workers"]
         nw = max(1, len(winfo))
         if tile is None:
-            tile = _default_tile(winfo.values(), _TILE_BYTES)
+            tile = _default_tile(winfo.values(), max(_TILE_BYTES, _NORMALS_BYTES if estimate else 0))
         ntiles = max(nw, math.ceil(n / tile))
         axis = int(np.argmax(np.ptp(sp, axis=0)))
         cuts = _cuts(sp[:, axis], ntiles, 2.0 * reach)
         timings["sample"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        splits = [client.submit(_split_task, pspecs[i], nchunks[i], pdata[i], ndata[i], int(offsets[i]),
-                                cuts, axis, halo, key=f"bpa-split-{i}-{uid}") for i in range(len(pspecs))]
         lo = np.concatenate(([-np.inf], cuts))
         hi = np.concatenate((cuts, [np.inf]))
+        ninfos = []
+
+        if estimate:
+            t = time.perf_counter()
+            h0 = _normals_halo if _normals_halo is not None else \
+                max(_NORMALS_HALO * dk_max if np.isfinite(dk_max) else np.ptp(sp[:, axis]), rmax)
+            nres, signs, nrounds = _normals_phase(client, uid, pspecs, pdata, offsets, n, cuts,
+                                                  axis, h0, knn, viewpoint, ninfos)
+            timings["normals"] = time.perf_counter() - t
+            tile_pieces = []
+            for ti in range(len(cuts) + 1):
+                own = client.submit(_oriented_piece, nres[ti], signs[ti], axis, -np.inf, np.inf,
+                                    True, key=f"bpa-opiece-{ti}-{ti}-{uid}")
+                pcs = [own]
+                if ti > 0:
+                    pcs.append(client.submit(_oriented_piece, nres[ti - 1], signs[ti - 1], axis,
+                                             lo[ti] - halo, np.inf, False,
+                                             key=f"bpa-opiece-{ti - 1}-{ti}-{uid}"))
+                if ti < len(cuts):
+                    pcs.append(client.submit(_oriented_piece, nres[ti + 1], signs[ti + 1], axis,
+                                             -np.inf, hi[ti] + halo, False,
+                                             key=f"bpa-opiece-{ti + 1}-{ti}-{uid}"))
+                tile_pieces.append(pcs)
+            if gather:
+                own_normals = [client.submit(_piece_normals, pcs[0], key=f"bpa-onormals-{ti}-{uid}")
+                               for ti, pcs in enumerate(tile_pieces)]
+            del nres
+        t = time.perf_counter()
+        if not estimate:
+            splits = [client.submit(_split_task, pspecs[i], nchunks[i], pdata[i], ndata[i],
+                                    int(offsets[i]), cuts, axis, halo, key=f"bpa-split-{i}-{uid}")
+                      for i in range(len(pspecs))]
+            tile_pieces = [[client.submit(operator.getitem, s, ti, key=f"bpa-piece-{i}-{ti}-{uid}")
+                            for i, s in enumerate(splits)] for ti in range(len(cuts) + 1)]
+            del splits
         tiles = []
         for ti in range(len(cuts) + 1):
-            pieces = [client.submit(operator.getitem, s, ti, key=f"bpa-piece-{i}-{ti}-{uid}")
-                      for i, s in enumerate(splits)]
             tiles.append(client.submit(_tile_task, ti, lo[ti], hi[ti], axis, radii, reach,
-                                       None if gather else str(out), *pieces,
+                                       None if gather else str(out), estimate, *tile_pieces[ti],
                                        key=f"bpa-tile-{ti}-{uid}", retries=2))
+        del tile_pieces
         seams = []
         for c, xc in enumerate(cuts):
             a = client.submit(operator.getitem, tiles[c], "right", key=f"bpa-band-r-{c}-{uid}")
@@ -561,13 +829,16 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
             seams.append(client.submit(_stitch_task, c, float(xc), axis, band, radii,
                                        None if gather else str(out), a, b,
                                        key=f"bpa-seam-{c}-{uid}", retries=2))
-        del splits
         if progress and sys.stderr.isatty():
             from distributed import progress as dask_progress
 
             dask_progress(tiles + seams)
         results = client.gather(tiles + seams)
         timings["tiles_and_seams"] = time.perf_counter() - t
+        if estimate and gather:
+            est_normals = np.empty((n, 3))
+            for gid, nrm in client.gather(own_normals):
+                est_normals[gid] = nrm
     finally:
         if cluster is not None:
             client.close()
@@ -584,7 +855,7 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
                                 "interior_vertex": int(counters[K.C_INTERIOR]),
                                 "non_manifold": int(counters[K.C_NONMANIFOLD]),
                                 "degenerate": int(counters[K.C_DEGENERATE])},
-                    timings=timings, workers=len(cuts) + 1,
+                    timings=timings, workers=len(cuts) + 1, normals_estimated=estimate,
                     seam_pivots=int(sum(i.get("frozen", 0) for i in infos[: len(cuts) + 1])))
     if not gather:
         files = [f"faces_tile_{r['info']['tile']:05d}.npy" for r in tile_res] + \
@@ -593,7 +864,13 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
                     "radii": [float(r) for r in radii], "axis": axis, "cuts": [float(c) for c in cuts],
                     "halo": float(halo), "band": float(band), "faces_files": files,
                     "radius_files": [f.replace("faces_", "radius_") for f in files],
-                    "tasks": infos, "stats": ReconstructionStats(**stats_kw).as_dict()}
+                    "tasks": infos + ninfos, "stats": ReconstructionStats(**stats_kw).as_dict()}
+        if estimate:
+            # the estimated normals of each tile's owned points, and which points they are
+            manifest["normals_files"] = [f"normals_tile_{r['info']['tile']:05d}.npy" for r in tile_res]
+            manifest["vertex_ids_files"] = [f"vertex_ids_tile_{r['info']['tile']:05d}.npy"
+                                            for r in tile_res]
+            manifest["normals_rounds"] = nrounds
         (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
         return TiledMesh(out, int(n), manifest["n_faces"], manifest)
 
@@ -604,17 +881,24 @@ def _reconstruct(source, radii=None, *, normals=None, client=None, tile: int | N
     stats = ReconstructionStats(boundary_edges=int((cnt == 1).sum()),
                                 faces_per_radius=tuple(int((face_radius == r).sum()) for r in radii),
                                 **stats_kw)
-    vertices, vnormals = _gather_points(source, normals, pspecs, nchunks, pdata)
+    if estimate:
+        # unit already, as bpa.estimate_normals returns them (normalising twice moves ulps)
+        vertices = _gather_points(source, None, pspecs, nchunks, pdata, points_only=True)[0]
+        vnormals = est_normals
+    else:
+        vertices, vnormals = _gather_points(source, normals, pspecs, nchunks, pdata)
     return Mesh(vertices, faces, vnormals, stats, face_radius)
 
 
-def _gather_points(source, normals, pspecs, nchunks, pdata):
+def _gather_points(source, normals, pspecs, nchunks, pdata, points_only=False):
     if isinstance(source, np.ndarray) and not isinstance(source, (str, os.PathLike)) and \
             source.shape[1] == 3:
         pts = source
     else:
         pts = np.concatenate([_load(s, np.asarray(source[s[2]:s[3]]) if s[0] == "mem" else None,
                                     slice(0, 3)) for s in pspecs])
+    if points_only:
+        return pts, None
     if normals is None:
         nrm = np.concatenate([_load(s, np.asarray(source[s[2]:s[3]]) if s[0] == "mem" else None,
                                     slice(3, 6)) for s in pspecs])

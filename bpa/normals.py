@@ -20,7 +20,8 @@ __all__ = ["estimate_normals"]
 
 
 def _pca_normals(points, neighbours):
-    n = len(points)
+    """PCA normal of each row of ``neighbours`` ((m, k) indices into ``points``): (m, 3)."""
+    n = len(neighbours)
     normals = np.empty((n, 3))
     chunk = 65536
     for s in range(0, n, chunk):
@@ -62,10 +63,20 @@ def _propagate_signs(indptr, indices, normals, roots, sign):
                 tail += 1
 
 
-def _orient_mst(points, normals, neighbours):
+def _mst_forest(normals, neighbours):
+    """Minimum spanning forest of the k-nearest-neighbour graph, weighted 1 - |cos| of the
+    normals: (symmetric CSR tree, number of components, component label per point).
+
+    ``neighbours`` (n, k): row i lists point i itself, then its neighbours; entries < 0 are
+    left out (:mod:`bpa.distributed` drops the points of a tile whose neighbours it does not
+    know exactly).
+    """
     n, k = neighbours.shape
     rows = np.repeat(np.arange(n), k - 1)
     cols = neighbours[:, 1:].ravel()
+    if (cols < 0).any():
+        keep = cols >= 0
+        rows, cols = rows[keep], cols[keep]
     dots = np.abs(np.einsum("ij,ij->i", normals[rows], normals[cols]))
     # 1 - |cos| is 0 for parallel normals, and scipy drops explicit zeros: keep a floor
     weights = 1.0 - dots + 1e-9
@@ -74,6 +85,18 @@ def _orient_mst(points, normals, neighbours):
     tree = minimum_spanning_tree(graph)
     tree = (tree + tree.T).tocsr()
     ncomp, labels = connected_components(tree, directed=False)
+    return tree, ncomp, labels
+
+
+def _propagate(tree, normals, roots, sign):
+    """Signs (in place) that agree along ``tree`` with each root's sign."""
+    _propagate_signs(tree.indptr.astype(np.int64), tree.indices.astype(np.int64),
+                     np.ascontiguousarray(normals), np.asarray(roots, dtype=np.int64), sign)
+
+
+def _orient_mst(points, normals, neighbours):
+    n = len(neighbours)
+    tree, ncomp, labels = _mst_forest(normals, neighbours)
     # root of each component: its point farthest from the component's centroid, whose outward
     # normal points away from that centroid
     counts = np.bincount(labels, minlength=ncomp).astype(np.float64)
@@ -86,8 +109,7 @@ def _orient_mst(points, normals, neighbours):
     out_dir = points[roots] - centroid[labels[roots]]
     root_dot = np.einsum("ij,ij->i", normals[roots], out_dir)
     sign[roots] = np.where(root_dot < 0, -1.0, 1.0)
-    _propagate_signs(tree.indptr.astype(np.int64), tree.indices.astype(np.int64),
-                     np.ascontiguousarray(normals), roots.astype(np.int64), sign)
+    _propagate(tree, normals, roots, sign)
     return normals * sign[:, None]
 
 

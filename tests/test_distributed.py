@@ -164,8 +164,8 @@ def test_grid_averaging_is_identical_to_the_single_machine_call(client):
 
 def test_validation(client, tmp_path):
     p, n = sample_cloud("bunny", 5_000, seed=0)
-    with pytest.raises(ValueError, match="normals are required"):
-        bd.reconstruct(p, 0.01, client=client)
+    with pytest.raises(ValueError, match="normals must be an array, memmap or zarr array"):
+        bd.reconstruct(p, 0.01, normals=tmp_path, client=client)
     with pytest.raises(ValueError, match="source must be of shape"):
         bd.reconstruct(p[:, :2], 0.01, client=client)
     with pytest.raises(ValueError, match="normals must be of shape"):

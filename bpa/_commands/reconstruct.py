@@ -28,7 +28,8 @@ def register(sub):
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     p.add_argument("--distributed", action="store_true",
-                   help="run on Dask in tiles (bpa.distributed; needs the 'distributed' extra and normals)")
+                   help="run on Dask in tiles (bpa.distributed; needs the 'distributed' extra); "
+                        "normals missing from the input are estimated tile by tile")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="with --distributed: a Dask scheduler to attach to (default: a local cluster)")
     p.add_argument("--workers", type=int, metavar="N",
@@ -84,8 +85,6 @@ def _run_distributed(args, points, normals, radii):
         from distributed import Client
     except ImportError:
         raise CommandError("--distributed needs dask: pip install 'bpa-scan[distributed]'") from None
-    if normals is None:
-        raise CommandError("--distributed needs normals in the input (it does not estimate them)")
     client = Client(args.scheduler) if args.scheduler else None
     try:
         return bpa.distributed.reconstruct(points, radii, normals=normals, client=client,
