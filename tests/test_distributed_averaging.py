@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 distributed = pytest.importorskip("distributed")
 
@@ -111,6 +113,54 @@ def test_exact_ties_go_to_the_whole_cloud_task_and_stay_identical(client):
         _assert_identical(got, ref)
         assert sorted(info["whole"]) == [0, 1, 2]
         assert all(s == ["tie"] for s in info["status"].values())
+
+
+class _Now:
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+class _InProcess:
+    """Runs every task at once in this process: enough of a Client for the driver's logic, so
+    that hypothesis can try many inputs (the tests above cover the real cluster)."""
+
+    def submit(self, fn, *args, pure=None):
+        return _Now(fn(*args))
+
+    def map(self, fn, futures, pure=None):
+        return [_Now(fn(f.result())) for f in futures]
+
+    def gather(self, futures):
+        return [f.result() for f in futures]
+
+    def scheduler_info(self):
+        return {"workers": {"a": None, "b": None}}
+
+
+@settings(deadline=None, max_examples=60)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 3), st.sampled_from(["match", "pairs"]),
+       st.sampled_from([None, 4.0, 10.0]), st.integers(1, 6), st.sampled_from([0.5, 1.0, 8.0]),
+       st.integers(0, 3))
+def test_identical_on_random_clouds_with_exact_ties(seed, k, method, grid, tiles, halo, retries):
+    """Random clouds, optionally on a coarse lattice (exact distance ties everywhere) and with
+    duplicated points, cut into up to 6 tiles with halos down to half a match radius."""
+    rng = np.random.default_rng(seed)
+    clouds = []
+    for _ in range(k):
+        p = rng.random((int(rng.integers(1, 600)), 3)) * [4.0, 1.0, 1.0]
+        if grid is not None:
+            p = np.round(p * grid) / grid
+        if len(p) > 3 and rng.random() < 0.3:
+            p[: len(p) // 3] = p[len(p) // 3: 2 * (len(p) // 3)]
+        clouds.append(p)
+    kw = {"region_size": 0.1, "match_radius": float(rng.choice([0.1, 0.25, 0.4]))}
+    ref = average_clouds(clouds, method=method, **kw)
+    got, _ = bda._average_clouds(clouds, method=method, client=_InProcess(), tiles=tiles,
+                                 halo=halo, retries=retries, **kw)
+    _assert_identical(got, ref)
 
 
 def test_a_tile_flags_lattice_ties_unless_it_holds_the_whole_clouds():
