@@ -39,7 +39,7 @@ import time
 import numba as nb
 import numpy as np
 
-from bpa._config import NUMBA_OPTS
+from bpa._config import NUMBA_LEAF_OPTS, NUMBA_OPTS
 
 #: Initial halo of a tile for ``"match"``/``"pairs"``, in units of match_radius.
 _HALO = 8.0
@@ -60,7 +60,7 @@ def _hold(x):
 # kernels
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _rejects(points, cloud, nxt, c, w, radius2):
     """True when the cluster listed from ``c`` cannot take point ``w``, whatever else joins it.
 
@@ -80,7 +80,7 @@ def _rejects(points, cloud, nxt, c, w, radius2):
     return False
 
 
-@nb.njit(**NUMBA_OPTS)
+@nb.njit(**NUMBA_LEAF_OPTS)
 def _step(points, cloud, rep, nxt, tail, unc, label, u, v, radius2):
     """Replay one edge of the greedy pass and propagate uncertainty (flags per representative)."""
     ru = rep[u]
@@ -251,16 +251,35 @@ def _tie_taint(parts, trees, offsets, ne, radius, k_nn, unc, degree=None):
                 unc[offsets[j] + np.asarray(b, dtype=np.int64)] |= _TIE
 
 
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _same_row(points, a, b):
+    return points[a, 0] == points[b, 0] and points[a, 1] == points[b, 1] and points[a, 2] == points[b, 2]
+
+
+@nb.njit(**NUMBA_OPTS)
 def _key_groups(points, eu, ev):
-    """Runs of sorted edges with identical end-point coordinates (hence identical sort keys)."""
-    if len(eu) < 2:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    pu, pv = points[eu], points[ev]
-    a, b = slice(1, None), slice(None, -1)
-    same = (((pu[a] == pu[b]).all(axis=1) & (pv[a] == pv[b]).all(axis=1))
-            | ((pu[a] == pv[b]).all(axis=1) & (pv[a] == pu[b]).all(axis=1)))
-    step = np.diff(np.concatenate(([False], same, [False])).astype(np.int8))
-    return np.flatnonzero(step == 1).astype(np.int64), np.flatnonzero(step == -1).astype(np.int64) + 1
+    """Runs ``lo:hi`` of sorted edges whose end points have identical coordinates, hence identical
+    sort keys (the distance is a function of the two coordinate rows): (lo, hi) int64 arrays."""
+    lo = np.empty(len(eu) // 2 + 1, dtype=np.int64)
+    hi = np.empty(len(eu) // 2 + 1, dtype=np.int64)
+    g = 0
+    e = 1
+    while e < len(eu):
+        a, b, c, d = eu[e - 1], ev[e - 1], eu[e], ev[e]
+        if (_same_row(points, a, c) and _same_row(points, b, d)) or (
+                _same_row(points, a, d) and _same_row(points, b, c)):
+            lo[g] = e - 1
+            e += 1
+            while e < len(eu):
+                a, b, c, d = eu[e - 1], ev[e - 1], eu[e], ev[e]
+                if not ((_same_row(points, a, c) and _same_row(points, b, d)) or (
+                        _same_row(points, a, d) and _same_row(points, b, c))):
+                    break
+                e += 1
+            hi[g] = e
+            g += 1
+        e += 1
+    return lo[:g].copy(), hi[:g].copy()
 
 
 def _match_tile_task(parts, normal_parts, gids, homes, bounds, margin, radius, method, k, whole):
