@@ -9,6 +9,10 @@ stitched on a worker by :func:`bpa._tiles.stitch` from a band of points around i
 within 6·max(radii) of the cut; context: a further halo), the two tiles' faces touching the band
 and their frozen edges. The result is one edge-manifold, consistently oriented mesh in the input's
 own vertex order; see docs/distributed.md.
+
+A cloud without normals first goes through :func:`_normals_phase`: PCA normals per tile
+(:func:`bpa._tiles.tile_normals`, with a halo checked to hold every owned point's neighbours),
+oriented within each tile, then made to agree across tiles (:func:`bpa._tiles.join_components`).
 """
 from __future__ import annotations
 
@@ -48,8 +52,10 @@ _BAND = 6.0                 # editable half-width of a seam, in units of max(rad
 #: First halo for estimating normals, in units of the largest k-th neighbour distance among the
 #: sampled points; a tile whose owned points need more is redone with a wider one.
 _NORMALS_HALO = 2.0
-#: Peak memory of one normals task per owned point (see _TILE_BYTES).
-_NORMALS_BYTES = 1000
+#: Peak memory of one normals task per owned point: measured 1,671-1,703 B (bunny, 0.5 M and
+#: 1.5 M owned points, as for _TILE_BYTES); most of it is the MST of the neighbour graph
+#: (scipy's sparse matrices, 15 edges per point, symmetrised).
+_NORMALS_BYTES = 1700
 
 
 class TiledMesh(NamedTuple):
@@ -615,9 +621,10 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
         thread each) and closes it afterwards.
     tile : int, optional
         Target points per tile, and at least one tile per worker. ``None``: 2,000,000, or fewer
-        so that a tile's peak (about 520 bytes per point, measured) stays within a quarter of
-        the smallest worker ``memory_limit`` (3 GiB: 1.5 M points). Cuts closer than
-        2·(6 + 4)·max(radii) are dropped, so thin clouds get fewer tiles.
+        so that a task's peak stays within a quarter of the smallest worker ``memory_limit``:
+        about 520 bytes per point for the ball pivoting (3 GiB: 1.5 M points), 1,700 when
+        normals are estimated (3 GiB: 0.47 M points). Cuts closer than 2·(6 + 4)·max(radii)
+        are dropped, so thin clouds get fewer tiles.
     halo : float, optional
         Halo width around each tile, >= 2·max(radii) (default 4·max(radii)).
     gather : bool
@@ -635,6 +642,9 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
         Show Dask's progress bar (``distributed.progress``) while the tiles and seams run.
     seed : int
         Seed of the sample that places the cuts and estimates d(P).
+    _normals_halo : float, optional
+        Private: the first halo of the normals tasks instead of the sampled estimate (tests
+        force the per-tile widening with a narrow one).
 
     Returns
     -------
