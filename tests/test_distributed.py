@@ -188,6 +188,23 @@ def test_validation(client, tmp_path):
         bd.average_clouds([p], method="nearest", client=client)
 
 
+def test_default_tile_follows_the_worker_memory_limit(tmp_path):
+    gib = 2**30
+    assert bd._default_tile([{"memory_limit": 0}, {}], bd._TILE_BYTES) == bd._TILE
+    assert bd._default_tile([{"memory_limit": 64 * gib}], bd._TILE_BYTES) == bd._TILE
+    three = bd._default_tile([{"memory_limit": 3 * gib}, {"memory_limit": 8 * gib}], bd._TILE_BYTES)
+    assert three == int(0.25 * 3 * gib / bd._TILE_BYTES) and 1_500_000 < three < 1_600_000
+    assert bd._default_tile([{"memory_limit": 3 * gib}], bd._NORMALS_BYTES) < 500_000
+    # chunks of a memmap and of a Fortran-ordered .npy are read as the arrays they store
+    a = np.random.default_rng(0).normal(size=(2_500, 6))
+    np.save(tmp_path / "c.npy", a)
+    np.save(tmp_path / "f.npy", np.asfortranarray(a))
+    for src in (np.load(tmp_path / "c.npy", mmap_mode="r"), tmp_path):
+        for spec, _ in bd._chunks_of(src, "source"):
+            got = bd._load(spec, None, slice(3, 6))
+            np.testing.assert_array_equal(got, a[spec[2]:spec[3], 3:])
+
+
 def test_cli_reconstruct_distributed(tmp_path):
     from bpa.cli import main
 
