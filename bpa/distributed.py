@@ -587,19 +587,16 @@ def reconstruct_to_folder(source, out, radii=None, *, normals=None, viewpoints=N
                         radius_factor=radius_factor, progress=progress, seed=seed)
 
 
-def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=None,
-                 tile: int | None = None, halo: float | None = None, gather: bool = True, out=None,
-                 workers: int | None = None, radius_factor: float = DEFAULT_RADIUS_FACTOR,
-                 progress: bool = False, seed: int = 0, _normals_halo: float | None = None):
-    """Ball-Pivoting on a Dask cluster: tiles with halos on workers, then the seams stitched.
-
+# The two public entry points share their parameters: one text, so that help() shows them all.
+_COMMON_PARAMETERS = """
     Parameters
     ----------
     source : (n, 3) or (n, 6) array_like, numpy.memmap, zarr array, or str/Path of a folder
         The cloud; 6 columns carry the normals after the points. A folder holds ``.npy`` chunks
         ((n_i, 3) or (n_i, 6)) and/or ``.ply`` files, taken in sorted file-name order; vertex
         indices count through them in that order. Memmaps, zarr arrays and folders are read on
-        the workers chunk by chunk: no process holds the whole cloud (unless ``gather``).
+        the workers chunk by chunk: no process holds the whole cloud (unless
+        :func:`reconstruct` gathers the mesh).
     radii : float or sequence of float, optional
         Positive, strictly increasing. ``None``: r = ``radius_factor`` · d(P), with d(P) the mean
         nearest-neighbour distance estimated from 20,000 randomly sampled points, whose exact
@@ -627,13 +624,6 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
         are dropped, so thin clouds get fewer tiles.
     halo : float, optional
         Halo width around each tile, >= 2·max(radii) (default 4·max(radii)).
-    gather : bool
-        True (:func:`reconstruct`): return a :class:`~bpa.Mesh`. False
-        (:func:`reconstruct_to_folder`): write the faces tile by tile to ``out``.
-    out : str or Path, optional
-        For :func:`reconstruct_to_folder`: an empty or new folder for ``faces_*.npy`` (global
-        int64 vertex indices), ``radius_*.npy`` and ``manifest.json``; it must be reachable from
-        every worker.
     workers : int, optional
         Worker processes of the LocalCluster started when ``client`` is None.
     radius_factor : float
@@ -642,35 +632,69 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
         Show Dask's progress bar (``distributed.progress``) while the tiles and seams run.
     seed : int
         Seed of the sample that places the cuts and estimates d(P).
-    _normals_halo : float, optional
-        Private: the first halo of the normals tasks instead of the sampled estimate (tests
-        force the per-tile widening with a narrow one).
-
-    Returns
-    -------
-    Mesh or TiledMesh
-        ``Mesh`` when ``gather`` (vertices: the input points in input order), else ``TiledMesh``.
-        Guarantees as :func:`bpa.reconstruct`: every face has an empty ball of its radius
-        (``face_radius``), agrees with its vertex normals; edge-manifold and consistently
-        oriented across the seams; no face appears twice. The faces are those of the tiles in
-        cut order, then the seams'; the result does not depend on which worker ran what, nor
-        on workers failing and tasks being retried.
-
+"""
+_RAISES = """
     Raises
     ------
     ValueError
         A malformed ``source``/``normals`` (shape, NaN, zero normals), a folder whose chunks
         partly carry normals, ``viewpoints`` not one finite point, radii not positive and
-        increasing, ``halo`` < 2·max(radii), ``tile`` < 1000, ``gather=False`` without ``out``
-        or with a non-empty ``out``.
+        increasing, ``halo`` < 2·max(radii), ``tile`` < 1000; for
+        :func:`reconstruct_to_folder`, an ``out`` that is not a new or empty folder.
+"""
 
+reconstruct.__doc__ = """Ball-Pivoting on a Dask cluster, gathered into one :class:`~bpa.Mesh`.
+
+    Tiles with halos run on the workers, then the seams between them are stitched; the faces
+    come back to this process, with the input points as vertices, in input order. For outputs
+    too large for one process, see :func:`reconstruct_to_folder`.
+""" + _COMMON_PARAMETERS + """
+    Returns
+    -------
+    Mesh
+        Vertices: the input points in input order. Guarantees as :func:`bpa.reconstruct`: every
+        face has an empty ball of its radius (``face_radius``) and agrees with its vertex
+        normals; edge-manifold and consistently oriented across the seams; no face appears
+        twice. The faces are those of the tiles in cut order, then the seams'; the result does
+        not depend on which worker ran what, nor on workers failing and tasks being retried.
+""" + _RAISES + """
     Examples
     --------
     >>> import bpa.distributed, bpa.samples
     >>> p, n = bpa.samples.sample_cloud("bunny", 200_000, seed=0)
     >>> mesh = bpa.distributed.reconstruct(p, normals=n, workers=2)  # doctest: +SKIP
+    """
+
+reconstruct_to_folder.__doc__ = """Ball-Pivoting on a Dask cluster, written tile by tile by the workers.
+
+    As :func:`reconstruct`, but nothing is gathered: each worker writes its tiles' and seams'
+    faces, so the output can be larger than any one process. :func:`read_tiles` reads the
+    folder back.
+""" + _COMMON_PARAMETERS.replace(
+    "    radii : float or sequence of float, optional\n",
+    """    out : str or Path
+        A new or empty folder for ``faces_*.npy`` (global int64 vertex indices),
+        ``radius_*.npy`` and ``manifest.json``; every worker must be able to reach it.
+    radii : float or sequence of float, optional\n""", 1) + """
+    Returns
+    -------
+    TiledMesh
+        The folder, point and face counts and the manifest; the faces have the guarantees of
+        :func:`reconstruct`.
+""" + _RAISES + """
+    Examples
+    --------
     >>> tiles = bpa.distributed.reconstruct_to_folder(p, "tiles", normals=n)  # doctest: +SKIP
     """
+
+
+def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=None,
+                 tile: int | None = None, halo: float | None = None, gather: bool = True, out=None,
+                 workers: int | None = None, radius_factor: float = DEFAULT_RADIUS_FACTOR,
+                 progress: bool = False, seed: int = 0, _normals_halo: float | None = None):
+    """The body of :func:`reconstruct` and :func:`reconstruct_to_folder` (``gather`` picks which;
+    ``_normals_halo``: the first halo of the normals tasks instead of the sampled estimate, so
+    that tests can force the per-tile widening with a narrow one)."""
     t_start = time.perf_counter()
     if tile is not None and (not isinstance(tile, (int, np.integer)) or tile < 1000):
         raise ValueError(f"tile must be an integer >= 1000 (points per tile), got {tile!r}")
