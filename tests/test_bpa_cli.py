@@ -86,3 +86,28 @@ def test_reconstruct_builtin_sample(tmp_path):
     out = tmp_path / "bunny.ply"
     assert main(["reconstruct", "--sample", "bunny", "--sample-points", "5000", "-o", str(out), "-q"]) == 0
     assert len(trimesh.load(out, process=False).faces) > 8000
+
+
+def test_reconstruct_sweeps_in_slabs_under_max_memory(tmp_path, monkeypatch):
+    import bpa.pivoting
+
+    monkeypatch.setattr(bpa.pivoting, "_MIN_SLAB_POINTS", 5_000)
+    out, stats = tmp_path / "bunny.ply", tmp_path / "stats.json"
+    assert main(["reconstruct", "--sample", "bunny", "--sample-points", "40000", "-o", str(out),
+                 "--max-memory", "6M", "--stats", str(stats), "-q"]) == 0
+    s = json.loads(stats.read_text())
+    assert s["slabs"] >= 2 and len(trimesh.load(out, process=False).faces) > 70_000
+
+
+@pytest.mark.parametrize("size, message", [("lots", "not a size"), ("0", "must be positive")])
+def test_reconstruct_rejects_a_bad_max_memory(tmp_path, capsys, size, message):
+    with pytest.raises(SystemExit):
+        main(["reconstruct", "--sample", "bunny", "-o", str(tmp_path / "m.ply"), "--max-memory", size])
+    assert message in capsys.readouterr().err
+
+
+def test_sizes_in_binary_units():
+    from bpa._commands.reconstruct import _size
+
+    assert _size("8G") == 8 * 2**30 and _size("500 MiB") == 500 * 2**20 and _size("2e9") == 2e9
+    assert _size("1.5k") == 1536

@@ -27,6 +27,10 @@ def register(sub):
     p.add_argument("--stats", metavar="JSON", help="also write the reconstruction statistics as JSON")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    p.add_argument("--max-memory", type=_size, metavar="SIZE",
+                   help="memory the reconstruction may use beyond the cloud, e.g. 8G or 500M "
+                        "(default: 80%% of what is available); below what the cloud needs in "
+                        "memory (~500 bytes a point) it is swept in slabs")
     p.add_argument("--distributed", action="store_true",
                    help="run on Dask in tiles (bpa.distributed; needs the 'distributed' extra); "
                         "normals missing from the input are estimated tile by tile")
@@ -35,6 +39,23 @@ def register(sub):
     p.add_argument("--workers", type=int, metavar="N",
                    help="with --distributed and no --scheduler: worker processes (default: all cores)")
     p.set_defaults(func=_run)
+
+
+_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+def _size(text: str) -> float:
+    """Bytes from '8G', '500M', '1.5T', '2e9' (binary units, an optional trailing B)."""
+    import argparse
+    import re
+
+    m = re.fullmatch(r"\s*([0-9.]+(?:[eE][+-]?[0-9]+)?)\s*([KMGT]?)(?:i?B)?\s*", text, re.I)
+    if m is None:
+        raise argparse.ArgumentTypeError(f"not a size: {text!r} (examples: 8G, 500M, 2e9)")
+    value = float(m.group(1)) * _UNITS[m.group(2).upper()]
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return value
 
 
 def _run(args) -> int:
@@ -63,6 +84,7 @@ def _run(args) -> int:
         mesh = _run_distributed(args, points, normals, radii)
     else:
         mesh = bpa.reconstruct(points, radii, normals=normals, radius_factor=args.radius_factor,
+                               max_memory=args.max_memory,
                                progress=not args.quiet and len(points) >= 50_000)
     mesh.save(out, force=args.force)
     if args.stats:
