@@ -253,7 +253,8 @@ def _tie_taint(parts, trees, offsets, ne, radius, k_nn, unc, degree=None):
 
 @nb.njit(**NUMBA_LEAF_OPTS)
 def _same_row(points, a, b):
-    return points[a, 0] == points[b, 0] and points[a, 1] == points[b, 1] and points[a, 2] == points[b, 2]
+    return (points[a, 0] == points[b, 0] and points[a, 1] == points[b, 1]
+            and points[a, 2] == points[b, 2])
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -533,7 +534,7 @@ def _greedy(client, pts, nrm, s, radius, method, ntiles, d_clouds, halo0, retrie
     offsets = np.concatenate(([0], np.cumsum([len(p) for p in pts]))).astype(np.int64)
     xs = [p[:, 0] for p in pts]
     allx = np.concatenate(xs)
-    cuts = np.unique(np.quantile(allx, np.arange(1, ntiles) / ntiles)) if ntiles > 1 else np.zeros(0)
+    cuts = np.unique(np.quantile(allx, np.arange(1, ntiles) / ntiles))
     homes = [np.searchsorted(cuts, x, side="right") for x in xs]
     lo = np.concatenate(([-np.inf], cuts))
     hi = np.concatenate((cuts, [np.inf]))
@@ -591,7 +592,7 @@ def _greedy(client, pts, nrm, s, radius, method, ntiles, d_clouds, halo0, retrie
     rank[by_label[o_order]] = np.arange(len(out))
     out = out[o_order]
     counts = np.concatenate([r["counts"] for r in done])[by_label[o_order]]
-    out_n = np.concatenate([r["normals"] for r in done])[by_label[o_order]] if nrm is not None else None
+    out_n = None if nrm is None else np.concatenate([r["normals"] for r in done])[by_label[o_order]]
     inv = np.full(offsets[-1], -1, dtype=np.int64)
     base = 0
     for r in done:

@@ -204,7 +204,7 @@ def test_degenerate_inputs(client, noisy):
     dup = a.copy()
     dup[::5] = dup[1::5]                      # coincident points within one cloud
     flat = a.copy()
-    flat[:, 0] = 0.25                         # every point at one x: one tile, whatever `tiles` says
+    flat[:, 0] = 0.25                         # every point at one x: a single tile
     cases = [
         ([a, a[:1] + 1e-4], {}),               # a cloud with one point
         ([a[:1], b[:1]], {"region_size": 0.01}),
