@@ -52,8 +52,13 @@ _BOUNDARY = np.uint8(1)     # uncertainty from the tile's boundary: a wider halo
 _TIE = np.uint8(2)          # uncertainty from exact ties: only the global KD-trees resolve them
 
 
-def _hold(x):
-    return x
+def _unpacked(fn, payload, *args):
+    """Run ``fn(*payload, *args)``: the payload travels scattered, not inside the task graph."""
+    return fn(*payload, *args)
+
+
+def _scatter(client, *payload):
+    return client.scatter([payload], hash=False)[0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -463,18 +468,18 @@ def _average_clouds(clouds, *, normals=None, region_size=None, method="match", m
         raise ValueError(f"origin must be 3 finite numbers, got {origin!r}")
     client, cluster = _client(client, workers)
     try:
-        futs = [client.submit(_hold, p, pure=False) for p in pts]
         t0 = time.perf_counter()
+        futs = client.scatter(pts, hash=False)
         d_clouds = tuple(client.gather(client.map(_mean_nn_task, futs, pure=False)))
         t_d = time.perf_counter() - t0
-        del futs
         s = default_region_size(d_clouds, region_size)
         nw = max(1, len(client.scheduler_info()["workers"]))
         if method == "grid":
+            del futs
             return _grid(client, pts, nrm, s, origin, tiles or 4 * nw, d_clouds), {"tiles": tiles}
         factor = acfg.MATCH_RADIUS_FACTOR if method == "match" else acfg.PAIRS_RADIUS_FACTOR
         radius = match_radius if match_radius is not None else factor * s
-        res, info = _greedy(client, pts, nrm, s, radius, method, tiles or 2 * nw, d_clouds,
+        res, info = _greedy(client, pts, futs, nrm, s, radius, method, tiles or 2 * nw, d_clouds,
                             halo * radius, retries)
         info["seconds"]["d_clouds"] = t_d
         return res, info
@@ -509,8 +514,8 @@ def _grid(client, pts, nrm, s, origin, ntiles, d_clouds):
         sel = [np.flatnonzero(h == t) for h in home]
         parts = [p[m] for p, m in zip(pts, sel)]
         nparts = [q[m] for q, m in zip(nrm, sel)] if nrm is not None else None
-        jobs.append((sel, client.submit(_grid_tile_task, parts, nparts, s, origin, len(pts),
-                                        pure=False)))
+        jobs.append((sel, client.submit(_unpacked, _grid_tile_task, _scatter(client, parts, nparts),
+                                        s, origin, len(pts), pure=False)))
     res = client.gather([j[1] for j in jobs])
     inverse = [np.empty(len(p), np.int64) for p in pts]
     base = 0
@@ -526,7 +531,7 @@ def _grid(client, pts, nrm, s, origin, ntiles, d_clouds):
     return _result("grid", out, out_n, counts, inverse, s, s * np.sqrt(3.0), d_clouds)
 
 
-def _greedy(client, pts, nrm, s, radius, method, ntiles, d_clouds, halo0, retries):
+def _greedy(client, pts, pts_futures, nrm, s, radius, method, ntiles, d_clouds, halo0, retries):
     from averaging._kernels import _sort_groups
     from averaging.merge import _cell_keys, _groups
 
@@ -544,12 +549,12 @@ def _greedy(client, pts, nrm, s, radius, method, ntiles, d_clouds, halo0, retrie
     def submit(t, h):
         bounds = (lo[t] - h, hi[t] + h)
         sel = [np.flatnonzero((x >= bounds[0]) & (x < bounds[1])) for x in xs]
-        return client.submit(_match_tile_task, [p[m] for p, m in zip(pts, sel)],
-                             [q[m] for q, m in zip(nrm, sel)] if nrm is not None else None,
-                             [m + offsets[i] for i, m in enumerate(sel)],
-                             [hm[m] == t for hm, m in zip(homes, sel)],
-                             bounds, margin, radius, method, k,
-                             all(len(m) == len(p) for m, p in zip(sel, pts)), pure=False)
+        payload = _scatter(client, [p[m] for p, m in zip(pts, sel)],
+                           [q[m] for q, m in zip(nrm, sel)] if nrm is not None else None,
+                           [m + offsets[i] for i, m in enumerate(sel)],
+                           [hm[m] == t for hm, m in zip(homes, sel)])
+        return client.submit(_unpacked, _match_tile_task, payload, bounds, margin, radius, method,
+                             k, all(len(m) == len(p) for m, p in zip(sel, pts)), pure=False)
 
     tiles = [t for t in range(len(cuts) + 1) if any((hm == t).any() for hm in homes)]
     info = {"tiles": len(tiles), "halo": halo0, "attempts": {t: 0 for t in tiles}, "status": {},
@@ -575,11 +580,13 @@ def _greedy(client, pts, nrm, s, radius, method, ntiles, d_clouds, halo0, retrie
         pending = nxt
     if whole:
         info["whole"] = whole
-        fut = client.submit(_match_tile_task, pts, nrm, [np.arange(o, o + len(p)) for o, p in
-                                                         zip(offsets, pts)],
-                            [np.isin(hm, whole) for hm in homes], (-np.inf, np.inf), margin, radius,
-                            method, k, True, pure=False)
-        done.append(fut.result())
+        # The clouds are on the workers already (d(P_i)); Dask resolves the futures in the lists.
+        gids, own = client.scatter([[np.arange(o, o + len(p)) for o, p in zip(offsets, pts)],
+                                    [np.isin(hm, whole) for hm in homes]], hash=False)
+        nrm_futures = None if nrm is None else client.scatter(nrm, hash=False)
+        done.append(client.submit(_match_tile_task, pts_futures, nrm_futures, gids, own,
+                                  (-np.inf, np.inf), margin, radius, method, k, True,
+                                  pure=False).result())
 
     t1 = time.perf_counter()
     # The single-machine order: groups by label, then the canonical sort by cell and coordinates.

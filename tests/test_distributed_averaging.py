@@ -83,6 +83,18 @@ def test_identical_to_the_single_machine_call_on_two_and_three_noisy_clouds(clie
     _naive_invariants(sub, bd.average_clouds(sub, method=method, client=client, tiles=3))
 
 
+def test_a_million_points_identical_to_the_single_machine_call(client):
+    """The issue's CI size: two noisy clouds of 500 k points, the default method and halo."""
+    rng = np.random.default_rng(7)
+    clouds = [sample_cloud("bunny", 500_000, seed=s)[0] for s in (11, 12)]
+    d = _mean_nn(clouds[0])
+    clouds = [p + rng.normal(scale=0.3 * d, size=p.shape) for p in clouds]
+    ref = average_clouds(clouds)
+    got, info = bda._average_clouds(clouds, client=client, tiles=4)
+    _assert_identical(got, ref)
+    assert info["whole"] == [] and len(got.points) > 600_000
+
+
 def test_a_tiny_halo_forces_retries_and_the_result_stays_identical(client, noisy):
     clouds, normals = noisy
     ref = average_clouds(clouds[:2], normals=normals[:2])
@@ -123,15 +135,24 @@ class _Now:
         return self.value
 
 
+def _value(x):
+    if isinstance(x, _Now):
+        return x.value
+    return [_value(v) for v in x] if isinstance(x, list) else x
+
+
 class _InProcess:
     """Runs every task at once in this process: enough of a Client for the driver's logic, so
     that hypothesis can try many inputs (the tests above cover the real cluster)."""
 
+    def scatter(self, data, hash=True):
+        return [_Now(v) for v in data]
+
     def submit(self, fn, *args, pure=None):
-        return _Now(fn(*args))
+        return _Now(fn(*[_value(a) for a in args]))
 
     def map(self, fn, futures, pure=None):
-        return [_Now(fn(f.result())) for f in futures]
+        return [_Now(fn(f.value)) for f in futures]
 
     def gather(self, futures):
         return [f.result() for f in futures]
