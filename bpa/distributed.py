@@ -1,4 +1,4 @@
-"""Ball pivoting and grid averaging on Dask, for clouds that no single process needs to hold.
+"""Ball pivoting and averaging on Dask, for clouds that no single process needs to hold.
 
 The cloud is cut into slabs ("tiles") along its longest axis at quantiles of a random sample, so
 that every tile holds about the same number of points. Each tile travels to a worker with a halo
