@@ -133,23 +133,36 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
 
 @nb.njit(**NUMBA_OPTS)
 def _boundary_edges(faces, n):
-    # directed edges by their first vertex (CSR), then: u→w is on the boundary when no w→u exists
+    # Vertices renumbered by first use: faces come slab by slab in pivoting order, so the new
+    # numbers are spatially coherent and the lookups below stay in cache (in the caller's
+    # numbering, random on a shuffled cloud, they missed it: 19 s for 38 M faces).
     m = faces.shape[0]
-    start = np.zeros(n + 1, dtype=np.int64)
+    label = np.full(n, -1, dtype=np.int64)
+    local = np.empty((m, 3), dtype=np.int64)
+    used = 0
     for f in range(m):
         for k in range(3):
-            start[faces[f, k] + 1] += 1
-    for v in range(n):
+            v = faces[f, k]
+            if label[v] < 0:
+                label[v] = used
+                used += 1
+            local[f, k] = label[v]
+    # directed edges by their first vertex (CSR), then: u→w is on the boundary when no w→u exists
+    start = np.zeros(used + 1, dtype=np.int64)
+    for f in range(m):
+        for k in range(3):
+            start[local[f, k] + 1] += 1
+    for v in range(used):
         start[v + 1] += start[v]
-    fill = start[:n].copy()
+    fill = start[:used].copy()
     to = np.empty(3 * m, dtype=np.int64)
     for f in range(m):
         for k in range(3):
-            u = faces[f, k]
-            to[fill[u]] = faces[f, (k + 1) % 3]
+            u = local[f, k]
+            to[fill[u]] = local[f, (k + 1) % 3]
             fill[u] += 1
     boundary = 0
-    for u in range(n):
+    for u in range(used):
         for e in range(start[u], start[u + 1]):
             w = to[e]
             back = False
@@ -164,7 +177,8 @@ def _boundary_edges(faces, n):
 
 def count_boundary_edges(faces: np.ndarray, n: int) -> int:
     """Directed edges of ``faces`` (m, 3) int64 whose reverse is not an edge: the boundary of an
-    oriented, edge-manifold mesh. Linear time, 32 bytes per face (no sort of all edges)."""
+    oriented, edge-manifold mesh. Linear time, about 56 bytes per face and 8 per vertex (no sort
+    of all edges)."""
     if len(faces) == 0:
         return 0
     return int(_boundary_edges(np.ascontiguousarray(faces, dtype=np.int64), int(n)))

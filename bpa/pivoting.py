@@ -107,6 +107,17 @@ def _move_down(rows, src, dst, count, next_offset):
             rows[dst + i, K.HE_NEXT] += next_offset
 
 
+@nb.njit(**NUMBA_OPTS)
+def _caller_indices(faces, nf, order):
+    """(nf, 3) int64 faces in the caller's vertex numbering. ``order[faces[:nf]]`` in NumPy first
+    widens the int32 indices to an int64 copy: at 20 M points 0.9 GB of fresh memory more."""
+    out = np.empty((nf, 3), dtype=np.int64)
+    for i in range(nf):
+        for k in range(3):
+            out[i, k] = order[faces[i, k]]
+    return out
+
+
 def _merge(fronts, slab_points, regions):
     """One front from the slab threads' fronts, in place where they still live in their regions.
 
@@ -155,8 +166,9 @@ def _merge(fronts, slab_points, regions):
                    nb_ids=first.nb_ids, nb_d2=first.nb_d2, he=he)
 
 
-def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
-    """The first radius: slabs in threads side by side, then the stitch across their seams."""
+def _first_pass(pts, nrm, rho, grid, slab_cells, threads, progress):
+    """The first radius: slabs in ``threads`` threads side by side (each thread takes the next
+    slab when it is done with one), then the stitch across their seams."""
     n = len(pts)
     v_head = np.full(n, -1, np.int32)
     v_used = np.zeros(n, np.bool_)
@@ -186,19 +198,29 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
             with lock:
                 progress(new_faces)
 
-    def work(w):
+    # Which thread runs which slab does not matter: a slab's kernel reads and writes only its own
+    # vertices' chains and its own region, so the result depends on the slabs alone.
+    pending = iter(range(len(slabs)))
+
+    def work():
         try:
-            f = _new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
-            a, b = int(face_off[w]), int(face_off[w + 1])
-            f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
-            fronts[w] = _run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
+            while not errors:
+                with lock:
+                    w = next(pending, None)
+                if w is None:
+                    return
+                f = _new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
+                a, b = int(face_off[w]), int(face_off[w + 1])
+                f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
+                fronts[w] = _run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
         except BaseException as exc:  # re-raised in the caller's thread
             errors.append(exc)
 
-    threads = [threading.Thread(target=work, args=(w,), daemon=True) for w in range(len(slabs))]
-    for t in threads:
+    used = min(threads, len(slabs))
+    pool = [threading.Thread(target=work, daemon=True) for _ in range(used)]
+    for t in pool:
         t.start()
-    for t in threads:
+    for t in pool:
         t.join()
     if errors:
         raise errors[0]
@@ -206,7 +228,7 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
     del faces_all, he_all
     K.thaw(f)
     ncells = len(grid.cell_start) - 1
-    return _run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), len(slabs)
+    return _run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), used
 
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
@@ -346,7 +368,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     t_pivot = 0.0
     try:
         t = time.perf_counter()
-        f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, update)
+        f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, workers, update)
         faces_after_pass.append(int(f.sc[K.SC_NFACES]))
         t_pivot += time.perf_counter() - t
         for rho in radii[1:]:
@@ -367,7 +389,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     timings["pivot_and_seed"] = t_pivot
 
     nf = int(f.sc[K.SC_NFACES])
-    faces = order[f.faces[:nf]]
+    faces = _caller_indices(f.faces, nf, order)
     face_radius = np.repeat(np.asarray(radii, dtype=np.float64),
                             np.diff(np.concatenate(([0], faces_after_pass))))
     c = f.counters
