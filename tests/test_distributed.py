@@ -17,16 +17,6 @@ from bpa.samples import sample_cloud  # noqa: E402
 from naive import empty_ball_violations, normal_disagreements  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
-
-
 def _edge_checks(faces, n):
     """(non-manifold undirected edges, repeated directed edges, repeated faces), in NumPy."""
     d = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])

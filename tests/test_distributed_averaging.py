@@ -17,16 +17,6 @@ from bpa.samples import sample_cloud  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
-
-
-@pytest.fixture(scope="module")
 def noisy():
     """Three bunny samples with Gaussian noise of 0.3·d(P) per axis, and their normals."""
     rng = np.random.default_rng(0)

@@ -17,16 +17,6 @@ from naive import normal_disagreements  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
-
-
-@pytest.fixture(scope="module")
 def bunny():
     points, _ = sample_cloud("bunny", 80_000, seed=11)
     return points, bpa.estimate_normals(points)
