@@ -22,6 +22,7 @@ import numpy as np
 
 from bpa import _kernels as K
 from bpa._config import NUMBA_OPTS
+from bpa._grid import bounds
 
 __all__ = ["IN_MEMORY_BYTES_PER_POINT", "SWEEP_BYTES_PER_POINT", "sweep", "count_boundary_edges"]
 
@@ -75,7 +76,7 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
     rmax = float(max(radii))
     halo, band = _HALO * rmax, _BAND * rmax
     reach = band + halo
-    lo, hi = points.min(axis=0), points.max(axis=0)
+    lo, hi = bounds(points)
     axis = int(np.argmax(hi - lo))
     x = np.ascontiguousarray(points[:, axis])
     wanted = max(1, math.ceil(n / slab_points))

@@ -24,10 +24,19 @@ def as_points(points, name: str = "points", min_points: int = 3) -> np.ndarray:
     if arr.shape[0] < min_points:
         raise ValueError(f"{name} must hold at least {min_points} points, got {arr.shape[0]}")
     arr = np.ascontiguousarray(arr, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        bad = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+    bad = _first_non_finite_row(arr)
+    if bad >= 0:
         raise ValueError(f"{name} contain NaN or infinite coordinates (first at row {bad})")
     return arr
+
+
+@nb.njit(**NUMBA_OPTS)
+def _first_non_finite_row(arr):
+    """The first row of (n, 3) ``arr`` with a NaN or infinity, or -1 (no temporary arrays)."""
+    for i in range(arr.shape[0]):
+        if not (np.isfinite(arr[i, 0]) and np.isfinite(arr[i, 1]) and np.isfinite(arr[i, 2])):
+            return i
+    return -1
 
 
 def as_normals(normals, n: int, name: str = "normals") -> np.ndarray:
