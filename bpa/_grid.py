@@ -105,13 +105,16 @@ def _neighbour_lists(cell_keys, lin, cell_ijk, dims):
     """Non-empty cells among the 27 around each cell, as CSR (start, cells).
 
     No hashing: in linear-key order, the cells (i + di, j + dj, k - 1 .. k + 1) are one
-    contiguous run, and its start only moves forward as the cell's key grows, so each of the
-    nine (di, dj) columns is a single forward sweep through the sorted keys. (27 hash lookups a
-    cell were random memory accesses: 6 s of the grid's 6.6 s at 5 M points.)
+    contiguous run, and its start only moves forward as the cell's key grows. One sweep through
+    the cells in that order keeps nine cursors, one per (di, dj) column, and writes each cell's
+    row at once. (27 hash lookups a cell were random memory accesses: 6 s of the grid's 6.6 s
+    at 5 M points; nine separate sweeps revisited every row nine times.)
     """
     nc = cell_keys.shape[0]
     keys = cell_keys[lin]                # ``lin``: the cells in linear-key order
     d12 = dims[1] * dims[2]
+    cursor = np.zeros(9, dtype=np.int64)
+    row = np.empty(27, dtype=np.int32)
     counts = np.zeros(nc, dtype=np.int64)
     out = np.empty(0, dtype=np.int32)
     start = np.zeros(nc + 1, dtype=np.int64)
@@ -120,27 +123,34 @@ def _neighbour_lists(cell_keys, lin, cell_ijk, dims):
             for c in range(nc):
                 start[c + 1] = start[c] + counts[c]
             out = np.empty(start[nc], dtype=np.int32)
-            counts[:] = 0
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                p = 0
-                for r in range(nc):
-                    c = lin[r]
-                    i = cell_ijk[c, 0] + di
-                    j = cell_ijk[c, 1] + dj
-                    if i < 0 or i >= dims[0] or j < 0 or j >= dims[1]:
-                        continue
-                    k = cell_ijk[c, 2]
-                    lo = i * d12 + j * dims[2] + max(k - 1, 0)
-                    hi = i * d12 + j * dims[2] + min(k + 1, dims[2] - 1)
-                    while p < nc and keys[p] < lo:
-                        p += 1
-                    q = p
-                    while q < nc and keys[q] <= hi:
-                        if pass_ == 1:
-                            out[start[c] + counts[c]] = lin[q]
-                        counts[c] += 1
-                        q += 1
+            cursor[:] = 0
+        for r in range(nc):
+            c = lin[r]
+            ci, cj, ck = cell_ijk[c, 0], cell_ijk[c, 1], cell_ijk[c, 2]
+            m = 0
+            col = 0
+            for di in range(-1, 2):
+                for dj in range(-1, 2):
+                    i = ci + di
+                    j = cj + dj
+                    if i >= 0 and i < dims[0] and j >= 0 and j < dims[1]:
+                        lo = i * d12 + j * dims[2] + max(ck - 1, 0)
+                        hi = i * d12 + j * dims[2] + min(ck + 1, dims[2] - 1)
+                        p = cursor[col]
+                        while p < nc and keys[p] < lo:
+                            p += 1
+                        cursor[col] = p
+                        while p < nc and keys[p] <= hi:
+                            row[m] = lin[p]
+                            m += 1
+                            p += 1
+                    col += 1
+            if pass_ == 0:
+                counts[c] = m
+            else:
+                s0 = start[c]
+                for q in range(m):
+                    out[s0 + q] = row[q]
     return start, out
 
 
@@ -395,3 +405,44 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
         perm=perm,
     )
     return grid, slab_cells
+
+
+@nb.njit(**NUMBA_OPTS)
+def _gather_rows(src, order):
+    out = np.empty((order.shape[0], 3), dtype=np.float64)
+    for s in range(order.shape[0]):
+        p = order[s]
+        out[s, 0] = src[p, 0]
+        out[s, 1] = src[p, 1]
+        out[s, 2] = src[p, 2]
+    return out
+
+
+@nb.njit(**NUMBA_OPTS)
+def _cells_by_position(cell_start):
+    n = cell_start[-1]
+    cells = np.empty(n, dtype=np.int32)
+    for c in range(cell_start.shape[0] - 1):
+        for s in range(cell_start[c], cell_start[c + 1]):
+            cells[s] = c
+    return cells
+
+
+def in_cell_order(grid: Grid, rows: np.ndarray):
+    """``grid`` for points numbered by their sorted position, and ``rows`` in that order.
+
+    The kernels work on the points in cell order (``grid.points``): there, ``ids`` is the
+    identity and the cell of position s is found from ``cell_start`` sequentially. ``rows``
+    (n, 3) float64 (the normals) are gathered by ``grid.ids`` in one Numba pass (NumPy's fancy
+    indexing took 2.9 s for 20 M rows, against 1.7 s here).
+
+    Returns
+    -------
+    grid : Grid
+        With ``ids = arange(n)`` and ``point_cell`` by position.
+    rows : (n, 3) float64
+    """
+    n = len(grid.ids)
+    ordered = grid._replace(ids=np.arange(n, dtype=np.int64),
+                            point_cell=_cells_by_position(grid.cell_start))
+    return ordered, _gather_rows(np.ascontiguousarray(rows, dtype=np.float64), grid.ids)

@@ -40,7 +40,7 @@ import numpy as np
 
 from bpa import _kernels as K
 from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
-from bpa._grid import build_grid
+from bpa._grid import build_grid, in_cell_order
 from bpa.pivoting import _grown, _new_front, _run
 
 __all__ = ["TileResult", "StitchResult", "TileNormals", "reconstruct_tile", "stitch",
@@ -163,10 +163,8 @@ def _internal_order(points, normals, mask, rho0):
     """The cell-sorted internal order of :func:`bpa.reconstruct` for a tile's points."""
     grid0, _ = build_grid(points, 2.0 * rho0)
     order = grid0.ids
-    n = len(points)
-    grid = grid0._replace(ids=np.arange(n, dtype=np.int64), point_cell=grid0.point_cell[order])
+    grid, N = in_cell_order(grid0, normals)
     P = grid0.points
-    N = np.ascontiguousarray(normals[order])
     m = np.ascontiguousarray(mask[order])
     return order, grid0.perm, grid, P, N, m
 

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
-from bpa._grid import build_grid
+from bpa._grid import build_grid, in_cell_order
 from bpa._mesh import Mesh, ReconstructionStats
 from bpa._sweep import (IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory,
                         count_boundary_edges)
@@ -358,8 +358,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     grid0, slab_cells = build_grid(pts, 2.0 * radii[0], slabs=workers)
     order = grid0.ids
     P = grid0.points
-    N = np.ascontiguousarray(nrm[order])
-    grid = grid0._replace(ids=np.arange(n, dtype=np.int64), point_cell=grid0.point_cell[order])
+    grid, N = in_cell_order(grid0, nrm)
     t_grid = time.perf_counter() - t
 
     bar, update = _progress_bar(progress, n)
