@@ -206,6 +206,28 @@ def _candidate_edges(pts, trees, offsets, radius, method):
     return np.concatenate(eu), np.concatenate(ev), np.concatenate(ed)
 
 
+def _validate_options(method, region_size, match_radius, origin):
+    """The checked ``(region_size, match_radius, origin)`` of :func:`average_clouds`; shared with
+    ``bpa.distributed.average_clouds`` so that both reject the same arguments the same way."""
+    if method not in _config.METHODS:
+        raise ValueError(f"method must be one of {_config.METHODS}, got {method!r}")
+    if method == "grid" and match_radius is not None:
+        raise ValueError("match_radius applies to method='match' or 'pairs', not 'grid'")
+    if method != "grid" and origin is not None:
+        raise ValueError("origin applies to method='grid' only")
+    if region_size is not None:
+        region_size = positive_scalar(region_size, "region_size")
+    if match_radius is not None:
+        match_radius = positive_scalar(match_radius, "match_radius")
+    if origin is None:
+        origin = np.zeros(3)
+    else:
+        origin = np.asarray(origin, dtype=np.float64)
+        if origin.shape != (3,) or not np.isfinite(origin).all():
+            raise ValueError(f"origin must be 3 finite numbers, got {origin!r}")
+    return region_size, match_radius, origin
+
+
 def default_region_size(d_clouds, region_size=None) -> float:
     """The paper's region size s = min d(P_i) over the clouds with d > 0, unless one is given.
 
@@ -278,22 +300,7 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
     ((3, 3), [3, 3])
     """
     pts, nrm = _validate_clouds(clouds, normals)
-    if method not in _config.METHODS:
-        raise ValueError(f"method must be one of {_config.METHODS}, got {method!r}")
-    if method == "grid" and match_radius is not None:
-        raise ValueError("match_radius applies to method='match' or 'pairs', not 'grid'")
-    if method != "grid" and origin is not None:
-        raise ValueError("origin applies to method='grid' only")
-    if region_size is not None:
-        region_size = positive_scalar(region_size, "region_size")
-    if match_radius is not None:
-        match_radius = positive_scalar(match_radius, "match_radius")
-    if origin is None:
-        origin = np.zeros(3)
-    else:
-        origin = np.asarray(origin, dtype=np.float64)
-        if origin.shape != (3,) or not np.isfinite(origin).all():
-            raise ValueError(f"origin must be 3 finite numbers, got {origin!r}")
+    region_size, match_radius, origin = _validate_options(method, region_size, match_radius, origin)
 
     trees = [_tree(p) for p in pts]
     d_clouds = tuple(_mean_nn(p, t) for p, t in zip(pts, trees))

@@ -445,27 +445,14 @@ def _average_clouds(clouds, *, normals=None, region_size=None, method="match", m
                     retries=_RETRIES):
     """:func:`average_clouds` and a dict of what the tiles did (``halo`` in match radii)."""
     from averaging import _config as acfg
-    from averaging._checks import positive_scalar
-    from averaging.merge import _validate_clouds, default_region_size
+    from averaging.merge import _validate_clouds, _validate_options, default_region_size
 
     from bpa.distributed import _client
 
     pts, nrm = _validate_clouds(clouds, normals)
-    if method not in acfg.METHODS:
-        raise ValueError(f"method must be one of {acfg.METHODS}, got {method!r}")
-    if method == "grid" and match_radius is not None:
-        raise ValueError("match_radius applies to method='match' or 'pairs', not 'grid'")
-    if method != "grid" and origin is not None:
-        raise ValueError("origin applies to method='grid' only")
+    region_size, match_radius, origin = _validate_options(method, region_size, match_radius, origin)
     _positive_int(tiles, "tiles")
     _positive_int(workers, "workers")
-    if region_size is not None:
-        region_size = positive_scalar(region_size, "region_size")
-    if match_radius is not None:
-        match_radius = positive_scalar(match_radius, "match_radius")
-    origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
-    if origin.shape != (3,) or not np.isfinite(origin).all():
-        raise ValueError(f"origin must be 3 finite numbers, got {origin!r}")
     client, cluster = _client(client, workers)
     try:
         t0 = time.perf_counter()
