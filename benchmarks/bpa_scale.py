@@ -22,14 +22,6 @@ import resource
 import time
 
 
-def _rss_mb():
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return float("nan")
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("points", type=int)
@@ -41,6 +33,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     import bpa
+    from bpa.benchmarking import _rss_mb
     from bpa.pivoting import mean_spacing
     from bpa.samples import sample_cloud
 

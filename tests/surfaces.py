@@ -54,3 +54,13 @@ def height_field(n, rng, amplitude=0.15, frequency=1.5):
     normals = np.stack([-dzdx, -dzdy, np.ones_like(x)], 1)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     return np.stack([x, y, z], 1), normals
+
+
+def bunny_with_radii(n, seed, factors=(2.5, 4.0)):
+    """The bundled bunny sampled at n points (seeded), its normals, and radii factors·d(P)."""
+    from bpa.pivoting import mean_spacing
+    from bpa.samples import sample_cloud
+
+    points, normals = sample_cloud("bunny", n, seed=seed)
+    d = mean_spacing(points)
+    return points, normals, tuple(f * d for f in factors)

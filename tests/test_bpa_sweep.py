@@ -7,16 +7,14 @@ import pytest
 import bpa
 import bpa.pivoting
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, count_boundary_edges
-from bpa.pivoting import mean_spacing
 from bpa.samples import sample_cloud
+from surfaces import bunny_with_radii
 from naive import edge_report, empty_ball_violations, normal_disagreements
 
 
 @pytest.fixture(scope="module")
 def cloud():
-    points, normals = sample_cloud("bunny", 60_000, seed=3)
-    d = mean_spacing(points)
-    return points, normals, (2.5 * d, 4.0 * d)
+    return bunny_with_radii(60_000, seed=3)
 
 
 @pytest.fixture()

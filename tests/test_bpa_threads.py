@@ -6,16 +6,13 @@ import pytest
 
 import bpa
 import bpa.pivoting
-from bpa.pivoting import mean_spacing
-from bpa.samples import sample_cloud
+from surfaces import bunny_with_radii
 from naive import edge_report, empty_ball_violations, normal_disagreements
 
 
 @pytest.fixture(scope="module")
 def cloud():
-    points, normals = sample_cloud("bunny", 40_000, seed=5)
-    d = mean_spacing(points)
-    return points, normals, (2.5 * d, 4.0 * d)
+    return bunny_with_radii(40_000, seed=5)
 
 
 @pytest.fixture()
