@@ -101,9 +101,8 @@ def test_reconstruct_sweeps_in_slabs_under_max_memory(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("size, message", [("lots", "not a size"), ("0", "must be positive")])
 def test_reconstruct_rejects_a_bad_max_memory(tmp_path, capsys, size, message):
-    with pytest.raises(SystemExit) as exit_:
+    with pytest.raises(SystemExit, match="^2$"):     # argparse's usage error, not a crash
         main(["reconstruct", "--sample", "bunny", "-o", str(tmp_path / "m.ply"), "--max-memory", size])
-    assert exit_.value.code == 2                     # argparse's usage error, not a crash
     assert message in capsys.readouterr().err
 
 
