@@ -166,9 +166,8 @@ def _merge(fronts, slab_points, regions):
                    nb_ids=first.nb_ids, nb_d2=first.nb_d2, he=he)
 
 
-def _first_pass(pts, nrm, rho, grid, slab_cells, threads, progress):
-    """The first radius: slabs in ``threads`` threads side by side (each thread takes the next
-    slab when it is done with one), then the stitch across their seams."""
+def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
+    """The first radius: slabs in threads side by side, then the stitch across their seams."""
     n = len(pts)
     v_head = np.full(n, -1, np.int32)
     v_used = np.zeros(n, np.bool_)
@@ -198,29 +197,19 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, threads, progress):
             with lock:
                 progress(new_faces)
 
-    # Which thread runs which slab does not matter: a slab's kernel reads and writes only its own
-    # vertices' chains and its own region, so the result depends on the slabs alone.
-    pending = iter(range(len(slabs)))
-
-    def work():
+    def work(w):
         try:
-            while not errors:
-                with lock:
-                    w = next(pending, None)
-                if w is None:
-                    return
-                f = _new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
-                a, b = int(face_off[w]), int(face_off[w + 1])
-                f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
-                fronts[w] = _run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
+            f = _new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
+            a, b = int(face_off[w]), int(face_off[w + 1])
+            f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
+            fronts[w] = _run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
         except BaseException as exc:  # re-raised in the caller's thread
             errors.append(exc)
 
-    used = min(threads, len(slabs))
-    pool = [threading.Thread(target=work, daemon=True) for _ in range(used)]
-    for t in pool:
+    threads = [threading.Thread(target=work, args=(w,), daemon=True) for w in range(len(slabs))]
+    for t in threads:
         t.start()
-    for t in pool:
+    for t in threads:
         t.join()
     if errors:
         raise errors[0]
@@ -228,7 +217,7 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, threads, progress):
     del faces_all, he_all
     K.thaw(f)
     ncells = len(grid.cell_start) - 1
-    return _run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), used
+    return _run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), len(slabs)
 
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
@@ -367,7 +356,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     t_pivot = 0.0
     try:
         t = time.perf_counter()
-        f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, workers, update)
+        f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, update)
         faces_after_pass.append(int(f.sc[K.SC_NFACES]))
         t_pivot += time.perf_counter() - t
         for rho in radii[1:]:
