@@ -2,8 +2,8 @@
 
 When the in-memory reconstruction would need more memory than it may use, the cloud is cut into
 slabs along its longest axis and the slabs are reconstructed a few at a time (``workers`` side
-by side), each from its own points plus a halo, by the tile functions that
-:mod:`bpa.distributed` ships to Dask workers (:func:`bpa._tiles.reconstruct_tile`, then
+by side), each from its own points plus a halo, by the tile tasks of :mod:`bpa._tiles` that
+:mod:`bpa.distributed` also ships to Dask workers (:func:`bpa._tiles.reconstruct_tile`, then
 :func:`bpa._tiles.stitch` across each cut). Only the current slabs' grids and fronts are in memory
 at any time; what stays is the cloud, the faces so far and a thin band of points around each cut
 (for the stitch). Every face passes the same kernel tests as in the in-memory path, so the
@@ -33,11 +33,6 @@ IN_MEMORY_BYTES_PER_POINT = 500
 #: What the sweep keeps per point of the whole cloud while it runs: the faces so far (int64,
 #: about 2 per point), the slab bookkeeping and the final face array.
 SWEEP_BYTES_PER_POINT = 120
-
-# Seams, in units of the largest radius, as in bpa.distributed: a halo of 4ρ (2ρ is the least
-# that keeps every ball test exact) and an editable band of 6ρ on each side of a cut.
-_HALO = 4.0
-_BAND = 6.0
 
 
 def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=None):
@@ -70,11 +65,11 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
     frozen : int
         Edges whose pivot crossed a cut and was continued by a seam's stitch.
     """
-    from bpa.distributed import _cuts, _stitch_task, _tile_task
+    from bpa._tiles import BAND_FACTOR, HALO_FACTOR, quantile_cuts, stitch_task, tile_task
 
     n = len(points)
     rmax = float(max(radii))
-    halo, band = _HALO * rmax, _BAND * rmax
+    halo, band = HALO_FACTOR * rmax, BAND_FACTOR * rmax
     reach = band + halo
     lo, hi = bounds(points)
     axis = int(np.argmax(hi - lo))
@@ -82,7 +77,7 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
     wanted = max(1, math.ceil(n / slab_points))
     rng = np.random.default_rng(0)
     sample = x[rng.choice(n, size=min(n, 200_000), replace=False)] if n > 200_000 else x
-    cuts = _cuts(sample, wanted, 2.0 * reach)
+    cuts = quantile_cuts(sample, wanted, 2.0 * reach)
     slabs = len(cuts) + 1
     # Points of each slab, ascending (a stable sort of small integers is a radix sort in NumPy).
     home = np.searchsorted(cuts, x, side="right").astype(np.uint16)
@@ -107,10 +102,10 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
         keep = np.argsort(ids, kind="stable")  # the cloud's order, as the tile task expects
         ids, owned = ids[keep], owned[keep]
         piece = (np.ascontiguousarray(points[ids]), np.ascontiguousarray(normals[ids]), ids, owned)
-        return ticked(_tile_task(t, cut_lo[t], cut_hi[t], axis, radii, reach, None, False, piece))
+        return ticked(tile_task(t, cut_lo[t], cut_hi[t], axis, radii, reach, None, False, piece))
 
     def seam_task(c):
-        return ticked(_stitch_task(c, cuts[c], axis, band, radii, None,
+        return ticked(stitch_task(c, cuts[c], axis, band, radii, None,
                                    tiles[c]["right"], tiles[c + 1]["left"]))
 
     lock = threading.Lock()

@@ -25,6 +25,10 @@ Two more for normal estimation without a global neighbour graph:
 * :func:`join_components` turns the sign votes of the points that neighbouring tiles share into
   one relative sign per tile component.
 
+And the tasks of a tiled run built on them (:func:`quantile_cuts`, :func:`tile_task`,
+:func:`stitch_task`), which :mod:`bpa.distributed` runs on Dask workers and the slab sweep of
+:func:`bpa.reconstruct` (:mod:`bpa._sweep`) runs in threads.
+
 Why the results are valid: every face made here passed the same kernel tests as in
 :func:`bpa.reconstruct` against all points that can touch its ball; a face is only added if none
 of its directed half-edges exists among the faces that share its (editable) vertices, which are
@@ -33,6 +37,8 @@ long as the editable sets of different seams are disjoint (the caller guarantees
 """
 from __future__ import annotations
 
+import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numba as nb
@@ -44,7 +50,8 @@ from bpa._grid import build_grid, in_cell_order
 from bpa.pivoting import _grown, _new_front, _run
 
 __all__ = ["TileResult", "StitchResult", "TileNormals", "reconstruct_tile", "stitch",
-           "tile_normals", "join_components"]
+           "tile_normals", "join_components", "quantile_cuts", "tile_task", "stitch_task",
+           "HALO_FACTOR", "BAND_FACTOR"]
 
 
 class TileResult(NamedTuple):
@@ -463,3 +470,104 @@ def join_components(ncomp, votes):
         rel[hi_root] = s
     roots = np.array([find(u) for u in range(nodes)], dtype=np.int64)
     return offsets, rel.copy(), roots
+
+
+# ---------------------------------------------------------------------------------------------
+# A tiled run's tasks, on plain arrays: bpa.distributed ships them to Dask workers, the slab
+# sweep of bpa.reconstruct (bpa._sweep) runs them in threads.
+
+#: Halo around a tile, in units of max(radii): 2 is the least that keeps every ball test exact.
+HALO_FACTOR = 4.0
+#: Editable half-width of a seam's stitch, in units of max(radii).
+BAND_FACTOR = 6.0
+
+
+def quantile_cuts(sample_x, ntiles, min_gap):
+    """Cut positions at quantiles of the sample, dropping cuts closer than ``min_gap``."""
+    qs = np.quantile(sample_x, np.arange(1, ntiles) / ntiles) if ntiles > 1 else np.zeros(0)
+    lo, hi = sample_x.min(), sample_x.max()
+    cuts = []
+    for q in qs:
+        if q - (cuts[-1] if cuts else lo) >= min_gap and hi - q >= min_gap:
+            cuts.append(float(q))
+    return np.asarray(cuts, dtype=np.float64)
+
+
+def _band(pts, nrm, gid, faces, frozen, keep):
+    """The owned points selected by ``keep`` and the faces / frozen edges among them (global)."""
+    sel = gid[keep]
+    inside = np.zeros(len(gid), bool)
+    inside[keep] = True
+    loc_ok = lambda e: inside[e].all(axis=1)  # noqa: E731
+    return (pts[keep], nrm[keep], sel, gid[faces[loc_ok(faces)]], gid[frozen[loc_ok(frozen)]])
+
+
+def tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, save_normals, *pieces):
+    """Reconstruct tile ``t`` (its core between ``cut_lo`` and ``cut_hi`` along ``axis``).
+
+    ``pieces``: (points, normals, global ids, owned) tuples that together hold the core and its
+    halo. Returns {"faces": global (m, 3) int64 or None when written to ``out``, "radius",
+    "left"/"right": the bands within ``reach`` of each cut for the seams (points, normals, ids,
+    faces and frozen edges among them, global), "info": counts and seconds}.
+    """
+    pts = np.concatenate([p[0] for p in pieces])
+    nrm = np.concatenate([p[1] for p in pieces])
+    gid = np.concatenate([p[2] for p in pieces])
+    own = np.concatenate([p[3] for p in pieces])
+    if len(gid) > 1 and (np.diff(gid) <= 0).any():
+        # pieces from neighbouring tiles: the cloud's order, as the split pieces come
+        order = np.argsort(gid, kind="stable")
+        pts, nrm, gid, own = pts[order], nrm[order], gid[order], own[order]
+    t0 = time.perf_counter()
+    if own.any():
+        r = reconstruct_tile(pts, nrm, own, radii)
+        faces, frozen, frad, counters = r.faces, r.frozen, r.face_radius, r.counters
+    else:
+        faces, frozen = np.zeros((0, 3), np.int64), np.zeros((0, 2), np.int64)
+        frad, counters = np.zeros(0), np.zeros(K.NCOUNTERS, np.int64)
+    x = pts[:, axis]
+    left = _band(pts, nrm, gid, faces, frozen, own & (x < cut_lo + reach)) if np.isfinite(cut_lo) else None
+    right = _band(pts, nrm, gid, faces, frozen, own & (x >= cut_hi - reach)) if np.isfinite(cut_hi) else None
+    gfaces = gid[faces]
+    info = {"tile": t, "points": int(own.sum()), "halo_points": int((~own).sum()),
+            "faces": len(faces), "frozen": len(frozen), "seconds": time.perf_counter() - t0,
+            "counters": counters}
+    if out is not None:
+        np.save(Path(out) / f"faces_tile_{t:05d}.npy", gfaces)
+        np.save(Path(out) / f"radius_tile_{t:05d}.npy", frad)
+        if save_normals:
+            np.save(Path(out) / f"vertex_ids_tile_{t:05d}.npy", gid[own])
+            np.save(Path(out) / f"normals_tile_{t:05d}.npy", nrm[own])
+        gfaces, frad = None, None
+    return {"faces": gfaces, "radius": frad, "left": left, "right": right, "info": info}
+
+
+def stitch_task(c, xc, axis, band, radii, out, a, b):
+    """Stitch seam ``c`` at ``xc`` from the neighbouring tiles' bands ``a`` (left tile's right
+    band) and ``b``: new faces among the points within ``band`` of the cut, global indices."""
+    t0 = time.perf_counter()
+    pts = np.concatenate([a[0], b[0]])
+    nrm = np.concatenate([a[1], b[1]])
+    gid = np.concatenate([a[2], b[2]])
+    order = np.argsort(gid, kind="stable")
+    sg = gid[order]
+
+    def loc(e):
+        return order[np.searchsorted(sg, e)]
+
+    faces = loc(np.concatenate([a[3], b[3]]).reshape(-1, 3))
+    frozen = loc(np.concatenate([a[4], b[4]]).reshape(-1, 2))
+    editable = np.abs(pts[:, axis] - xc) < band
+    if editable.any():
+        s = stitch(pts, nrm, faces, frozen, editable, radii)
+        gfaces, frad, counters = gid[s.faces], s.face_radius, s.counters
+    else:
+        gfaces, frad, counters = np.zeros((0, 3), np.int64), np.zeros(0), np.zeros(K.NCOUNTERS, np.int64)
+    info = {"seam": c, "points": len(pts), "editable": int(editable.sum()),
+            "frozen": len(frozen), "faces": len(gfaces), "seconds": time.perf_counter() - t0,
+            "counters": counters}
+    if out is not None:
+        np.save(Path(out) / f"faces_seam_{c:05d}.npy", gfaces)
+        np.save(Path(out) / f"radius_seam_{c:05d}.npy", frad)
+        gfaces, frad = None, None
+    return {"faces": gfaces, "radius": frad, "info": info}

@@ -33,6 +33,7 @@ import numpy as np
 from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS
 from bpa._mesh import Mesh, ReconstructionStats
+from bpa._tiles import BAND_FACTOR, HALO_FACTOR, quantile_cuts, stitch_task, tile_task
 from bpa._validate import as_radii
 
 __all__ = ["reconstruct", "reconstruct_to_folder", "read_tiles", "TiledMesh", "average_clouds"]
@@ -48,7 +49,6 @@ _TILE_BYTES = 520
 _TILE_SHARE = 0.25
 _SAMPLE = 200_000           # points sampled for the cuts
 _NN_QUERIES = 20_000        # sampled points whose exact nearest-neighbour distance gives d(P)
-_BAND = 6.0                 # editable half-width of a seam, in units of max(radii)
 #: First halo for estimating normals, in units of the largest k-th neighbour distance among the
 #: sampled points; a tile whose owned points need more is redone with a wider one.
 _NORMALS_HALO = 2.0
@@ -367,81 +367,6 @@ def _piece_normals(piece):
     return piece[2], piece[1]
 
 
-def _band(pts, nrm, gid, faces, frozen, keep):
-    """The owned points selected by ``keep`` and the faces / frozen edges among them (global)."""
-    sel = gid[keep]
-    inside = np.zeros(len(gid), bool)
-    inside[keep] = True
-    loc_ok = lambda e: inside[e].all(axis=1)  # noqa: E731
-    return (pts[keep], nrm[keep], sel, gid[faces[loc_ok(faces)]], gid[frozen[loc_ok(frozen)]])
-
-
-def _tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, save_normals, *pieces):
-    from bpa._tiles import reconstruct_tile
-
-    pts = np.concatenate([p[0] for p in pieces])
-    nrm = np.concatenate([p[1] for p in pieces])
-    gid = np.concatenate([p[2] for p in pieces])
-    own = np.concatenate([p[3] for p in pieces])
-    if len(gid) > 1 and (np.diff(gid) <= 0).any():
-        # pieces from neighbouring tiles: the cloud's order, as the split pieces come
-        order = np.argsort(gid, kind="stable")
-        pts, nrm, gid, own = pts[order], nrm[order], gid[order], own[order]
-    t0 = time.perf_counter()
-    if own.any():
-        r = reconstruct_tile(pts, nrm, own, radii)
-        faces, frozen, frad, counters = r.faces, r.frozen, r.face_radius, r.counters
-    else:
-        faces, frozen = np.zeros((0, 3), np.int64), np.zeros((0, 2), np.int64)
-        frad, counters = np.zeros(0), np.zeros(K.NCOUNTERS, np.int64)
-    x = pts[:, axis]
-    left = _band(pts, nrm, gid, faces, frozen, own & (x < cut_lo + reach)) if np.isfinite(cut_lo) else None
-    right = _band(pts, nrm, gid, faces, frozen, own & (x >= cut_hi - reach)) if np.isfinite(cut_hi) else None
-    gfaces = gid[faces]
-    info = {"tile": t, "points": int(own.sum()), "halo_points": int((~own).sum()),
-            "faces": len(faces), "frozen": len(frozen), "seconds": time.perf_counter() - t0,
-            "counters": counters}
-    if out is not None:
-        np.save(Path(out) / f"faces_tile_{t:05d}.npy", gfaces)
-        np.save(Path(out) / f"radius_tile_{t:05d}.npy", frad)
-        if save_normals:
-            np.save(Path(out) / f"vertex_ids_tile_{t:05d}.npy", gid[own])
-            np.save(Path(out) / f"normals_tile_{t:05d}.npy", nrm[own])
-        gfaces, frad = None, None
-    return {"faces": gfaces, "radius": frad, "left": left, "right": right, "info": info}
-
-
-def _stitch_task(c, xc, axis, band, radii, out, a, b):
-    from bpa._tiles import stitch
-
-    t0 = time.perf_counter()
-    pts = np.concatenate([a[0], b[0]])
-    nrm = np.concatenate([a[1], b[1]])
-    gid = np.concatenate([a[2], b[2]])
-    order = np.argsort(gid, kind="stable")
-    sg = gid[order]
-
-    def loc(e):
-        return order[np.searchsorted(sg, e)]
-
-    faces = loc(np.concatenate([a[3], b[3]]).reshape(-1, 3))
-    frozen = loc(np.concatenate([a[4], b[4]]).reshape(-1, 2))
-    editable = np.abs(pts[:, axis] - xc) < band
-    if editable.any():
-        s = stitch(pts, nrm, faces, frozen, editable, radii)
-        gfaces, frad, counters = gid[s.faces], s.face_radius, s.counters
-    else:
-        gfaces, frad, counters = np.zeros((0, 3), np.int64), np.zeros(0), np.zeros(K.NCOUNTERS, np.int64)
-    info = {"seam": c, "points": len(pts), "editable": int(editable.sum()),
-            "frozen": len(frozen), "faces": len(gfaces), "seconds": time.perf_counter() - t0,
-            "counters": counters}
-    if out is not None:
-        np.save(Path(out) / f"faces_seam_{c:05d}.npy", gfaces)
-        np.save(Path(out) / f"radius_seam_{c:05d}.npy", frad)
-        gfaces, frad = None, None
-    return {"faces": gfaces, "radius": frad, "info": info}
-
-
 # ---------------------------------------------------------------------------------------------
 
 
@@ -464,17 +389,6 @@ def _default_tile(workers, bytes_per_point):
     if not limits:
         return _TILE
     return int(max(10_000, min(_TILE, _TILE_SHARE * min(limits) / bytes_per_point)))
-
-
-def _cuts(sample_x, ntiles, min_gap):
-    """Cut positions at quantiles of the sample, dropping cuts closer than ``min_gap``."""
-    qs = np.quantile(sample_x, np.arange(1, ntiles) / ntiles) if ntiles > 1 else np.zeros(0)
-    lo, hi = sample_x.min(), sample_x.max()
-    cuts = []
-    for q in qs:
-        if q - (cuts[-1] if cuts else lo) >= min_gap and hi - q >= min_gap:
-            cuts.append(float(q))
-    return np.asarray(cuts, dtype=np.float64)
 
 
 def _normals_phase(client, uid, pspecs, pdata, offsets, n, cuts, axis, halo0, k, viewpoint,
@@ -800,10 +714,10 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
                     f"of {len(pick)} sampled points)")
         rmax = radii[-1]
         if halo is None:
-            halo = 4.0 * rmax
+            halo = HALO_FACTOR * rmax
         if not (np.isfinite(halo) and halo >= 2.0 * rmax):
             raise ValueError(f"halo must be at least 2 * max(radii) = {2 * rmax:g}, got {halo!r}")
-        band = _BAND * rmax
+        band = BAND_FACTOR * rmax
         reach = band + halo
         winfo = client.scheduler_info()["workers"]
         nw = max(1, len(winfo))
@@ -811,7 +725,7 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
             tile = _default_tile(winfo.values(), max(_TILE_BYTES, _NORMALS_BYTES if estimate else 0))
         ntiles = max(nw, math.ceil(n / tile))
         axis = int(np.argmax(np.ptp(sp, axis=0)))
-        cuts = _cuts(sp[:, axis], ntiles, 2.0 * reach)
+        cuts = quantile_cuts(sp[:, axis], ntiles, 2.0 * reach)
         timings["sample"] = time.perf_counter() - t
         lo = np.concatenate(([-np.inf], cuts))
         hi = np.concatenate((cuts, [np.inf]))
@@ -852,7 +766,7 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
             del splits
         tiles = []
         for ti in range(len(cuts) + 1):
-            tiles.append(client.submit(_tile_task, ti, lo[ti], hi[ti], axis, radii, reach,
+            tiles.append(client.submit(tile_task, ti, lo[ti], hi[ti], axis, radii, reach,
                                        None if gather else str(out), estimate, *tile_pieces[ti],
                                        key=f"bpa-tile-{ti}-{uid}", retries=2))
         del tile_pieces
@@ -860,7 +774,7 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
         for c, xc in enumerate(cuts):
             a = client.submit(operator.getitem, tiles[c], "right", key=f"bpa-band-r-{c}-{uid}")
             b = client.submit(operator.getitem, tiles[c + 1], "left", key=f"bpa-band-l-{c}-{uid}")
-            seams.append(client.submit(_stitch_task, c, float(xc), axis, band, radii,
+            seams.append(client.submit(stitch_task, c, float(xc), axis, band, radii,
                                        None if gather else str(out), a, b,
                                        key=f"bpa-seam-{c}-{uid}", retries=2))
         if progress and sys.stderr.isatty():
