@@ -20,10 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bpa import spacing
+
 from . import _config
 from ._checks import as_normals, as_points, positive_scalar
 from ._kernels import _accumulate, _greedy_clusters, _sort_groups
-from .distance import _mean_nn, _tree
 
 __all__ = ["AveragedCloud", "average_clouds"]
 
@@ -302,8 +303,8 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
     pts, nrm = _validate_clouds(clouds, normals)
     region_size, match_radius, origin = _validate_options(method, region_size, match_radius, origin)
 
-    trees = [_tree(p) for p in pts]
-    d_clouds = tuple(_mean_nn(p, t) for p, t in zip(pts, trees))
+    trees = [spacing.spatial_tree(p) for p in pts]
+    d_clouds = tuple(spacing.mean_spacing(p, tree=t) for p, t in zip(pts, trees))
     s = region_size = default_region_size(d_clouds, region_size)
 
     sizes = [len(p) for p in pts]
@@ -338,7 +339,7 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
             out_n = out_n[o_order]
         group = rank[group]
 
-    d_measured = _mean_nn(out)
+    d_measured = spacing.mean_spacing(out)
     return AveragedCloud(
         points=out,
         normals=out_n if nrm is not None else None,

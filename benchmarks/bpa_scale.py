@@ -34,7 +34,7 @@ def main(argv=None):
 
     import bpa
     from bpa.benchmarking import _rss_mb
-    from bpa.pivoting import mean_spacing
+    from bpa import mean_spacing
     from bpa.samples import sample_cloud
 
     t = time.perf_counter()

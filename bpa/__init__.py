@@ -4,7 +4,7 @@ This package is the bottom floor of the project: it imports nothing from ``avera
 ``triangulation`` or ``hardware``. The scan-to-mesh pipeline (:mod:`bpa.pipeline`) and the CLI
 (:mod:`bpa.cli`) import those lazily.
 
-Public names: :func:`reconstruct`, :func:`estimate_normals`, :class:`Mesh`,
+Public names: :func:`reconstruct`, :func:`estimate_normals`, :func:`mean_spacing`, :class:`Mesh`,
 :class:`ReconstructionStats`. They are imported on first use so that ``import bpa`` (and
 ``bpa --help``) do not pay for Numba and SciPy until a reconstruction is asked for.
 """
@@ -17,6 +17,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "reconstruct": "bpa.pivoting",
     "estimate_normals": "bpa.normals",
+    "mean_spacing": "bpa.spacing",
     "Mesh": "bpa._mesh",
     "ReconstructionStats": "bpa._mesh",
 }

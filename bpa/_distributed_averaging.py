@@ -447,13 +447,13 @@ def _average_clouds(clouds, *, normals=None, region_size=None, method="match", m
     from averaging import _config as acfg
     from averaging.merge import _validate_clouds, _validate_options, default_region_size
 
-    from bpa.distributed import _client
+    from bpa.distributed import get_client
 
     pts, nrm = _validate_clouds(clouds, normals)
     region_size, match_radius, origin = _validate_options(method, region_size, match_radius, origin)
     _positive_int(tiles, "tiles")
     _positive_int(workers, "workers")
-    client, cluster = _client(client, workers)
+    client, cluster = get_client(client, workers)
     try:
         t0 = time.perf_counter()
         futs = client.scatter(pts, hash=False)

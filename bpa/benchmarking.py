@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from bpa.audit import edge_report, empty_ball_check
+from bpa.spacing import mean_spacing
 
 CASES = ("bunny", "bunny-3radii", "five-scans", "two-cameras")
 IMPLEMENTATIONS = ("bpa", "open3d", "meshlab")
@@ -50,12 +51,6 @@ class BenchResult:
     error: str = ""
 
 
-def _mean_nn(points):
-    from scipy.spatial import cKDTree
-
-    return float(cKDTree(points).query(points, k=2, workers=-1)[0][:, 1].mean())
-
-
 def make_cloud(case: str, n: int, seed: int = 0):
     """The cloud of a benchmark case: points (n, 3), normals (n, 3), radii (tuple)."""
     from bpa.samples import sample_cloud
@@ -67,17 +62,17 @@ def make_cloud(case: str, n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     if case in ("bunny", "bunny-3radii"):
         points, normals = sample_cloud("bunny", n, seed=seed)
-        d = _mean_nn(points)
+        d = mean_spacing(points)
         radii = (2.5 * d,) if case == "bunny" else (1.5 * d, 2.5 * d, 4.0 * d)
         return points, normals, radii
     if case == "five-scans":
         parts = [sample_cloud("bunny", n // 5 + (k < n % 5), seed=seed + k) for k in range(5)]
-        d = _mean_nn(parts[0][0])
+        d = mean_spacing(parts[0][0])
         points = np.concatenate([p + rng.normal(scale=0.1 * d, size=p.shape) for p, _ in parts])
         normals = np.concatenate([nrm for _, nrm in parts])
         return points, normals, (2.5 * d,)
     base, normals = sample_cloud("bunny", n // 2, seed=seed)
-    d = _mean_nn(base)
+    d = mean_spacing(base)
     cams = [base + rng.normal(scale=0.3 * d, size=base.shape) for _ in range(2)]
     points = np.concatenate(cams)
     if len(points) < n:

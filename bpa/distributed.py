@@ -36,7 +36,7 @@ from bpa._mesh import Mesh, ReconstructionStats
 from bpa._tiles import BAND_FACTOR, HALO_FACTOR, quantile_cuts, stitch_task, tile_task
 from bpa._validate import as_radii
 
-__all__ = ["reconstruct", "reconstruct_to_folder", "read_tiles", "TiledMesh", "average_clouds"]
+__all__ = ["reconstruct", "reconstruct_to_folder", "read_tiles", "TiledMesh", "average_clouds", "get_client"]
 
 _CHUNK = 1_000_000          # rows per chunk when cutting an array source
 _TILE = 2_000_000           # default points per tile (the most when tile=None)
@@ -370,7 +370,13 @@ def _piece_normals(piece):
 # ---------------------------------------------------------------------------------------------
 
 
-def _client(client, workers):
+def get_client(client=None, workers: int | None = None):
+    """The Dask client to run on, and the LocalCluster made for it (None when one was given).
+
+    With ``client=None`` a LocalCluster of ``workers`` processes (default: one per core), one
+    thread each, is started; the caller closes both when done. Shared by every Dask entry point
+    of the project (Ball-Pivoting here, averaging in ``averaging.distributed``).
+    """
     if client is not None:
         return client, None
     from distributed import Client, LocalCluster
@@ -666,7 +672,7 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
     pspecs = [s for s, _ in pchunks]
     offsets = np.concatenate(([0], np.cumsum([r for _, r in pchunks]))).astype(np.int64)
 
-    client, cluster = _client(client, workers)
+    client, cluster = get_client(client, workers)
     uid = uuid.uuid4().hex[:8]
     try:
         # in-memory chunks travel inside the task graph rather than by scatter, so that the

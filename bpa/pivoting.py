@@ -14,7 +14,6 @@ import time
 
 import numba as nb
 import numpy as np
-from scipy.spatial import cKDTree
 
 from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
@@ -23,8 +22,9 @@ from bpa._mesh import Mesh, ReconstructionStats
 from bpa._sweep import (IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory,
                         count_boundary_edges)
 from bpa._validate import as_normals, as_points, as_radii
+from bpa.spacing import mean_spacing
 
-__all__ = ["reconstruct", "mean_spacing"]
+__all__ = ["reconstruct"]
 
 # Pivots and seed steps per kernel call: large enough that call overhead is invisible, small
 # enough that a progress bar moves and Ctrl-C is honoured within a fraction of a second.
@@ -39,12 +39,6 @@ _REGION_FACES_PER_POINT = 2.2
 
 # The smallest slab of the out-of-core sweep: below it, the halo and the seams dominate.
 _MIN_SLAB_POINTS = 100_000
-
-
-def mean_spacing(points: np.ndarray) -> float:
-    """Mean distance from each point to its nearest other point, d(P) (0.0 when all coincide)."""
-    dist, _ = cKDTree(points).query(points, k=2, workers=-1)
-    return float(np.mean(dist[:, 1]))
 
 
 def _new_front(v_head, v_used, n_points):

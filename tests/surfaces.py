@@ -58,7 +58,7 @@ def height_field(n, rng, amplitude=0.15, frequency=1.5):
 
 def bunny_with_radii(n, seed, factors=(2.5, 4.0)):
     """The bundled bunny sampled at n points (seeded), its normals, and radii factors·d(P)."""
-    from bpa.pivoting import mean_spacing
+    from bpa import mean_spacing
     from bpa.samples import sample_cloud
 
     points, normals = sample_cloud("bunny", n, seed=seed)

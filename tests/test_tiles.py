@@ -6,7 +6,7 @@ import pytest
 
 import bpa
 from bpa._tiles import reconstruct_tile, stitch
-from bpa.pivoting import mean_spacing
+from bpa import mean_spacing
 from bpa.samples import sample_cloud
 from naive import edge_report, empty_ball_violations, normal_disagreements
 
