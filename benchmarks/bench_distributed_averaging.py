@@ -18,14 +18,14 @@ distributed = pytest.importorskip("distributed")
 
 import bpa._distributed_averaging as bda  # noqa: E402
 from averaging import average_clouds  # noqa: E402
-from averaging.distance import _mean_nn  # noqa: E402
+from bpa import mean_spacing  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
 
 
 def _noisy_clouds(n):
     rng = np.random.default_rng(0)
     clouds = [sample_cloud("bunny", n, seed=s)[0] for s in (1, 2)]
-    d = _mean_nn(clouds[0])
+    d = mean_spacing(clouds[0])
     return [p + rng.normal(scale=0.3 * d, size=p.shape) for p in clouds]
 
 

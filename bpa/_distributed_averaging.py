@@ -205,7 +205,7 @@ def _uncertainty(points, cloud, eu, ev, label, unc0, group_lo, group_hi, radius2
 
 
 def _mean_nn_task(points):
-    from averaging.distance import _mean_nn
+    from bpa.spacing import mean_spacing as _mean_nn
 
     return _mean_nn(points)
 
@@ -297,7 +297,7 @@ def _match_tile_task(parts, normal_parts, gids, homes, bounds, margin, radius, m
     """
     from averaging import _config as acfg
     from averaging._kernels import _accumulate, _greedy_clusters, _sort_groups
-    from averaging.distance import _tree
+    from bpa.spacing import spatial_tree as _tree
     from averaging.merge import _candidate_edges, _groups, _sorted_edges
 
     sizes = [len(p) for p in parts]
@@ -477,7 +477,7 @@ def _average_clouds(clouds, *, normals=None, region_size=None, method="match", m
 
 
 def _result(method, out, out_n, counts, inverse, s, max_shift, d_clouds):
-    from averaging.distance import _mean_nn
+    from bpa.spacing import mean_spacing as _mean_nn
     from averaging.merge import AveragedCloud, paper_d_estimate
 
     return AveragedCloud(points=out, normals=out_n, counts=counts, inverse=tuple(inverse),

@@ -12,7 +12,7 @@ distributed = pytest.importorskip("distributed")
 import bpa._distributed_averaging as bda  # noqa: E402
 import bpa.distributed as bd  # noqa: E402
 from averaging import average_clouds  # noqa: E402
-from averaging.distance import _mean_nn  # noqa: E402
+from bpa import mean_spacing  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
 
 
@@ -25,7 +25,7 @@ def noisy():
         p, q = sample_cloud("bunny", n, seed=seed)
         clouds.append(p)
         normals.append(q)
-    d = _mean_nn(clouds[0])
+    d = mean_spacing(clouds[0])
     return [p + rng.normal(scale=0.3 * d, size=p.shape) for p in clouds], normals
 
 
@@ -77,7 +77,7 @@ def test_a_million_points_identical_to_the_single_machine_call(client):
     """The issue's CI size: two noisy clouds of 500 k points, the default method and halo."""
     rng = np.random.default_rng(7)
     clouds = [sample_cloud("bunny", 500_000, seed=s)[0] for s in (11, 12)]
-    d = _mean_nn(clouds[0])
+    d = mean_spacing(clouds[0])
     clouds = [p + rng.normal(scale=0.3 * d, size=p.shape) for p in clouds]
     ref = average_clouds(clouds)
     got, info = bda._average_clouds(clouds, client=client, tiles=4)
