@@ -13,7 +13,7 @@ import importlib.util
 
 import pytest
 
-from bpa.benchmarking import compile_times, make_cloud, run_inline, run_isolated
+from bpa.app.benchmarking import compile_times, make_cloud, run_inline, run_isolated
 from benchconf import FULL, report, sizes
 
 SIZES = sizes([20_000], [100_000, 1_000_000, 5_000_000])

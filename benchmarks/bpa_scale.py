@@ -33,7 +33,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     import bpa
-    from bpa.benchmarking import _rss_mb
+    from bpa.app.benchmarking import _rss_mb
     from bpa import mean_spacing
     from bpa.samples import sample_cloud
 

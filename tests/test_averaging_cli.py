@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from averaging import average_clouds, average_minimum_distance
-from bpa.cli import main
+from bpa.app.cli import main
 from bpa.io import read_points, write_points
 from naive_averaging import two_cameras
 
@@ -95,6 +95,6 @@ def test_average_keeps_normals_when_every_cloud_has_them(tmp_path):
 
 def test_cli_method_list_is_the_library_list():
     from averaging import _config
-    from bpa._commands import average
+    from bpa.app.commands import average
 
     assert average._METHODS == _config.METHODS

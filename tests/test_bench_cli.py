@@ -5,8 +5,8 @@ import json
 
 import pytest
 
-from bpa.benchmarking import make_cloud
-from bpa.cli import main
+from bpa.app.benchmarking import make_cloud
+from bpa.app.cli import main
 
 
 def test_bench_prints_a_table_and_writes_json(tmp_path, capsys):

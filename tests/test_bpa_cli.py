@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bpa.cli import main
+from bpa.app.cli import main
 from bpa.io import read_points, write_points
 from surfaces import fibonacci_sphere
 
@@ -107,7 +107,7 @@ def test_reconstruct_rejects_a_bad_max_memory(tmp_path, capsys, size, message):
 
 
 def test_sizes_in_binary_units():
-    from bpa._commands.reconstruct import _size
+    from bpa.app.commands.reconstruct import _size
 
     assert _size("8G") == 8 * 2**30 and _size("500 MiB") == 500 * 2**20 and _size("2e9") == 2e9
     assert _size("1.5k") == 1536

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from bpa.cli import main
+from bpa.app.cli import main
 from bpa.io import read_points
 
 _SMALL = ["--steps", "48", "--width", "320", "--height", "240", "-q"]

@@ -196,7 +196,7 @@ def test_default_tile_follows_the_worker_memory_limit(tmp_path):
 
 
 def test_cli_reconstruct_distributed(tmp_path):
-    from bpa.cli import main
+    from bpa.app.cli import main
 
     out = tmp_path / "m.ply"
     rc = main(["reconstruct", "--sample", "bunny", "--sample-points", "60000", "--distributed",

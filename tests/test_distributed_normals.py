@@ -128,7 +128,7 @@ def test_join_components_against_brute_force():
 
 
 def test_cli_reconstruct_distributed_estimates_normals(tmp_path):
-    from bpa.cli import main
+    from bpa.app.cli import main
     from bpa.io import write_points
 
     points, _ = sample_cloud("bunny", 30_000, seed=0)

@@ -1,4 +1,4 @@
-"""``bpa experiment`` on a small scan, and bpa.pipeline.radius_experiment."""
+"""``bpa experiment`` on a small scan, and bpa.app.pipeline.radius_experiment."""
 from __future__ import annotations
 
 import json
@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from bpa.cli import main
+from bpa.app.cli import main
 
 _SMALL = ["--steps", "48", "--width", "320", "--height", "240", "--samples", "1500", "-q"]
 
@@ -83,7 +83,7 @@ def test_experiment_reuses_a_scan_and_rejects_a_missing_one(run, tmp_path, capsy
 
 
 def test_radius_experiment_validates():
-    from bpa.pipeline import radius_experiment
+    from bpa.app.pipeline import radius_experiment
 
     pts = [np.random.default_rng(0).random((50, 3))]
     with pytest.raises(ValueError, match="normals must hold one"):

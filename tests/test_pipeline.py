@@ -1,12 +1,12 @@
-"""Unit tests of bpa.pipeline (placement, edges, distances, radius) and bpa.preview."""
+"""Unit tests of bpa.app.pipeline (placement, edges, distances, radius) and bpa.app.preview."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import trimesh
 
-from bpa import pipeline as P
-from bpa.preview import render, save_preview, tile
+from bpa.app import pipeline as P
+from bpa.app.preview import render, save_preview, tile
 
 
 # ---------------------------------------------------------------- placement

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from bpa.cli import main
+from bpa.app.cli import main
 
 
 def test_scan_virtual_then_refuse_then_force(tmp_path, capsys):

@@ -15,7 +15,7 @@ only, and nothing in the Ball-Pivoting core imports it.
 
 Example
 -------
->>> from bpa.pipeline import scan_to_mesh                     # doctest: +SKIP
+>>> from bpa.app.pipeline import scan_to_mesh                     # doctest: +SKIP
 >>> result = scan_to_mesh(steps=400, out="demo")              # doctest: +SKIP
 >>> result.report["distance"]["mesh_to_truth"]["hausdorff"]   # doctest: +SKIP
 """
@@ -796,7 +796,7 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
             if preview:
                 _say(progress, "[5/5] preview.png")
                 t = time.perf_counter()
-                from bpa.preview import save_preview
+                from bpa.app.preview import save_preview
 
                 title = [f"{placement.source}: {m.n_faces} faces, r = {radius:.3g} mm",
                          f"mesh->truth Hausdorff {dist['mesh_to_truth']['hausdorff']:.3g} mm, "

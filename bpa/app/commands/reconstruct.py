@@ -62,7 +62,7 @@ def _run(args) -> int:
     from pathlib import Path
 
     import bpa
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
     from bpa.io import check_output_path, read_points
 
     if (args.input is None) == (args.sample is None):
@@ -100,7 +100,7 @@ def _run(args) -> int:
 
 
 def _run_distributed(args, points, normals, radii):
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
 
     try:
         import bpa.distributed

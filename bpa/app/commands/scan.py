@@ -43,7 +43,7 @@ def _load_calibration(path):
     import json
     from pathlib import Path
 
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
     from hardware.protocols import RigCalibration
 
     path = Path(path)
@@ -64,7 +64,7 @@ def _load_calibration(path):
 
 
 def _real_rig(args):
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
     from hardware.protocols import Rig
 
     if args.mesh:
@@ -106,7 +106,7 @@ def _real_rig(args):
 
 
 def _run(args) -> int:
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
 
     if args.steps <= 0:
         raise CommandError(f"--steps must be > 0, got {args.steps}")

@@ -49,7 +49,7 @@ def _run(args) -> int:
 
     import numpy as np
 
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
     from bpa.io import check_output_path
 
     if args.steps <= 0:
@@ -67,7 +67,7 @@ def _run(args) -> int:
     for path in (page, grid_path, results_path):  # refuse before the work, not after
         check_output_path(path, args.force)
 
-    from bpa import pipeline as P
+    from bpa.app import pipeline as P
 
     progress = not args.quiet
     t0 = time.perf_counter()
@@ -164,7 +164,7 @@ def _table(rows, size):
 def _grid(rows, placement):
     import numpy as np
 
-    from bpa.preview import render, tile
+    from bpa.app.preview import render, tile
 
     bounds = placement.mesh.bounds
     w, h = _TILE

@@ -164,7 +164,7 @@ def run_isolated(impl, case, n, *, workers=0, timeout=None, cloud=None) -> Bench
     with tempfile.TemporaryDirectory(prefix="bpa-bench-") as tmp:
         path = Path(tmp) / "cloud.npz"
         np.savez(path, points=points, normals=normals, radii=np.asarray(radii))
-        cmd = [sys.executable, "-c", "import sys, bpa.benchmarking as b; b._child(sys.argv[1:])",
+        cmd = [sys.executable, "-c", "import sys, bpa.app.benchmarking as b; b._child(sys.argv[1:])",
                impl, case, str(path), str(workers or 0)]
         try:
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)

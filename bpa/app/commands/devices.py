@@ -16,7 +16,7 @@ def _run(args) -> int:
     import json
     from dataclasses import asdict
 
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
     from hardware.devices import list_cameras, list_serial_ports
 
     if args.max_cameras < 0:

@@ -40,7 +40,7 @@ def register(sub) -> None:
 
 
 def _run(args) -> int:
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
 
     if args.steps <= 0:
         raise CommandError(f"--steps must be > 0, got {args.steps}")
@@ -50,7 +50,7 @@ def _run(args) -> int:
         raise CommandError(f"--scale must be > 0, got {args.scale}")
     if args.width < 16 or args.height < 16:
         raise CommandError(f"--width and --height must be >= 16, got {args.width}x{args.height}")
-    from bpa.pipeline import scan_to_mesh
+    from bpa.app.pipeline import scan_to_mesh
 
     res = scan_to_mesh(args.mesh, steps=args.steps, out=args.out, c=args.c,
                        d="measured" if args.measured_d else "estimate", width=args.width,

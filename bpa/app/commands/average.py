@@ -35,7 +35,7 @@ def register(sub) -> None:
 def _run(args) -> int:
     import numpy as np
 
-    from bpa.cli import CommandError
+    from bpa.app.errors import CommandError
     from bpa.io import check_output_path, read_points, write_points
 
     if not str(args.output).lower().endswith(".ply"):

@@ -28,7 +28,7 @@ def _run(args) -> int:
     import json
     from dataclasses import asdict
 
-    from bpa.benchmarking import (CASES, IMPLEMENTATIONS, compile_times, format_table,
+    from bpa.app.benchmarking import (CASES, IMPLEMENTATIONS, compile_times, format_table,
                                   make_cloud, run_isolated)
     from bpa.io import check_output_path
 

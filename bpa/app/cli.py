@@ -1,6 +1,6 @@
 """The ``bpa`` command line: one front door for every stage of the scan-to-mesh chain.
 
-Each sub-command lives in its own module under :mod:`bpa._commands` and exposes
+Each sub-command lives in its own module under :mod:`bpa.app.commands` and exposes
 ``register(subparsers)``; the heavy packages (``averaging``, ``triangulation``,
 ``hardware``) are imported only inside the command that needs them, so that
 ``bpa --help`` stays instant and the core never imports the front door.
@@ -14,17 +14,17 @@ import sys
 # Order is the order shown by ``bpa --help``: the main job first, then the stages in the order
 # data flows through them (scan -> average -> reconstruct), then the tools.
 _COMMAND_MODULES = (
-    "bpa._commands.demo",
-    "bpa._commands.scan",
-    "bpa._commands.average",
-    "bpa._commands.reconstruct",
-    "bpa._commands.experiment",
-    "bpa._commands.devices",
-    "bpa._commands.bench",
+    "bpa.app.commands.demo",
+    "bpa.app.commands.scan",
+    "bpa.app.commands.average",
+    "bpa.app.commands.reconstruct",
+    "bpa.app.commands.experiment",
+    "bpa.app.commands.devices",
+    "bpa.app.commands.bench",
 )
 
 
-from bpa._errors import CommandError  # noqa: E402  (re-exported for the sub-commands)
+from bpa.app.errors import CommandError  # noqa: E402  (re-exported for the sub-commands)
 
 __all__ = ["CommandError", "build_parser", "main"]
 
