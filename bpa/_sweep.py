@@ -23,6 +23,7 @@ import numpy as np
 from bpa import _kernels as K
 from bpa._config import NUMBA_OPTS
 from bpa._grid import bounds
+from bpa._tiles import BAND_FACTOR, HALO_FACTOR, quantile_cuts, stitch_task, tile_task
 
 __all__ = ["IN_MEMORY_BYTES_PER_POINT", "SWEEP_BYTES_PER_POINT", "sweep", "count_boundary_edges"]
 
@@ -65,8 +66,6 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
     frozen : int
         Edges whose pivot crossed a cut and was continued by a seam's stitch.
     """
-    from bpa._tiles import BAND_FACTOR, HALO_FACTOR, quantile_cuts, stitch_task, tile_task
-
     n = len(points)
     rmax = float(max(radii))
     halo, band = HALO_FACTOR * rmax, BAND_FACTOR * rmax

@@ -43,11 +43,13 @@ from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bpa import _kernels as K
 from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
+from bpa._front import grown, new_front, run
 from bpa._grid import build_grid, in_cell_order
-from bpa.pivoting import _grown, _new_front, _run
+from bpa.normals import _mst_forest, _pca_normals, _propagate
 
 __all__ = ["TileResult", "StitchResult", "TileNormals", "reconstruct_tile", "stitch",
            "tile_normals", "join_components", "quantile_cuts", "tile_task", "stitch_task",
@@ -183,9 +185,9 @@ def _passes(f, P, N, radii, grid, perm, mine, start_with_run):
     for i, rho in enumerate(radii):
         if i > 0:
             grid, _ = build_grid(P, 2.0 * rho, perm=perm)
-            f = _grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
+            f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
             _reactivate(P, rho, grid, f, mine)
-        f = _run(f, P, N, rho, grid, owner, 0, 0, len(grid.cell_start) - 1, None)
+        f = run(f, P, N, rho, grid, owner, 0, 0, len(grid.cell_start) - 1, None)
         counts.append(int(f.sc[K.SC_NFACES]))
     return f, counts
 
@@ -236,7 +238,7 @@ def reconstruct_tile(points, normals, owned, radii) -> TileResult:
     pts, nrm, own, radii = _check(points, normals, owned, radii, "owned")
     n = len(pts)
     order, perm, grid, P, N, mine = _internal_order(pts, nrm, own, radii[0])
-    f = _new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
+    f = new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
     f, counts = _passes(f, P, N, radii, grid, perm, mine, True)
     nf = int(f.sc[K.SC_NFACES])
     he = f.he[: int(f.sc[K.SC_NHE])]
@@ -292,7 +294,7 @@ def stitch(points, normals, faces, frozen, editable, radii) -> StitchResult:
     order, perm, grid, P, N, mine = _internal_order(pts, nrm, edit, radii[0])
     inv = np.empty(n, dtype=np.int64)
     inv[order] = np.arange(n)
-    f = _new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
+    f = new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
     cap = len(fc) + f.faces.shape[0]
     f = f._replace(faces=np.empty((cap, 3), np.int32), he=np.empty((3 * cap, 5), np.int32),
                    queue=np.empty(len(fz) + f.queue.shape[0], np.int32))
@@ -367,10 +369,6 @@ def tile_normals(points, owned, axis, lo, hi, *, k=NORMAL_NEIGHBOURS, viewpoint=
         the minimum spanning tree), from an arbitrary root: the caller fixes one sign per
         component (:func:`join_components`).
     """
-    from scipy.spatial import cKDTree
-
-    from bpa.normals import _mst_forest, _pca_normals, _propagate
-
     pts = np.ascontiguousarray(points, dtype=np.float64)
     own = np.asarray(owned, dtype=np.bool_)
     n = len(pts)

@@ -17,18 +17,16 @@ import numpy as np
 
 from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
+from bpa._front import grown, new_front, run
 from bpa._grid import build_grid, in_cell_order
 from bpa._mesh import Mesh, ReconstructionStats
 from bpa._sweep import (IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory,
-                        count_boundary_edges)
+                        count_boundary_edges, sweep)
 from bpa._validate import as_normals, as_points, as_radii
+from bpa.normals import estimate_normals
 from bpa.spacing import mean_spacing
 
 __all__ = ["reconstruct"]
-
-# Pivots and seed steps per kernel call: large enough that call overhead is invisible, small
-# enough that a progress bar moves and Ctrl-C is honoured within a fraction of a second.
-_BUDGET = 200_000
 
 # Below this many points per thread, a thread's start-up and the seam cost more than they save.
 _MIN_POINTS_PER_WORKER = 50_000
@@ -39,55 +37,6 @@ _REGION_FACES_PER_POINT = 2.2
 
 # The smallest slab of the out-of-core sweep: below it, the halo and the seams dominate.
 _MIN_SLAB_POINTS = 100_000
-
-
-def _new_front(v_head, v_used, n_points):
-    faces = int(2.1 * n_points) + 1024
-    return K.Front(
-        faces=np.empty((faces, 3), np.int32),
-        he=np.empty((3 * faces, 5), np.int32),
-        queue=np.empty(4096 + n_points // 8, np.int32),
-        v_head=v_head, v_used=v_used,
-        sc=np.zeros(K.NSC, np.int64), counters=np.zeros(K.NCOUNTERS, np.int64),
-        nb_ids=np.empty(8192, np.int64), nb_d2=np.empty(8192, np.float64),
-    )
-
-
-def _grown(f: K.Front, queue_room: int = 3) -> K.Front:
-    """A copy of ``f`` with room for at least one more face and ``queue_room`` queued edges."""
-    sc = f.sc
-    changes = {}
-    if sc[K.SC_NFACES] + 1 > f.faces.shape[0]:
-        faces = np.empty((2 * f.faces.shape[0], 3), np.int32)
-        faces[: f.faces.shape[0]] = f.faces
-        changes["faces"] = faces
-    if sc[K.SC_NHE] + 3 > f.he.shape[0]:
-        m = int(sc[K.SC_NHE])
-        he = np.empty((2 * f.he.shape[0], 5), np.int32)
-        he[:m] = f.he[:m]
-        changes["he"] = he
-    if sc[K.SC_QCOUNT] + queue_room > f.queue.shape[0]:
-        head, count, q = int(sc[K.SC_QHEAD]), int(sc[K.SC_QCOUNT]), f.queue
-        new = np.empty(max(2 * q.shape[0], count + queue_room + 1024), np.int32)
-        new[:count] = q[(head + np.arange(count)) % q.shape[0]]  # unroll the ring buffer
-        sc[K.SC_QHEAD] = 0
-        changes["queue"] = new
-    return f._replace(**changes) if changes else f
-
-
-def _run(f, pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, progress):
-    f.sc[K.SC_CURSOR] = cell_lo
-    reported = int(f.sc[K.SC_NFACES])
-    while True:
-        status = K.advance(pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, f, _BUDGET)
-        if progress is not None:
-            now = int(f.sc[K.SC_NFACES])
-            progress(now - reported)
-            reported = now
-        if status == K.STATUS_DONE:
-            return f
-        if status == K.STATUS_FULL:
-            f = _grown(f)
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -168,8 +117,8 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
     slabs = [(int(slab_cells[i]), int(slab_cells[i + 1])) for i in range(len(slab_cells) - 1)]
     if len(slabs) == 1:
         owner = np.zeros(n, np.int8)
-        f = _new_front(v_head, v_used, n)
-        return _run(f, pts, nrm, rho, grid, owner, -1, 0, slabs[0][1], progress), 1
+        f = new_front(v_head, v_used, n)
+        return run(f, pts, nrm, rho, grid, owner, -1, 0, slabs[0][1], progress), 1
     owner = np.empty(n, np.int8)
     slab_points = []
     for w, (c0, c1) in enumerate(slabs):
@@ -193,10 +142,10 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
 
     def work(w):
         try:
-            f = _new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
+            f = new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
             a, b = int(face_off[w]), int(face_off[w + 1])
             f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
-            fronts[w] = _run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
+            fronts[w] = run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
         except BaseException as exc:  # re-raised in the caller's thread
             errors.append(exc)
 
@@ -211,7 +160,7 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress):
     del faces_all, he_all
     K.thaw(f)
     ncells = len(grid.cell_start) - 1
-    return _run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), len(slabs)
+    return run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress), len(slabs)
 
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
@@ -312,8 +261,6 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     t = time.perf_counter()
     estimated = normals is None
     if estimated:
-        from bpa.normals import estimate_normals
-
         nrm = estimate_normals(pts, viewpoints=viewpoints)
     timings["normals"] = time.perf_counter() - t
 
@@ -358,10 +305,10 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
             grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm)
             t_grid += time.perf_counter() - t
             t = time.perf_counter()
-            f = _grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
+            f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
             K.reactivate(P, rho, grid, f)
             owner = np.zeros(n, np.int8)
-            f = _run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
+            f = run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
             faces_after_pass.append(int(f.sc[K.SC_NFACES]))
             t_pivot += time.perf_counter() - t
     finally:
@@ -404,8 +351,6 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
 def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budget, threads,
                           timings, t_start, progress):
     """The out-of-core sweep (:mod:`bpa._sweep`), with slabs sized to the memory budget."""
-    from bpa._sweep import sweep
-
     n = len(pts)
     spare = budget - n * SWEEP_BYTES_PER_POINT
     slab_points = int(spare / (max(1, threads) * IN_MEMORY_BYTES_PER_POINT))
