@@ -562,22 +562,31 @@ def _v_used_or_foreign(q, v_used, owner, me):
 
 
 @nb.njit(**NUMBA_OPTS)
-def reactivate(points, rho, g, f):
-    """Re-open boundary edges whose face has an empty ball of the new, larger radius ρ."""
+def reactivate(points, rho, g, f, owner, me):
+    """Re-open boundary edges whose face has an empty ball of the new, larger radius ρ.
+
+    FROZEN edges are left alone, so that they survive the larger radii for the stitch, and so
+    are, with ``me >= 0``, edges with an end that ``owner`` does not give to ``me`` (a tile's
+    halo, a seam's non-editable points). The in-memory path calls it with ``me = -1`` after its
+    stitch, when no edge is FROZEN any more.
+    """
     center = np.empty(3)
     cells = np.empty(27, dtype=np.int64)
     rho2 = rho * rho
     he = f.he
     for e in range(f.sc[SC_NHE]):
-        if he[e, HE_STATE] == INTERIOR:
+        st = he[e, HE_STATE]
+        if st == INTERIOR or st == FROZEN:
             continue
         a = he[e, HE_FROM]
         b = he[e, HE_TO]
+        if me >= 0 and (owner[a] != me or owner[b] != me):
+            continue
         o = he[e, HE_OPP]
         if (_ball_center(points, a, b, o, rho2, 0.0, center) and
                 _ball_is_empty(center[0], center[1], center[2], rho, a, b, o,
                                g.point_cell[a], g, cells)):
-            if he[e, HE_STATE] != ACTIVE:
+            if st != ACTIVE:
                 f.counters[C_REACTIVATED] += 1
             he[e, HE_STATE] = ACTIVE
             _push(e, f)

@@ -87,34 +87,6 @@ class StitchResult(NamedTuple):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _reactivate(points, rho, g, f, editable):
-    """Like :func:`bpa._kernels.reactivate`, but leaves FROZEN edges and edges with a
-    non-editable end alone, so that frozen edges survive the larger radii for the stitch."""
-    center = np.empty(3)
-    cells = np.empty(27, dtype=np.int64)
-    rho2 = rho * rho
-    he = f.he
-    for e in range(f.sc[K.SC_NHE]):
-        st = he[e, K.HE_STATE]
-        if st == K.INTERIOR or st == K.FROZEN:
-            continue
-        a = he[e, K.HE_FROM]
-        b = he[e, K.HE_TO]
-        if not (editable[a] and editable[b]):
-            continue
-        o = he[e, K.HE_OPP]
-        if (K._ball_center(points, a, b, o, rho2, 0.0, center) and
-                K._ball_is_empty(center[0], center[1], center[2], rho, a, b, o,
-                                 g.point_cell[a], g, cells)):
-            if st != K.ACTIVE:
-                f.counters[K.C_REACTIVATED] += 1
-            he[e, K.HE_STATE] = K.ACTIVE
-            K._push(e, f)
-        else:
-            he[e, K.HE_STATE] = K.BOUNDARY
-
-
-@nb.njit(**NUMBA_OPTS)
 def _load_faces(faces, f):
     """Add existing faces (m, 3) int32 to an empty front: half-edges chained per vertex, twins
     glued to INTERIOR, every other edge BOUNDARY; nothing queued. Returns the number of directed
@@ -186,7 +158,7 @@ def _passes(f, P, N, radii, grid, perm, mine, start_with_run):
         if i > 0:
             grid, _ = build_grid(P, 2.0 * rho, perm=perm)
             f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
-            _reactivate(P, rho, grid, f, mine)
+            K.reactivate(P, rho, grid, f, owner, 0)
         f = run(f, P, N, rho, grid, owner, 0, 0, len(grid.cell_start) - 1, None)
         counts.append(int(f.sc[K.SC_NFACES]))
     return f, counts

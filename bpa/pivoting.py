@@ -306,8 +306,8 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
             t_grid += time.perf_counter() - t
             t = time.perf_counter()
             f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
-            K.reactivate(P, rho, grid, f)
             owner = np.zeros(n, np.int8)
+            K.reactivate(P, rho, grid, f, owner, -1)
             f = run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
             faces_after_pass.append(int(f.sc[K.SC_NFACES]))
             t_pivot += time.perf_counter() - t
