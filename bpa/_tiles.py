@@ -49,7 +49,7 @@ from bpa import _kernels as K
 from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import build_grid, in_cell_order
-from bpa.normals import _mst_forest, _pca_normals, _propagate
+from bpa.normals import _mst_forest, _pca_normals, _propagate, _orient_toward
 
 __all__ = ["TileResult", "StitchResult", "TileNormals", "reconstruct_tile", "stitch",
            "tile_normals", "join_components", "quantile_cuts", "tile_task", "stitch_task",
@@ -365,10 +365,7 @@ def tile_normals(points, owned, axis, lo, hi, *, k=NORMAL_NEIGHBOURS, viewpoint=
     normals = np.full((n, 3), np.nan)
     labels = np.full(n, -1, np.int32)
     if viewpoint is not None:
-        toward = np.asarray(viewpoint, dtype=np.float64) - pts[ids]
-        flip = np.einsum("ij,ij->i", raw, toward) < 0
-        raw[flip] *= -1.0
-        normals[ids] = raw / np.linalg.norm(raw, axis=1, keepdims=True)
+        normals[ids] = _orient_toward(pts[ids], raw, np.asarray(viewpoint, dtype=np.float64))
         labels[ids] = 0
         return TileNormals(exact, normals, labels, 1, 0.0)
     local = np.full(n, -1, np.int64)

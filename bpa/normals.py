@@ -94,6 +94,28 @@ def _propagate(tree, normals, roots, sign):
                      np.ascontiguousarray(normals), np.asarray(roots, dtype=np.int64), sign)
 
 
+def _orient_toward(points, normals, viewpoints):
+    """Unit normals turned toward their viewpoints (``normals`` is flipped in place).
+
+    Parameters
+    ----------
+    points : (m, 3) float64
+    normals : (m, 3) float64
+        Unoriented normals of ``points`` (PCA); rows that point away are negated in place.
+    viewpoints : (3,) or (m, 3) float64
+        Where each point was seen from (checked by the caller).
+
+    Returns
+    -------
+    (m, 3) float64
+        ``normals`` with ``normal · (viewpoint - point) >= 0``, divided by their lengths.
+    """
+    toward = np.broadcast_to(viewpoints, points.shape) - points
+    flip = np.einsum("ij,ij->i", normals, toward) < 0
+    normals[flip] *= -1.0
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
 def _orient_mst(points, normals, neighbours):
     n = len(neighbours)
     tree, ncomp, labels = _mst_forest(normals, neighbours)
@@ -161,9 +183,6 @@ def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None) -> 
             raise ValueError(f"viewpoints must have shape (3,) or ({n}, 3), got {vp.shape}")
         if not np.isfinite(vp).all():
             raise ValueError("viewpoints contain NaN or infinite values")
-        toward = np.broadcast_to(vp, pts.shape) - pts
-        flip = np.einsum("ij,ij->i", normals, toward) < 0
-        normals[flip] *= -1.0
-    else:
-        normals = _orient_mst(pts, normals, neighbours)
+        return _orient_toward(pts, normals, vp)
+    normals = _orient_mst(pts, normals, neighbours)
     return normals / np.linalg.norm(normals, axis=1, keepdims=True)
