@@ -11,18 +11,26 @@ ball_radius(c, d) -> float
     The paper's r = c*d.
 paper_table_1() -> RadiusTable
     The paper's Table 1, digit for digit.
+PAPER_C
+    The paper's constants c = 1.0, 1.5, ..., 4.0 (floats).
 
-This package imports only NumPy, SciPy and Numba; never ``bpa``, ``triangulation`` or
-``hardware``. See docs/averaging.md.
+averaging.distributed.average_clouds(clouds, *, ..., client=None, tiles=None, workers=None)
+    The same AveragedCloud, bit for bit, computed tile by tile on Dask (the optional
+    ``distributed`` extra); not imported by ``import averaging``.
+
+This package stands on the public names of the Ball-Pivoting core (``bpa.spacing`` for d(P),
+``bpa.distributed.get_client`` for the Dask twin) besides NumPy, SciPy and Numba; it never
+imports ``triangulation`` or ``hardware``. See docs/averaging.md.
 """
 from __future__ import annotations
 
 from .distance import average_minimum_distance, nearest_neighbour_distances
 from .merge import AveragedCloud, average_clouds
-from .radius import PAPER_D, RadiusTable, ball_radius, paper_table_1
+from .radius import PAPER_C, PAPER_D, RadiusTable, ball_radius, paper_table_1
 
 __all__ = [
     "AveragedCloud",
+    "PAPER_C",
     "PAPER_D",
     "RadiusTable",
     "average_clouds",

@@ -7,8 +7,13 @@ from __future__ import annotations
 
 import math
 
-#: Flags for every leaf kernel: cache compiled code on disk, release the GIL.
+#: Flags for every kernel: cache compiled code on disk, release the GIL.
 NUMBA_FLAGS = {"cache": True, "nogil": True}
+
+#: Flags for the small helpers called once per edge (``_rejects``, ``_join``, ``_same_row``):
+#: they allocate nothing, so they run without Numba's reference counting (``_nrt=False``),
+#: which spares an increment and a decrement per array argument and call.
+NUMBA_LEAF_FLAGS = {**NUMBA_FLAGS, "_nrt": False}
 
 #: Averaging methods, the default first.
 METHODS = ("match", "pairs", "grid")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ._config import NORMAL_EPS, NUMBA_FLAGS
+from ._config import NORMAL_EPS, NUMBA_FLAGS, NUMBA_LEAF_FLAGS
 
 
 @nb.njit(**NUMBA_FLAGS)
@@ -98,6 +98,42 @@ def _accumulate(points, normals, has_normals, cloud, n_clouds, order, starts):
     return out, out_n, counts
 
 
+@nb.njit(**NUMBA_LEAF_FLAGS)
+def _rejects(points, cloud, nxt, c, w, radius2):
+    """True when the cluster listed from ``c`` cannot take point ``w``, whatever else joins it.
+
+    The joining rule of :func:`_greedy_clusters` between one point and a cluster: a member of
+    the same cloud as ``w``, or a member farther than ``sqrt(radius2)`` from it. ``nxt`` links
+    the members of a cluster, -1 after the last.
+    """
+    a = c
+    while a >= 0:
+        if cloud[a] == cloud[w]:
+            return True
+        dx = points[a, 0] - points[w, 0]
+        dy = points[a, 1] - points[w, 1]
+        dz = points[a, 2] - points[w, 2]
+        if dx * dx + dy * dy + dz * dz > radius2:
+            return True
+        a = nxt[a]
+    return False
+
+
+@nb.njit(**NUMBA_LEAF_FLAGS)
+def _join(rep, nxt, tail, ru, rv):
+    """Append the cluster listed from ``rv`` to the one listed from ``ru``; ``ru`` represents both.
+
+    ``rep``: representative per point; ``nxt``: next member (-1 after the last); ``tail``: last
+    member per representative. Only the entries of the two clusters change.
+    """
+    b = rv
+    while b >= 0:
+        rep[b] = ru
+        b = nxt[b]
+    nxt[tail[ru]] = rv
+    tail[ru] = tail[rv]
+
+
 @nb.njit(**NUMBA_FLAGS)
 def _greedy_clusters(points, cloud, edge_u, edge_v, radius2):
     """Merge points along candidate edges, shortest first, into clusters of one point per cloud.
@@ -122,27 +158,12 @@ def _greedy_clusters(points, cloud, edge_u, edge_v, radius2):
         if ru == rv:
             continue
         ok = True
-        a = ru
-        while a >= 0 and ok:
-            b = rv
-            while b >= 0:
-                if cloud[a] == cloud[b]:
-                    ok = False
-                    break
-                dx = points[a, 0] - points[b, 0]
-                dy = points[a, 1] - points[b, 1]
-                dz = points[a, 2] - points[b, 2]
-                if dx * dx + dy * dy + dz * dz > radius2:
-                    ok = False
-                    break
-                b = nxt[b]
-            a = nxt[a]
-        if not ok:
-            continue
         b = rv
         while b >= 0:
-            rep[b] = ru
+            if _rejects(points, cloud, nxt, ru, b, radius2):
+                ok = False
+                break
             b = nxt[b]
-        nxt[tail[ru]] = rv
-        tail[ru] = tail[rv]
+        if ok:
+            _join(rep, nxt, tail, ru, rv)
     return rep

@@ -23,7 +23,7 @@ import numpy as np
 from bpa import spacing
 
 from . import _config
-from ._checks import as_normals, as_points, positive_scalar
+from ._checks import as_clouds, as_options
 from ._kernels import _accumulate, _greedy_clusters, _sort_groups
 
 __all__ = ["AveragedCloud", "average_clouds"]
@@ -83,34 +83,6 @@ class AveragedCloud:
     def merged(self) -> np.ndarray:
         """(m,) bool: output points seen by more than one cloud (the paper's category (i))."""
         return self.n_sources > 1
-
-
-def _validate_clouds(clouds, normals):
-    if isinstance(clouds, np.ndarray) and clouds.ndim == 2:
-        raise ValueError("clouds must be a sequence of (n, 3) arrays; wrap a single cloud in a list")
-    try:
-        clouds = list(clouds)
-    except TypeError:
-        raise ValueError("clouds must be a sequence of (n, 3) arrays") from None
-    if not clouds:
-        raise ValueError("clouds is empty: at least one cloud is needed")
-    pts = [as_points(c, f"clouds[{i}]") for i, c in enumerate(clouds)]
-    if normals is None:
-        return pts, None
-    if isinstance(normals, np.ndarray) and normals.ndim == 2:
-        raise ValueError("normals must be a sequence with one (n_i, 3) array per cloud")
-    try:
-        normals = list(normals)
-    except TypeError:
-        raise ValueError("normals must be a sequence with one (n_i, 3) array per cloud") from None
-    if len(normals) != len(pts):
-        raise ValueError(f"normals has {len(normals)} entries but there are {len(pts)} clouds")
-    nrm = []
-    for i, (nv, p) in enumerate(zip(normals, pts)):
-        if nv is None:
-            raise ValueError(f"normals[{i}] is None: give normals for every cloud or for none")
-        nrm.append(as_normals(nv, f"normals[{i}]", len(p)))
-    return pts, nrm
 
 
 def _cell_keys(points, size, origin):
@@ -207,33 +179,11 @@ def _candidate_edges(pts, trees, offsets, radius, method):
     return np.concatenate(eu), np.concatenate(ev), np.concatenate(ed)
 
 
-def _validate_options(method, region_size, match_radius, origin):
-    """The checked ``(region_size, match_radius, origin)`` of :func:`average_clouds`; shared with
-    ``bpa.distributed.average_clouds`` so that both reject the same arguments the same way."""
-    if method not in _config.METHODS:
-        raise ValueError(f"method must be one of {_config.METHODS}, got {method!r}")
-    if method == "grid" and match_radius is not None:
-        raise ValueError("match_radius applies to method='match' or 'pairs', not 'grid'")
-    if method != "grid" and origin is not None:
-        raise ValueError("origin applies to method='grid' only")
-    if region_size is not None:
-        region_size = positive_scalar(region_size, "region_size")
-    if match_radius is not None:
-        match_radius = positive_scalar(match_radius, "match_radius")
-    if origin is None:
-        origin = np.zeros(3)
-    else:
-        origin = np.asarray(origin, dtype=np.float64)
-        if origin.shape != (3,) or not np.isfinite(origin).all():
-            raise ValueError(f"origin must be 3 finite numbers, got {origin!r}")
-    return region_size, match_radius, origin
-
-
-def default_region_size(d_clouds, region_size=None) -> float:
+def _region_size(d_clouds, region_size=None) -> float:
     """The paper's region size s = min d(P_i) over the clouds with d > 0, unless one is given.
 
-    Shared by :func:`average_clouds` and ``bpa.distributed.average_clouds`` so that the rule
-    cannot drift between the single-machine and the tiled call.
+    Shared by both ``average_clouds`` so that the rule cannot drift between the single-machine
+    and the tiled call.
     """
     if region_size is not None:
         return region_size
@@ -244,10 +194,86 @@ def default_region_size(d_clouds, region_size=None) -> float:
     return min(positive)
 
 
-def paper_d_estimate(d_clouds) -> float:
-    """The paper's d(P') = 2·min d(P_i) over the clouds with d > 0 (0.0 when there are none)."""
+def _match_radius(method, match_radius, s) -> float:
+    """The largest distance between points averaged together by "match" or "pairs"."""
+    if match_radius is not None:
+        return match_radius
+    factor = _config.MATCH_RADIUS_FACTOR if method == "match" else _config.PAIRS_RADIUS_FACTOR
+    return factor * s
+
+
+def _stacked(pts, nrm):
+    """The clouds as one array: points, normals ((0, 3) without), cloud per point, offsets.
+
+    Returns (N, 3) float64, (N, 3) or (0, 3) float64, (N,) int32 and (k + 1,) int64, with
+    cloud i at rows ``offsets[i]:offsets[i + 1]``.
+    """
+    sizes = [len(p) for p in pts]
+    offsets = np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
+    allp = np.ascontiguousarray(np.concatenate(pts))
+    alln = np.ascontiguousarray(np.concatenate(nrm)) if nrm is not None else np.zeros((0, 3))
+    cloud = np.repeat(np.arange(len(pts), dtype=np.int32), sizes)
+    return allp, alln, cloud, offsets
+
+
+def _grid_means(allp, alln, has_normals, cloud, k, s, origin):
+    """The paper's grid: mean of every occupied cube of side ``s`` with a corner at ``origin``.
+
+    Returns the outputs (m, 3), their normals (m, 3) or (0, 3), counts (m, k) int32 and the
+    output of every point (N,) int64, outputs ordered by cube (ix, iy, iz).
+    """
+    order, starts, group = _groups(_cell_keys(allp, s, origin))
+    _sort_groups(allp, order, starts)
+    out, out_n, counts = _accumulate(allp, alln, has_normals, cloud, k, order, starts)
+    return out, out_n, counts, group
+
+
+def _canonical_order(out, s):
+    """The output order of "match" and "pairs": by grid cell of side ``s`` (corner at the world
+    origin), then by coordinates within a cell. It depends only on the coordinates in ``out``.
+
+    Returns a permutation (m,) int64 of the rows of ``out``.
+    """
+    o_order, o_starts, _ = _groups(_cell_keys(out, s, np.zeros(3)))
+    _sort_groups(out, o_order, o_starts)
+    return o_order
+
+
+def _match_means(pts, trees, allp, alln, has_normals, cloud, offsets, radius, method, s):
+    """Greedy clusters of the candidate edges ("match" or "pairs") and their means, in the
+    canonical output order; the same four arrays as :func:`_grid_means`."""
+    eu, ev, ed = _candidate_edges(pts, trees, offsets, radius, method)
+    eu, ev = _sorted_edges(allp, eu, ev, ed)
+    label = _greedy_clusters(allp, cloud, eu, ev, radius * radius)
+    order, starts, group = _groups(label)
+    _sort_groups(allp, order, starts)
+    out, out_n, counts = _accumulate(allp, alln, has_normals, cloud, len(pts), order, starts)
+    # The cluster labels above depend on the input order; the canonical order does not.
+    o_order = _canonical_order(out, s)
+    rank = np.empty(len(out), dtype=np.int64)
+    rank[o_order] = np.arange(len(out))
+    out, counts = out[o_order], counts[o_order]
+    if has_normals:
+        out_n = out_n[o_order]
+    return out, out_n, counts, rank[group]
+
+
+def _averaged(method, out, out_n, counts, inverse, s, max_shift, d_clouds) -> AveragedCloud:
+    """The :class:`AveragedCloud` of checked outputs; measures d(P') on ``out``."""
     positive = [d for d in d_clouds if d > 0.0]
-    return 2.0 * min(positive) if positive else 0.0
+    return AveragedCloud(
+        points=out,
+        normals=out_n,
+        counts=counts,
+        inverse=tuple(inverse),
+        method=method,
+        region_size=float(s),
+        max_shift=float(max_shift),
+        d_clouds=d_clouds,
+        # The paper's estimate d(P') = 2 min d(P_i), over the clouds with d > 0.
+        d_estimate=2.0 * min(positive) if positive else 0.0,
+        d_measured=spacing.mean_spacing(out),
+    )
 
 
 def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEFAULT_METHOD,
@@ -300,55 +326,21 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
     >>> out.points.shape, out.counts.sum(axis=0).tolist()
     ((3, 3), [3, 3])
     """
-    pts, nrm = _validate_clouds(clouds, normals)
-    region_size, match_radius, origin = _validate_options(method, region_size, match_radius, origin)
+    pts, nrm = as_clouds(clouds, normals)
+    region_size, match_radius, origin = as_options(method, region_size, match_radius, origin)
 
     trees = [spacing.spatial_tree(p) for p in pts]
     d_clouds = tuple(spacing.mean_spacing(p, tree=t) for p, t in zip(pts, trees))
-    s = region_size = default_region_size(d_clouds, region_size)
-
-    sizes = [len(p) for p in pts]
-    offsets = np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
-    allp = np.ascontiguousarray(np.concatenate(pts))
-    alln = np.ascontiguousarray(np.concatenate(nrm)) if nrm is not None else np.zeros((0, 3))
-    cloud = np.repeat(np.arange(len(pts), dtype=np.int32), sizes)
-
+    s = _region_size(d_clouds, region_size)
+    allp, alln, cloud, offsets = _stacked(pts, nrm)
     if method == "grid":
         max_shift = s * np.sqrt(3.0)
-        order, starts, group = _groups(_cell_keys(allp, s, origin))
-        _sort_groups(allp, order, starts)
-        out, out_n, counts = _accumulate(allp, alln, nrm is not None, cloud, len(pts), order, starts)
+        out, out_n, counts, group = _grid_means(allp, alln, nrm is not None, cloud, len(pts), s,
+                                                origin)
     else:
-        factor = _config.MATCH_RADIUS_FACTOR if method == "match" else _config.PAIRS_RADIUS_FACTOR
-        radius = match_radius if match_radius is not None else factor * s
-        max_shift = radius
-        eu, ev, ed = _candidate_edges(pts, trees, offsets, radius, method)
-        eu, ev = _sorted_edges(allp, eu, ev, ed)
-        label = _greedy_clusters(allp, cloud, eu, ev, radius * radius)
-        order, starts, group = _groups(label)
-        _sort_groups(allp, order, starts)
-        out, out_n, counts = _accumulate(allp, alln, nrm is not None, cloud, len(pts), order, starts)
-        # Canonical output order (the cluster labels above depend on the input order): by grid
-        # cell of side s, then by coordinates within a cell.
-        o_order, o_starts, _ = _groups(_cell_keys(out, s, np.zeros(3)))
-        _sort_groups(out, o_order, o_starts)
-        rank = np.empty(len(out), dtype=np.int64)
-        rank[o_order] = np.arange(len(out))
-        out, counts = out[o_order], counts[o_order]
-        if nrm is not None:
-            out_n = out_n[o_order]
-        group = rank[group]
-
-    d_measured = spacing.mean_spacing(out)
-    return AveragedCloud(
-        points=out,
-        normals=out_n if nrm is not None else None,
-        counts=counts,
-        inverse=tuple(group[offsets[i]:offsets[i + 1]] for i in range(len(pts))),
-        method=method,
-        region_size=float(s),
-        max_shift=float(max_shift),
-        d_clouds=d_clouds,
-        d_estimate=paper_d_estimate(d_clouds),
-        d_measured=d_measured,
-    )
+        max_shift = radius = _match_radius(method, match_radius, s)
+        out, out_n, counts, group = _match_means(pts, trees, allp, alln, nrm is not None, cloud,
+                                                 offsets, radius, method, s)
+    inverse = [group[offsets[i]:offsets[i + 1]] for i in range(len(pts))]
+    return _averaged(method, out, out_n if nrm is not None else None, counts, inverse, s,
+                     max_shift, d_clouds)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ._checks import positive_scalar
 
-__all__ = ["ball_radius", "paper_table_1", "RadiusTable", "PAPER_D"]
+__all__ = ["ball_radius", "paper_table_1", "RadiusTable", "PAPER_C", "PAPER_D"]
 
 #: The paper's measured average minimum distances of the pencil holder scan (Section 6), as
 #: printed, and its estimate d(P') = 2*min(d(P1), d(P2)).
@@ -19,8 +19,10 @@ PAPER_D = {
     "P'": "9.25578e-2",
 }
 
-#: The constants c of Table 1.
-PAPER_C = ("1", "1.5", "2", "2.5", "3", "3.5", "4")
+#: The constants c of Table 1 (and of the paper's experiment), 1 to 4 in steps of 0.5. Floats,
+#: for computing with; :func:`paper_table_1` prints them as the paper does ("1", "1.5", ...),
+#: through their shortest decimal form, which is exact for these values.
+PAPER_C = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 
 
 def ball_radius(c, d) -> float:
@@ -97,8 +99,9 @@ def paper_table_1(d_reduced=PAPER_D["P'"], d_union=PAPER_D["P"], c=PAPER_C) -> R
         d(P'); default the paper's 9.25578e-2 = 2*d(P1). Strings are used digit for digit.
     d_union : str or float
         d(P); default the paper's 4.49917e-2.
-    c : sequence of str or float
-        Default 1 to 4 in steps of 0.5, the paper's constants.
+    c : sequence of float or str
+        Default :data:`PAPER_C`, 1 to 4 in steps of 0.5, the paper's constants. Each is used
+        through its shortest decimal form (``str``), so 1.5 and "1.5" give the same row.
 
     Returns
     -------

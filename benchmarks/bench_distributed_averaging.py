@@ -1,4 +1,4 @@
-"""bpa.distributed.average_clouds ("match", the default) against averaging.average_clouds.
+"""averaging.distributed.average_clouds ("match", the default) against averaging.average_clouds.
 
 Two bunny samples of n points each with Gaussian noise of 0.3·d(P) per axis, on a LocalCluster of
 2 worker processes of one thread. CI: n = 100,000, once (a smoke test). Full (``BPA_BENCH_FULL=1``):
@@ -16,7 +16,7 @@ from benchconf import report, sizes
 
 distributed = pytest.importorskip("distributed")
 
-import bpa._distributed_averaging as bda  # noqa: E402
+import averaging.distributed as dav  # noqa: E402
 from averaging import average_clouds  # noqa: E402
 from bpa import mean_spacing  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
@@ -39,13 +39,13 @@ def test_distributed_match_averaging(benchmark, n):
         # Compile (or load from Numba's cache) the kernels in both workers and here, untimed:
         # eight small tiles reach both workers.
         small = [c[::max(1, n // 20_000)] for c in clouds]
-        bda._average_clouds(small, client=client, tiles=8)
+        dav._average_clouds(small, client=client, tiles=8)
         average_clouds(small)
         t = time.perf_counter()
         ref = average_clouds(clouds)
         single = time.perf_counter() - t
         t = time.perf_counter()
-        got, info = benchmark.pedantic(bda._average_clouds, args=(clouds,),
+        got, info = benchmark.pedantic(dav._average_clouds, args=(clouds,),
                                        kwargs=dict(client=client), rounds=1, iterations=1)
         wall = time.perf_counter() - t
     finally:

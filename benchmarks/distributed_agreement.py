@@ -45,9 +45,9 @@ def _normals(args, client):
 
 
 def _averaging(args, client):
-    import bpa._distributed_averaging as bda
+    import averaging.distributed as bda
     from averaging import average_clouds
-    from averaging.distance import _mean_nn
+    from bpa.spacing import mean_spacing as _mean_nn
     from bpa.samples import sample_cloud
 
     rng = np.random.default_rng(0)

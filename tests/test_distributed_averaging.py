@@ -1,4 +1,4 @@
-"""bpa.distributed.average_clouds ("match", "pairs") on a LocalCluster of 2 worker processes:
+"""averaging.distributed.average_clouds ("match", "pairs") on a LocalCluster of 2 worker processes:
 bit-for-bit identical to averaging.average_clouds, through retries, ties and degenerate input."""
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 distributed = pytest.importorskip("distributed")
 
-import bpa._distributed_averaging as bda  # noqa: E402
-import bpa.distributed as bd  # noqa: E402
+import averaging.distributed as dav  # noqa: E402
 from averaging import average_clouds  # noqa: E402
+from averaging._certainty import _uncertainty  # noqa: E402
 from bpa import mean_spacing  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
 
@@ -64,13 +64,13 @@ def test_identical_to_the_single_machine_call_on_two_and_three_noisy_clouds(clie
     clouds, normals = noisy
     for k, nrm in ((2, normals[:2]), (3, None)):
         ref = average_clouds(clouds[:k], normals=nrm, method=method)
-        got, info = bda._average_clouds(clouds[:k], normals=nrm, method=method, client=client,
+        got, info = dav._average_clouds(clouds[:k], normals=nrm, method=method, client=client,
                                         tiles=5)
         _assert_identical(got, ref)
         # The tiles did the work: nothing went to the whole-cloud task.
         assert info["tiles"] == 5 and info["whole"] == []
     sub = [c[c[:, 0] < c[:, 0].min() + 0.01] for c in clouds[:2]]
-    _naive_invariants(sub, bd.average_clouds(sub, method=method, client=client, tiles=3))
+    _naive_invariants(sub, dav.average_clouds(sub, method=method, client=client, tiles=3))
 
 
 def test_a_million_points_identical_to_the_single_machine_call(client):
@@ -80,7 +80,7 @@ def test_a_million_points_identical_to_the_single_machine_call(client):
     d = mean_spacing(clouds[0])
     clouds = [p + rng.normal(scale=0.3 * d, size=p.shape) for p in clouds]
     ref = average_clouds(clouds)
-    got, info = bda._average_clouds(clouds, client=client, tiles=4)
+    got, info = dav._average_clouds(clouds, client=client, tiles=4)
     _assert_identical(got, ref)
     assert info["whole"] == [] and len(got.points) > 600_000
 
@@ -89,14 +89,14 @@ def test_a_tiny_halo_forces_retries_and_the_result_stays_identical(client, noisy
     clouds, normals = noisy
     ref = average_clouds(clouds[:2], normals=normals[:2])
     # One match radius (< 2): every tile's home points next to a cut start uncertain.
-    got, info = bda._average_clouds(clouds[:2], normals=normals[:2], client=client, tiles=4,
+    got, info = dav._average_clouds(clouds[:2], normals=normals[:2], client=client, tiles=4,
                                     halo=1.0)
     _assert_identical(got, ref)
     assert all(s[0] == "boundary" for s in info["status"].values())
     assert all(s[-1] == "ok" for s in info["status"].values()) and info["whole"] == []
     assert max(info["attempts"].values()) > 1
     # No retries allowed: every tile goes to the whole-cloud task, still identical.
-    got, info = bda._average_clouds(clouds[:2], normals=normals[:2], client=client, tiles=4,
+    got, info = dav._average_clouds(clouds[:2], normals=normals[:2], client=client, tiles=4,
                                     halo=1.0, retries=0)
     _assert_identical(got, ref)
     assert sorted(info["whole"]) == [0, 1, 2, 3]
@@ -110,7 +110,7 @@ def test_exact_ties_go_to_the_whole_cloud_task_and_stay_identical(client):
     for method in ("match", "pairs"):
         clouds = [g, g + [0.5, 0.0, 0.0]]
         ref = average_clouds(clouds, method=method, region_size=1.0)
-        got, info = bda._average_clouds(clouds, method=method, region_size=1.0, client=client,
+        got, info = dav._average_clouds(clouds, method=method, region_size=1.0, client=client,
                                         tiles=3)
         _assert_identical(got, ref)
         assert sorted(info["whole"]) == [0, 1, 2]
@@ -169,7 +169,7 @@ def test_identical_on_random_clouds_with_exact_ties(seed, k, method, grid, tiles
         clouds.append(p)
     kw = {"region_size": 0.1, "match_radius": float(rng.choice([0.1, 0.25, 0.4]))}
     ref = average_clouds(clouds, method=method, **kw)
-    got, _ = bda._average_clouds(clouds, method=method, client=_InProcess(), tiles=tiles,
+    got, _ = dav._average_clouds(clouds, method=method, client=_InProcess(), tiles=tiles,
                                  halo=halo, retries=retries, **kw)
     _assert_identical(got, ref)
 
@@ -182,10 +182,10 @@ def test_a_tile_flags_lattice_ties_unless_it_holds_the_whole_clouds():
     parts = [g, g + [0.5, 0.0, 0.0]]
     gids = [np.arange(len(g)), len(g) + np.arange(len(g))]
     homes = [np.ones(len(g), bool)] * 2
-    r = bda._match_tile_task(parts, None, gids, homes, (-np.inf, np.inf), 2.0, 1.0, "pairs", 2,
+    r = dav._match_tile_task(parts, None, gids, homes, (-np.inf, np.inf), 2.0, 1.0, "pairs", 2,
                              False)
     assert r["info"]["status"] == "tie"
-    r = bda._match_tile_task(parts, None, gids, homes, (-np.inf, np.inf), 2.0, 1.0, "pairs", 2,
+    r = dav._match_tile_task(parts, None, gids, homes, (-np.inf, np.inf), 2.0, 1.0, "pairs", 2,
                              True)
     assert r["info"]["status"] == "ok" and len(r["members"]) == 2 * len(g)
 
@@ -195,15 +195,15 @@ def test_the_replay_checks_itself():
     cloud = np.array([0, 1, 1], np.int32)
     eu, ev = np.array([0]), np.array([1])
     empty = np.zeros(0, np.int64)
-    unc, same = bda._uncertainty(pts, cloud, eu, ev, np.array([0, 0, 2]), np.zeros(3, np.uint8),
+    unc, same = _uncertainty(pts, cloud, eu, ev, np.array([0, 0, 2]), np.zeros(3, np.uint8),
                                  empty, empty, 1.0)
     assert same and unc.tolist() == [0, 0, 0]
     # A label that the edges cannot produce is caught.
-    _, same = bda._uncertainty(pts, cloud, eu, ev, np.array([0, 1, 0]), np.zeros(3, np.uint8),
+    _, same = _uncertainty(pts, cloud, eu, ev, np.array([0, 1, 0]), np.zeros(3, np.uint8),
                                empty, empty, 1.0)
     assert not same
     # Uncertainty crosses an edge that the certain side could accept, not one it must reject.
-    unc, _ = bda._uncertainty(pts, cloud, np.array([0, 0]), np.array([1, 2]), np.array([0, 1, 2]),
+    unc, _ = _uncertainty(pts, cloud, np.array([0, 0]), np.array([1, 2]), np.array([0, 1, 2]),
                               np.array([1, 0, 0], np.uint8), empty, empty, 1.0)
     assert unc.tolist() == [1, 1, 0]
 
@@ -228,15 +228,15 @@ def test_degenerate_inputs(client, noisy):
         tiles = kw.pop("tiles", 4)
         for method in ("match", "pairs"):
             ref = average_clouds(clouds_, method=method, **kw)
-            got = bd.average_clouds(clouds_, method=method, client=client, tiles=tiles, **kw)
+            got = dav.average_clouds(clouds_, method=method, client=client, tiles=tiles, **kw)
             _assert_identical(got, ref)
 
 
 def test_grid_is_still_offered_and_match_is_the_default(client, noisy):
     clouds, _ = noisy
     a, b = clouds[0][:5000], clouds[1][:5000]
-    _assert_identical(bd.average_clouds([a, b], client=client, tiles=2), average_clouds([a, b]))
-    _assert_identical(bd.average_clouds([a, b], method="grid", client=client, tiles=3),
+    _assert_identical(dav.average_clouds([a, b], client=client, tiles=2), average_clouds([a, b]))
+    _assert_identical(dav.average_clouds([a, b], method="grid", client=client, tiles=3),
                       average_clouds([a, b], method="grid"))
 
 
@@ -257,4 +257,4 @@ def test_validation(client, kwargs, match):
     kw = dict(kwargs)
     clouds = kw.pop("clouds", [np.random.default_rng(0).random((50, 3))])
     with pytest.raises(ValueError, match=match):
-        bd.average_clouds(clouds, client=client, **kw)
+        dav.average_clouds(clouds, client=client, **kw)
