@@ -54,7 +54,7 @@ def main(argv=None):
     print(f"points={args.points} workers={mesh.stats.workers} slabs={mesh.stats.slabs} "
           f"settle={args.settle:g} seconds={seconds:.2f} "
           f"us_per_point={seconds / args.points * 1e6:.2f} faces={mesh.n_faces} "
-          f"boundary_edges={mesh.stats.boundary_edges} peak_mb={peak:.0f} "
+          f"boundary_edge_count={mesh.stats.boundary_edge_count} peak_mb={peak:.0f} "
           f"bytes_per_point={peak * 2**20 / args.points:.0f} minor_faults={faults} "
           f"timings={ {k: round(v, 2) for k, v in mesh.stats.timings.items()} }")
 

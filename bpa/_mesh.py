@@ -5,6 +5,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bpa.audit import boundary_edges
+from bpa.io import write_mesh
+
 
 @dataclass
 class ReconstructionStats:
@@ -24,8 +27,9 @@ class ReconstructionStats:
         Points tried as seeds.
     reactivated : int
         Boundary edges re-opened by a larger radius.
-    boundary_edges : int
-        Directed edges used by exactly one face at the end.
+    boundary_edge_count : int
+        Directed edges used by exactly one face at the end (whose reverse is no edge): the
+        boundary of the mesh, each edge counted once.
     rejections : dict of str -> int
         Failed pivots by reason: ``no_hit`` (the ball found no point, or only came back to the
         edge's opposite vertex), ``normal`` (the landed triangle disagrees with a vertex normal),
@@ -55,7 +59,7 @@ class ReconstructionStats:
     pivots: int = 0
     seed_candidates: int = 0
     reactivated: int = 0
-    boundary_edges: int = 0
+    boundary_edge_count: int = 0
     rejections: dict = field(default_factory=dict)
     normals_estimated: bool = False
     timings: dict = field(default_factory=dict)
@@ -69,7 +73,7 @@ class ReconstructionStats:
         return {
             "radii": [float(r) for r in self.radii], "radius_rule": self.radius_rule,
             "seeds": self.seeds, "pivots": self.pivots, "seed_candidates": self.seed_candidates,
-            "reactivated": self.reactivated, "boundary_edges": self.boundary_edges,
+            "reactivated": self.reactivated, "boundary_edge_count": self.boundary_edge_count,
             "rejections": dict(self.rejections), "normals_estimated": self.normals_estimated,
             "timings": {k: float(v) for k, v in self.timings.items()}, "reason": self.reason,
             "faces_per_radius": list(self.faces_per_radius), "workers": self.workers,
@@ -104,26 +108,17 @@ class Mesh:
     def n_faces(self) -> int:
         return int(self.faces.shape[0])
 
-    def edge_counts(self):
-        """Undirected edges (e, 2) int64 (sorted pairs) and how many faces use each."""
-        f = self.faces
-        if len(f) == 0:
-            return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
-        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        edges, counts = np.unique(e, axis=0, return_counts=True)
-        return edges, counts
-
     def boundary_edges(self) -> np.ndarray:
-        """(b, 2) int64 undirected edges used by exactly one face."""
-        edges, counts = self.edge_counts()
-        return edges[counts == 1]
+        """(b, 2) int64 undirected edges used by exactly one face, as (low, high) vertex
+        indices in lexicographic order (:func:`bpa.audit.boundary_edges`)."""
+        return boundary_edges(self.faces)
 
     def to_trimesh(self, *, drop_unused: bool = False):
         """A :class:`trimesh.Trimesh` (``process=False``: vertices keep the caller's order).
 
         With ``drop_unused=True`` points that no face uses are removed (indices are remapped).
         """
-        import trimesh
+        import trimesh  # slow to import (0.7 s measured): paid only by callers who want one
 
         vertices = np.asarray(self.vertices, dtype=np.float64)
         faces = self.faces
@@ -138,6 +133,4 @@ class Mesh:
 
     def save(self, path, *, force: bool = False):
         """Write the mesh (PLY, OBJ, STL or OFF by suffix); refuses to overwrite without force."""
-        from bpa.io import write_mesh
-
         return write_mesh(path, self.vertices, self.faces, vertex_normals=self.normals, force=force)

@@ -17,15 +17,12 @@ import math
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-import numba as nb
 import numpy as np
 
-from bpa import _kernels as K
-from bpa._config import NUMBA_OPTS
 from bpa._grid import bounds
 from bpa._tiles import BAND_FACTOR, HALO_FACTOR, quantile_cuts, stitch_task, tile_task
 
-__all__ = ["IN_MEMORY_BYTES_PER_POINT", "SWEEP_BYTES_PER_POINT", "sweep", "count_boundary_edges"]
+__all__ = ["IN_MEMORY_BYTES_PER_POINT", "SWEEP_BYTES_PER_POINT", "sweep", "available_memory"]
 
 #: Peak memory of the in-memory path beyond the cloud and its normals, per point (measured with
 #: ``benchmarks/bpa_scale.py``: 327 B/point on one thread, 439-467 on two; rounded up).
@@ -124,59 +121,6 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
     counters = np.sum([r["info"]["counters"] for r in results], axis=0).astype(np.int64)
     frozen = int(sum(r["info"]["frozen"] for r in tiles))
     return faces, face_radius, counters, slabs, frozen
-
-
-@nb.njit(**NUMBA_OPTS)
-def _boundary_edges(faces, n):
-    # Vertices renumbered by first use: faces come slab by slab in pivoting order, so the new
-    # numbers are spatially coherent and the lookups below stay in cache (in the caller's
-    # numbering, random on a shuffled cloud, they missed it: 19 s for 38 M faces).
-    m = faces.shape[0]
-    label = np.full(n, -1, dtype=np.int64)
-    local = np.empty((m, 3), dtype=np.int64)
-    used = 0
-    for f in range(m):
-        for k in range(3):
-            v = faces[f, k]
-            if label[v] < 0:
-                label[v] = used
-                used += 1
-            local[f, k] = label[v]
-    # directed edges by their first vertex (CSR), then: u→w is on the boundary when no w→u exists
-    start = np.zeros(used + 1, dtype=np.int64)
-    for f in range(m):
-        for k in range(3):
-            start[local[f, k] + 1] += 1
-    for v in range(used):
-        start[v + 1] += start[v]
-    fill = start[:used].copy()
-    to = np.empty(3 * m, dtype=np.int64)
-    for f in range(m):
-        for k in range(3):
-            u = local[f, k]
-            to[fill[u]] = local[f, (k + 1) % 3]
-            fill[u] += 1
-    boundary = 0
-    for u in range(used):
-        for e in range(start[u], start[u + 1]):
-            w = to[e]
-            back = False
-            for e2 in range(start[w], start[w + 1]):
-                if to[e2] == u:
-                    back = True
-                    break
-            if not back:
-                boundary += 1
-    return boundary
-
-
-def count_boundary_edges(faces: np.ndarray, n: int) -> int:
-    """Directed edges of ``faces`` (m, 3) int64 whose reverse is not an edge: the boundary of an
-    oriented, edge-manifold mesh. Linear time, about 56 bytes per face and 8 per vertex (no sort
-    of all edges)."""
-    if len(faces) == 0:
-        return 0
-    return int(_boundary_edges(np.ascontiguousarray(faces, dtype=np.int64), int(n)))
 
 
 def available_memory() -> float:

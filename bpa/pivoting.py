@@ -20,9 +20,9 @@ from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import build_grid, in_cell_order
 from bpa._mesh import Mesh, ReconstructionStats
-from bpa._sweep import (IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory,
-                        count_boundary_edges, sweep)
+from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
 from bpa._validate import as_normals, as_points, as_radii
+from bpa.audit import boundary_edge_count
 from bpa.normals import estimate_normals
 from bpa.spacing import mean_spacing
 
@@ -325,7 +325,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     stats = ReconstructionStats(
         radii=tuple(radii), radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
         seed_candidates=int(c[K.C_SEED_TRIED]), reactivated=int(c[K.C_REACTIVATED]),
-        boundary_edges=int(K.count_front(f.he, f.sc[K.SC_NHE])),
+        boundary_edge_count=int(K.count_front(f.he, f.sc[K.SC_NHE])),
         rejections={"no_hit": int(c[K.C_NO_HIT]), "normal": int(c[K.C_NORMAL]),
                     "interior_vertex": int(c[K.C_INTERIOR]),
                     "non_manifold": int(c[K.C_NONMANIFOLD]), "degenerate": int(c[K.C_DEGENERATE])},
@@ -367,7 +367,7 @@ def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budge
     stats = ReconstructionStats(
         radii=radii, radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
         seed_candidates=int(c[K.C_SEED_TRIED]), reactivated=int(c[K.C_REACTIVATED]),
-        boundary_edges=count_boundary_edges(faces, n),
+        boundary_edge_count=boundary_edge_count(faces, n),
         rejections={"no_hit": int(c[K.C_NO_HIT]), "normal": int(c[K.C_NORMAL]),
                     "interior_vertex": int(c[K.C_INTERIOR]),
                     "non_manifold": int(c[K.C_NONMANIFOLD]), "degenerate": int(c[K.C_DEGENERATE])},

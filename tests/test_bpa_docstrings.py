@@ -14,5 +14,4 @@ import bpa.pivoting
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0
-    if module is not bpa.audit:
-        assert result.attempted > 0
+    assert result.attempted > 0

@@ -23,7 +23,7 @@ def check_guarantees(points, normals, mesh):
     report = edge_report(faces)
     assert report["nonmanifold"] == 0, report
     assert report["misoriented"] == 0, report
-    assert report["boundary"] == mesh.stats.boundary_edges
+    assert report["boundary"] == mesh.stats.boundary_edge_count
     assert len(normal_disagreements(points, normals, faces)) == 0
     for r in np.unique(mesh.face_radius):
         sel = faces[mesh.face_radius == r]
@@ -60,7 +60,7 @@ def test_dense_sphere_is_closed_with_analytic_area_and_volume():
     points, normals = fibonacci_sphere(20000, radius=2.0)
     mesh = bpa.reconstruct(points, normals=normals)
     tm = mesh.to_trimesh()
-    assert mesh.stats.boundary_edges == 0
+    assert mesh.stats.boundary_edge_count == 0
     assert edge_report(mesh.faces)["boundary"] == 0
     area, volume = 4 * np.pi * 4.0, 4 / 3 * np.pi * 8.0
     # inscribed polyhedron: both are below the analytic values, within 1 %
@@ -75,8 +75,8 @@ def test_random_sphere_sample_closes_with_several_radii():
     d = np.sqrt(4 * np.pi / len(points))
     one = bpa.reconstruct(points, 1.0 * d, normals=normals)
     two = bpa.reconstruct(points, [1.0 * d, 1.6 * d, 2.5 * d], normals=normals)
-    assert two.stats.boundary_edges < one.stats.boundary_edges
-    assert two.stats.boundary_edges == 0
+    assert two.stats.boundary_edge_count < one.stats.boundary_edge_count
+    assert two.stats.boundary_edge_count == 0
     assert two.stats.reactivated > 0
     check_guarantees(points, normals, two)
 
@@ -87,7 +87,7 @@ def test_estimated_normals_give_an_outward_closed_mesh():
     assert mesh.stats.normals_estimated
     assert (np.einsum("ij,ij->i", mesh.normals, exact) > 0.99).all()
     tm = mesh.to_trimesh()
-    assert mesh.stats.boundary_edges == 0 and tm.volume > 0
+    assert mesh.stats.boundary_edge_count == 0 and tm.volume > 0
 
 
 def test_normals_toward_viewpoints():

@@ -6,7 +6,8 @@ import pytest
 
 import bpa
 import bpa.pivoting
-from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, count_boundary_edges
+from bpa._sweep import IN_MEMORY_BYTES_PER_POINT
+from bpa.audit import boundary_edge_count
 from bpa.samples import sample_cloud
 from surfaces import bunny_with_radii
 from naive import edge_report, empty_ball_violations, normal_disagreements
@@ -44,7 +45,7 @@ def test_sweep_gives_a_valid_mesh_close_to_the_in_memory_one(cloud, small_slabs)
     assert report["nonmanifold"] == 0 and report["misoriented"] == 0
     assert len(np.unique(np.sort(mesh.faces, axis=1), axis=0)) == mesh.n_faces  # no face twice
     assert len(normal_disagreements(points, normals, mesh.faces)) == 0
-    assert mesh.stats.boundary_edges == report["boundary"]
+    assert mesh.stats.boundary_edge_count == report["boundary"]
     assert sum(mesh.stats.faces_per_radius) == mesh.n_faces
     # every face's ball (of the radius that made it) empty, checked by brute force on a sample
     rng = np.random.default_rng(0)
@@ -98,5 +99,5 @@ def test_boundary_count_against_a_sort_of_all_edges():
     keep = mesh.faces[rng.random(mesh.n_faces) < 0.7]       # open many holes
     e = np.sort(np.concatenate([keep[:, [0, 1]], keep[:, [1, 2]], keep[:, [2, 0]]]), axis=1)
     _, cnt = np.unique(e, axis=0, return_counts=True)
-    assert count_boundary_edges(keep, len(points)) == int((cnt == 1).sum())
-    assert count_boundary_edges(np.zeros((0, 3), np.int64), 10) == 0
+    assert boundary_edge_count(keep, len(points)) == int((cnt == 1).sum())
+    assert boundary_edge_count(np.zeros((0, 3), np.int64), 10) == 0

@@ -31,7 +31,7 @@ def test_three_threads_keep_every_guarantee_and_are_deterministic(cloud, small_s
     assert abs(a.n_faces - one.n_faces) <= 1e-3 * one.n_faces
     report = edge_report(a.faces)
     assert report["nonmanifold"] == 0 and report["misoriented"] == 0
-    assert a.stats.boundary_edges == report["boundary"]
+    assert a.stats.boundary_edge_count == report["boundary"]
     assert len(normal_disagreements(points, normals, a.faces)) == 0
     rng = np.random.default_rng(0)
     for r in radii:
