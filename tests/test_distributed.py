@@ -12,7 +12,9 @@ distributed = pytest.importorskip("distributed")
 
 import bpa  # noqa: E402
 import bpa.distributed as bd  # noqa: E402
+import averaging.distributed as ad  # noqa: E402
 from averaging import average_clouds  # noqa: E402
+from bpa.distributed import _normals, _sources, _tiling  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
 from naive import empty_ball_violations, normal_disagreements  # noqa: E402
 
@@ -142,7 +144,7 @@ def test_grid_averaging_is_identical_to_the_single_machine_call(client):
     b = b + np.random.default_rng(0).normal(scale=2e-4, size=b.shape)
     for kw in ({}, {"region_size": 0.003, "origin": (0.001, -0.002, 0.0)}):
         ref = average_clouds([a, b], normals=[na, nb], method="grid", **kw)
-        got = bd.average_clouds([a, b], normals=[na, nb], method="grid", client=client, tiles=7, **kw)
+        got = ad.average_clouds([a, b], normals=[na, nb], method="grid", client=client, tiles=7, **kw)
         np.testing.assert_array_equal(got.points, ref.points)
         np.testing.assert_array_equal(got.normals, ref.normals)
         np.testing.assert_array_equal(got.counts, ref.counts)
@@ -175,23 +177,23 @@ def test_validation(client, tmp_path):
     with pytest.raises(ValueError, match="holds no .npy"):
         bd.reconstruct(tmp_path, 0.01, client=client)
     with pytest.raises(ValueError, match="method must be one of"):
-        bd.average_clouds([p], method="nearest", client=client)
+        ad.average_clouds([p], method="nearest", client=client)
 
 
 def test_default_tile_follows_the_worker_memory_limit(tmp_path):
     gib = 2**30
-    assert bd._default_tile([{"memory_limit": 0}, {}], bd._TILE_BYTES) == bd._TILE
-    assert bd._default_tile([{"memory_limit": 64 * gib}], bd._TILE_BYTES) == bd._TILE
-    three = bd._default_tile([{"memory_limit": 3 * gib}, {"memory_limit": 8 * gib}], bd._TILE_BYTES)
-    assert three == int(0.25 * 3 * gib / bd._TILE_BYTES) and 1_500_000 < three < 1_600_000
-    assert bd._default_tile([{"memory_limit": 3 * gib}], bd._NORMALS_BYTES) < 500_000
+    assert _tiling._default_tile([{"memory_limit": 0}, {}], _tiling._TILE_BYTES) == _tiling._TILE
+    assert _tiling._default_tile([{"memory_limit": 64 * gib}], _tiling._TILE_BYTES) == _tiling._TILE
+    three = _tiling._default_tile([{"memory_limit": 3 * gib}, {"memory_limit": 8 * gib}], _tiling._TILE_BYTES)
+    assert three == int(0.25 * 3 * gib / _tiling._TILE_BYTES) and 1_500_000 < three < 1_600_000
+    assert _tiling._default_tile([{"memory_limit": 3 * gib}], _normals._NORMALS_BYTES) < 500_000
     # chunks of a memmap and of a Fortran-ordered .npy are read as the arrays they store
     a = np.random.default_rng(0).normal(size=(2_500, 6))
     np.save(tmp_path / "c.npy", a)
     np.save(tmp_path / "f.npy", np.asfortranarray(a))
     for src in (np.load(tmp_path / "c.npy", mmap_mode="r"), tmp_path):
-        for spec, _ in bd._chunks_of(src, "source"):
-            got = bd._load(spec, None, slice(3, 6))
+        for spec, _ in _sources._chunks_of(src, "source"):
+            got = _sources._load(spec, None, slice(3, 6))
             np.testing.assert_array_equal(got, a[spec[2]:spec[3], 3:])
 
 

@@ -12,6 +12,7 @@ distributed = pytest.importorskip("distributed")
 import bpa  # noqa: E402
 import bpa.distributed as bd  # noqa: E402
 from bpa._tiles import join_components, tile_normals  # noqa: E402
+from bpa.distributed import _run  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
 from naive import normal_disagreements  # noqa: E402
 
@@ -74,7 +75,7 @@ def test_viewpoint_orientation_is_exact(client, bunny):
 def test_narrow_halo_is_widened_per_tile_to_the_same_normals(client, bunny, tmp_path):
     points, ref = bunny
     r = (0.003,)
-    got = bd._reconstruct(points[:40_000], r, client=client, tile=10_000, gather=False,
+    got = _run._reconstruct(points[:40_000], r, client=client, tile=10_000, gather=False,
                           out=tmp_path / "t", _normals_halo=1e-4)
     m = json.loads((tmp_path / "t" / "manifest.json").read_text())
     assert got.manifest["normals_rounds"] >= 2

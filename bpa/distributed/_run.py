@@ -1,0 +1,154 @@
+"""One distributed reconstruction, step by step: check, ship, plan, normals, tiles and seams,
+then the mesh gathered here or the manifest of the folder the workers wrote."""
+from __future__ import annotations
+
+import sys
+import time
+import uuid
+from typing import NamedTuple
+
+import numpy as np
+
+from bpa import _kernels as K
+from bpa._config import DEFAULT_RADIUS_FACTOR
+from bpa._mesh import Mesh, ReconstructionStats
+from bpa._validate import as_radii
+from bpa.distributed._client import get_client
+from bpa.distributed._folder import prepare_folder, write_manifest
+from bpa.distributed._normals import first_halo, normals_phase, oriented_tile_pieces, owned_normals
+from bpa.distributed._sources import gather_points, open_source, ship
+from bpa.distributed._tiling import make_plan, split_pieces, submit_tiles_and_seams
+
+
+class _Ran(NamedTuple):
+    """What the cluster sent back: task results, the plan and the bookkeeping."""
+
+    results: list         # tile results in cut order, then seam results
+    plan: object          # _tiling.Plan
+    pspecs: list          # the points' chunk specs, as shipped
+    timings: dict
+    ninfos: list          # the normals tasks' infos
+    nrounds: int | None   # rounds of the normals phase (None: normals given)
+    normals: np.ndarray | None  # (n, 3) estimated normals, when estimated and gathered
+
+
+def _check_options(tile, radius_factor, workers, radii, gather, out):
+    """The checked scalar options: (radii or None, the output folder or None)."""
+    if tile is not None and (not isinstance(tile, (int, np.integer)) or tile < 1000):
+        raise ValueError(f"tile must be an integer >= 1000 (points per tile), got {tile!r}")
+    if not (np.isfinite(radius_factor) and radius_factor > 0):
+        raise ValueError(f"radius_factor must be a positive number, got {radius_factor!r}")
+    if workers is not None and (not isinstance(workers, (int, np.integer)) or workers < 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if radii is not None:
+        radii = as_radii(radii)
+    if not gather:
+        out = prepare_folder(out)
+    elif out is not None:
+        raise ValueError("out is only used with gather=False")
+    return radii, out
+
+
+def _on_cluster(client, src, radii, *, tile, halo, out, gather, radius_factor, progress, seed,
+                normals_halo) -> _Ran:
+    """Sample, estimate normals if needed, and run the tile and seam tasks on ``client``."""
+    uid = uuid.uuid4().hex[:8]
+    pspecs, nspecs, pdata, ndata = ship(client, uid, src)
+    timings = {}
+    t = time.perf_counter()
+    plan = make_plan(client, src, pspecs, pdata, radii, radius_factor=radius_factor, halo=halo,
+                     tile=tile, seed=seed)
+    timings["sample"] = time.perf_counter() - t
+    ninfos, nrounds, own_normals = [], None, None
+    if src.estimate:
+        t = time.perf_counter()
+        nres, signs, nrounds = normals_phase(client, uid, pspecs, pdata, src.offsets, src.n,
+                                             plan.cuts, plan.axis, first_halo(plan, normals_halo),
+                                             plan.knn, src.viewpoint, ninfos)
+        timings["normals"] = time.perf_counter() - t
+        tile_pieces = oriented_tile_pieces(client, uid, plan, nres, signs)
+        if gather:
+            own_normals = owned_normals(client, uid, tile_pieces)
+        del nres
+    t = time.perf_counter()
+    if not src.estimate:
+        tile_pieces = split_pieces(client, uid, plan, pspecs, nspecs, pdata, ndata, src.offsets)
+    tiles, seams = submit_tiles_and_seams(client, uid, plan, tile_pieces,
+                                          None if gather else str(out), src.estimate)
+    del tile_pieces
+    if progress and sys.stderr.isatty():
+        # why: distributed is an optional extra; import bpa.distributed must work without it
+        from distributed import progress as dask_progress
+
+        dask_progress(tiles + seams)
+    results = client.gather(tiles + seams)
+    timings["tiles_and_seams"] = time.perf_counter() - t
+    est_normals = None
+    if own_normals is not None:
+        est_normals = np.empty((src.n, 3))
+        for gid, nrm in client.gather(own_normals):
+            est_normals[gid] = nrm
+    return _Ran(results, plan, pspecs, timings, ninfos, nrounds, est_normals)
+
+
+def _stats_fields(ran, infos, estimate):
+    """The ReconstructionStats fields common to the gathered and the written mesh."""
+    plan, ntiles = ran.plan, len(ran.plan.cuts) + 1
+    counters = np.sum([r["info"]["counters"] for r in ran.results], axis=0)
+    return dict(radii=tuple(plan.radii), radius_rule=plan.rule, seeds=int(counters[K.C_SEEDS]),
+                pivots=int(counters[K.C_PIVOTS]), seed_candidates=int(counters[K.C_SEED_TRIED]),
+                reactivated=int(counters[K.C_REACTIVATED]),
+                rejections={"no_hit": int(counters[K.C_NO_HIT]), "normal": int(counters[K.C_NORMAL]),
+                            "interior_vertex": int(counters[K.C_INTERIOR]),
+                            "non_manifold": int(counters[K.C_NONMANIFOLD]),
+                            "degenerate": int(counters[K.C_DEGENERATE])},
+                timings=ran.timings, workers=ntiles, normals_estimated=estimate,
+                seam_pivots=int(sum(i.get("frozen", 0) for i in infos[:ntiles])))
+
+
+def _gathered_mesh(ran, stats_kw, source, src) -> Mesh:
+    """The tiles' and seams' faces as one Mesh over the input points, in input order."""
+    faces = np.concatenate([r["faces"] for r in ran.results]).astype(np.int64)
+    face_radius = np.concatenate([r["radius"] for r in ran.results]).astype(np.float64)
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, cnt = np.unique(e[:, 0] * np.int64(src.n) + e[:, 1], return_counts=True)
+    radii = ran.plan.radii
+    stats = ReconstructionStats(boundary_edges=int((cnt == 1).sum()),
+                                faces_per_radius=tuple(int((face_radius == r).sum()) for r in radii),
+                                **stats_kw)
+    if src.estimate:
+        # unit already, as bpa.estimate_normals returns them (normalising twice moves ulps)
+        vertices = gather_points(source, None, ran.pspecs, points_only=True)[0]
+        vnormals = ran.normals
+    else:
+        vertices, vnormals = gather_points(source, src.normals, ran.pspecs)
+    return Mesh(vertices, faces, vnormals, stats, face_radius)
+
+
+def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=None,
+                 tile: int | None = None, halo: float | None = None, gather: bool = True, out=None,
+                 workers: int | None = None, radius_factor: float = DEFAULT_RADIUS_FACTOR,
+                 progress: bool = False, seed: int = 0, _normals_halo: float | None = None):
+    """The body of :func:`reconstruct` and :func:`reconstruct_to_folder` (``gather`` picks which;
+    ``_normals_halo``: the first halo of the normals tasks instead of the sampled estimate, so
+    that tests can force the per-tile widening with a narrow one)."""
+    t_start = time.perf_counter()
+    radii, out = _check_options(tile, radius_factor, workers, radii, gather, out)
+    src = open_source(source, normals, viewpoints)
+    client, cluster = get_client(client, workers)
+    try:
+        ran = _on_cluster(client, src, radii, tile=tile, halo=halo, out=out, gather=gather,
+                          radius_factor=radius_factor, progress=progress, seed=seed,
+                          normals_halo=_normals_halo)
+    finally:
+        if cluster is not None:
+            client.close()
+            cluster.close()
+    ntiles = len(ran.plan.cuts) + 1
+    infos = [{k: v for k, v in r["info"].items() if k != "counters"} for r in ran.results]
+    ran.timings["total"] = time.perf_counter() - t_start
+    stats_kw = _stats_fields(ran, infos, src.estimate)
+    if not gather:
+        return write_manifest(out, src.n, ran.plan, ran.results[:ntiles], ran.results[ntiles:],
+                              infos, ran.ninfos, ReconstructionStats(**stats_kw), ran.nrounds)
+    return _gathered_mesh(ran, stats_kw, source, src)
