@@ -1,7 +1,12 @@
 """bpa.distributed on a LocalCluster of 2 worker processes, against the single-machine results."""
 from __future__ import annotations
 
+import inspect
 import os
+import pydoc
+import re
+import subprocess
+import sys
 import threading
 import time
 
@@ -10,9 +15,9 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
+import averaging.distributed as ad  # noqa: E402
 import bpa  # noqa: E402
 import bpa.distributed as bd  # noqa: E402
-import averaging.distributed as ad  # noqa: E402
 from averaging import average_clouds  # noqa: E402
 from bpa.distributed import _normals, _sources, _tiling  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
@@ -45,7 +50,7 @@ def test_million_points_match_the_single_machine_mesh(client, million):
     assert abs(mesh.n_faces - ref.n_faces) <= 0.005 * ref.n_faces
     nonmanifold, repeated_directed, repeated_faces = _edge_checks(mesh.faces, len(points))
     assert nonmanifold == 0 and repeated_directed == 0 and repeated_faces == 0
-    assert mesh.stats.boundary_edges <= ref.stats.boundary_edges + 0.001 * ref.n_faces
+    assert mesh.stats.boundary_edge_count <= ref.stats.boundary_edge_count + 0.001 * ref.n_faces
     assert len(normal_disagreements(points, normals, mesh.faces)) == 0
     # empty balls by brute force on a sample, half of it from the seam faces
     rng = np.random.default_rng(0)
@@ -184,7 +189,8 @@ def test_default_tile_follows_the_worker_memory_limit(tmp_path):
     gib = 2**30
     assert _tiling._default_tile([{"memory_limit": 0}, {}], _tiling._TILE_BYTES) == _tiling._TILE
     assert _tiling._default_tile([{"memory_limit": 64 * gib}], _tiling._TILE_BYTES) == _tiling._TILE
-    three = _tiling._default_tile([{"memory_limit": 3 * gib}, {"memory_limit": 8 * gib}], _tiling._TILE_BYTES)
+    three = _tiling._default_tile([{"memory_limit": 3 * gib}, {"memory_limit": 8 * gib}],
+                                  _tiling._TILE_BYTES)
     assert three == int(0.25 * 3 * gib / _tiling._TILE_BYTES) and 1_500_000 < three < 1_600_000
     assert _tiling._default_tile([{"memory_limit": 3 * gib}], _normals._NORMALS_BYTES) < 500_000
     # chunks of a memmap and of a Fortran-ordered .npy are read as the arrays they store
@@ -195,6 +201,22 @@ def test_default_tile_follows_the_worker_memory_limit(tmp_path):
         for spec, _ in _sources._chunks_of(src, "source"):
             got = _sources._load(spec, None, slice(3, 6))
             np.testing.assert_array_equal(got, a[spec[2]:spec[3], 3:])
+
+
+@pytest.mark.parametrize("fn", [bd.reconstruct, bd.reconstruct_to_folder, bd.read_tiles,
+                                bd.get_client])
+def test_help_names_every_parameter(fn):
+    doc = pydoc.render_doc(fn, renderer=pydoc.plaintext)
+    missing = [p for p in inspect.signature(fn).parameters
+               if not re.search(rf"^\s*{p} :", doc, flags=re.M)]
+    assert missing == [], f"{fn.__name__}: help() does not describe {missing}"
+
+
+def test_import_leaves_dask_alone():
+    # dask is an optional extra: the package imports it only when a cluster is asked for
+    code = "import sys, bpa.distributed; print(sorted({'dask', 'distributed'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 def test_cli_reconstruct_distributed(tmp_path):
