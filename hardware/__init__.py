@@ -1,9 +1,10 @@
 """hardware: device Protocols, real serial/OpenCV back ends, firmware emulators, a virtual rig,
-and the scan loop.
+the one rule that places a mesh on the platform, and the scan loop.
 
-Imports :mod:`triangulation` (camera model, profiler, triangulator) and :mod:`bpa.io` (PLY
-writing), nothing else of the project. Public names load on first use, so ``import hardware``
-stays cheap and does not need OpenCV.
+Imports public names of :mod:`triangulation` (camera model, profiler, triangulator, the rig
+calibration) and of the ``bpa`` core (:mod:`bpa.io` for PLY writing, :mod:`bpa.samples` for the
+bundled meshes), nothing else of the project. Public names load on first use, so
+``import hardware`` stays cheap and does not need OpenCV.
 """
 from __future__ import annotations
 
@@ -23,9 +24,12 @@ _LAZY = {
     "FabScanEmulator": "hardware.emulators",
     "list_serial_ports": "hardware.devices",
     "list_cameras": "hardware.devices",
+    "read_calibration": "hardware.devices",
+    "open_rig": "hardware.devices",
     "pencil_holder": "hardware.objects",
     "sphere": "hardware.objects",
-    "load_object": "hardware.objects",
+    "place_object": "hardware.objects",
+    "Placement": "hardware.objects",
     "VirtualRig": "hardware.virtual",
     "virtual_rig": "hardware.virtual",
     "RigGeometry": "hardware.virtual",

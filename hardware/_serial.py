@@ -7,6 +7,8 @@ from __future__ import annotations
 import errno
 import time
 
+import serial
+
 from .errors import BoardDisconnectedError, BoardReplyError, BoardTimeoutError, PortError
 
 __all__ = ["SerialLink", "open_serial"]
@@ -34,8 +36,6 @@ def open_serial(port, *, baudrate: int, timeout: float, serial_factory=None):
     serial_factory : callable, optional
         Replaces ``serial.Serial`` (tests inject fakes); called with the same keyword arguments.
     """
-    import serial
-
     if not isinstance(port, str) or not port:
         raise PortError(f"port must be a non-empty string such as '/dev/ttyUSB0', got {port!r}")
     factory = serial_factory or serial.serial_for_url
@@ -104,8 +104,6 @@ class SerialLink:
                                       f"was disconnected or reset: {_CHECK_LINK}")
 
     def write_raw(self, data: bytes) -> None:
-        import serial
-
         try:
             self.ser.write(data)
             flush = getattr(self.ser, "flush", None)
@@ -115,8 +113,6 @@ class SerialLink:
             raise self._io_failed(exc) from exc
 
     def discard_input(self) -> None:
-        import serial
-
         try:
             self.ser.reset_input_buffer()
         except (serial.SerialException, OSError, _TermiosError) as exc:
@@ -127,8 +123,6 @@ class SerialLink:
 
         Empty lines (GRBL prints ``\\r\\n`` before its banner) are skipped.
         """
-        import serial
-
         deadline = time.monotonic() + (self.timeout if timeout is None else float(timeout))
         buf = b""
         while True:

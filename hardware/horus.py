@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 
 from ._serial import SerialBoard, SerialLink, open_serial
-from .errors import BoardTimeoutError, HandshakeError
+from .errors import BoardReplyError, BoardTimeoutError, HandshakeError
 
 __all__ = ["HorusBoard", "BoardLaser"]
 
@@ -192,7 +192,5 @@ class HorusBoard(SerialBoard):
         try:
             return int(lines[-1])
         except (IndexError, ValueError):
-            from .errors import BoardReplyError
-
             raise BoardReplyError(f"{self.link.name}: M50T{pin} gave {lines!r}, expected a number: "
                                   f"check the firmware version") from None

@@ -1,15 +1,34 @@
-"""Objects for the virtual rig: the paper's test object (a pencil holder), a sphere, mesh files.
+"""Objects to scan: the paper's test object (a pencil holder), a sphere, and the one rule that
+places any mesh (file, bundled sample or trimesh) on the platform.
 
 All objects are in millimetres in the object frame of the turntable: standing on the platform
 (``y = 0``), centred on the rotation axis (the y axis).
 """
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["pencil_holder", "sphere", "load_object"]
+from bpa.samples import MESHES, mesh_path
+
+__all__ = ["pencil_holder", "sphere", "place_object", "Placement", "PLACE_TOL_MM", "MM_RANGE",
+           "FIT_SIZE_MM"]
+
+#: A mesh "already stands on the platform" when its lowest point is within this of y = 0 and the
+#: centre of its bounding box within this of the rotation axis (x = z = 0), in mm.
+PLACE_TOL_MM = 0.01
+
+#: A mesh whose largest extent lies in this range (mm) is taken to be in millimetres as it is.
+MM_RANGE = (10.0, 200.0)
+
+#: Otherwise (units unknown: metres, unit-less models) it is scaled so that its largest extent is
+#: this many mm: the size of the default pencil holder, which the virtual rig's cameras frame.
+FIT_SIZE_MM = 100.0
+
+_BUILT_IN = "pencil holder (built-in)"
 
 
 def _ribbed_radius(phi, radius, n_ribs, rib_depth, rib_width):
@@ -70,7 +89,7 @@ def pencil_holder(*, radius: float = 36.0, height: float = 100.0, wall: float = 
     >>> bool(mesh.is_watertight), round(float(mesh.bounds[1, 1]), 1)
     (True, 100.0)
     """
-    import trimesh
+    import trimesh  # heavy (~0.3 s): only objects need it, not `import hardware`
 
     if not (0 < wall < radius) or not (0 < bottom < height):
         raise ValueError(f"need 0 < wall < radius and 0 < bottom < height, got wall={wall}, "
@@ -134,7 +153,7 @@ def sphere(radius: float = 40.0, *, center=(0.0, 45.0, 0.0), subdivisions: int =
     -------
     trimesh.Trimesh
     """
-    import trimesh
+    import trimesh  # heavy (~0.3 s): only objects need it, not `import hardware`
 
     if not radius > 0:
         raise ValueError(f"radius must be > 0, got {radius}")
@@ -143,50 +162,174 @@ def sphere(radius: float = 40.0, *, center=(0.0, 45.0, 0.0), subdivisions: int =
     return mesh
 
 
-def load_object(path, *, scale: float = 1.0, place: bool = True):
-    """Read a mesh file for the virtual rig.
+@dataclass
+class Placement:
+    """The object to scan, in mm in the turntable frame, and how it got there.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        The true surface as scanned: standing on y = 0, centred on the y axis.
+    source : str
+        What it was made from: ``"pencil holder (built-in)"``, a sample name or a file path.
+    scale : float
+        Factor applied to the input's coordinates (1.0 when it was used as it is).
+    offset : (3,) float64
+        Translation applied after scaling (mm).
+    rule : str
+        Which placement rule was applied, in words.
+    """
+
+    mesh: object
+    source: str
+    scale: float
+    offset: np.ndarray
+    rule: str
+
+    @property
+    def size(self) -> float:
+        """Largest extent of the object's bounding box (mm): the "object size" of the 1 % target."""
+        return float(np.max(self.mesh.extents))
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary: source, scale, offset, rule, size, bounds, true area and faces."""
+        lo, hi = self.mesh.bounds
+        return {"source": self.source, "scale": float(self.scale),
+                "offset_mm": [float(x) for x in self.offset], "rule": self.rule,
+                "size_mm": self.size, "bounds_mm": [[float(x) for x in lo], [float(x) for x in hi]],
+                "true_area_mm2": float(self.mesh.area), "true_faces": int(len(self.mesh.faces))}
+
+
+def place_object(mesh=None, *, scale=None) -> Placement:
+    """The object to scan, in mm, standing on the platform centre.
+
+    Rules, in this order:
+
+    1. ``mesh=None``: the built-in pencil holder (already in place).
+    2. ``scale`` given: coordinates × ``scale``, then rule 4's translation (unless the scaled mesh
+       already stands, rule 3).
+    3. A mesh that already stands on the platform (lowest point within :data:`PLACE_TOL_MM` of
+       y = 0, bounding-box centre within :data:`PLACE_TOL_MM` of the axis) and whose largest
+       extent is in :data:`MM_RANGE` is scanned where it is, so outputs compare to it in its own
+       frame.
+    4. Otherwise it is translated so that its lowest point is at y = 0 and the centre of its
+       bounding box on the y axis; and, when its largest extent is outside :data:`MM_RANGE`
+       (units unknown: the bundled bunny is in metres, spot and fandisk are unit-less), scaled
+       first so that the largest extent is :data:`FIT_SIZE_MM` (the pencil holder's size, which
+       the virtual cameras frame). The object is never rotated: y is up.
 
     Parameters
     ----------
-    path : str or Path
-        Any mesh format trimesh reads (``.obj``, ``.stl``, ``.ply``, ``.off``, ``.glb``).
-    scale : float
-        Factor applied to the vertices (e.g. 1000 for a mesh in metres).
-    place : bool
-        Stand the mesh on the platform: translate it so that its lowest point is at ``y = 0``
-        and the centre of its bounding box lies on the rotation axis.
+    mesh : None, str, Path or trimesh.Trimesh
+        ``None`` (pencil holder), a bundled sample name (``"bunny"``, ``"spot"``, ``"fandisk"``),
+        a mesh file trimesh reads (``.obj``, ``.stl``, ``.ply``, ``.off``, ``.glb``), or a mesh
+        (not modified).
+    scale : float, optional
+        Explicit factor (e.g. 1000 for metres); turns off the automatic unit rule.
 
     Returns
     -------
-    trimesh.Trimesh
-        A new mesh (the file is never modified).
+    Placement
+        ``placement.mesh`` is a new trimesh.Trimesh, vertices (n, 3) float64 in mm, faces (m, 3)
+        int64 in the input's order (the file is never modified).
 
     Raises
     ------
     FileNotFoundError
-        ``path`` does not exist.
+        A path that does not exist (and is not a sample name).
     ValueError
-        The file cannot be read as a mesh, or holds no triangles.
-    """
-    import trimesh
+        ``scale`` not positive, a file that cannot be read or holds no triangles, non-finite
+        coordinates, a mesh of zero size.
 
-    path = Path(path)
+    Examples
+    --------
+    >>> placed = place_object("bunny")                      # doctest: +SKIP
+    >>> round(placed.size, 6), float(placed.mesh.bounds[0, 1])
+    (100.0, 0.0)
+    """
+    import trimesh  # heavy (~0.3 s): only objects need it, not `import hardware`
+
+    if scale is not None:
+        scale = _positive_float("scale", scale)
+    if mesh is None:
+        if scale is None:
+            return Placement(pencil_holder(), _BUILT_IN, 1.0, np.zeros(3),
+                             "built-in object, already standing on the platform")
+        tm, source = pencil_holder(), _BUILT_IN
+    elif isinstance(mesh, trimesh.Trimesh):
+        if len(mesh.faces) == 0:
+            raise ValueError("mesh holds no triangles")
+        tm, source = mesh, "trimesh.Trimesh"
+    elif isinstance(mesh, (str, Path)):
+        path = Path(mesh)
+        if not path.exists() and str(mesh) in MESHES:
+            path, source = mesh_path(str(mesh)), f"{mesh} (bundled sample)"
+        else:
+            source = str(path)
+        tm = _read_mesh(path)
+    else:
+        raise ValueError(f"mesh must be None, a path, a sample name or a trimesh.Trimesh, "
+                         f"got {type(mesh).__name__}")
+    v = np.asarray(tm.vertices, dtype=np.float64)
+    faces = np.asarray(tm.faces, dtype=np.int64)
+    if not np.isfinite(v).all():
+        raise ValueError("mesh has non-finite vertex coordinates")
+    extent = float(np.max(v.max(0) - v.min(0)))
+    if not extent > 0:
+        raise ValueError("mesh has zero size")
+    if scale is None:
+        if _stands(v) and MM_RANGE[0] <= extent <= MM_RANGE[1]:
+            return Placement(trimesh.Trimesh(v.copy(), faces, process=False), source, 1.0,
+                             np.zeros(3), f"already stands on the platform (within "
+                                          f"{PLACE_TOL_MM} mm) and is {extent:.4g} mm: scanned where it is")
+        if MM_RANGE[0] <= extent <= MM_RANGE[1]:
+            factor, why = 1.0, f"taken as mm ({extent:.4g} mm)"
+        else:
+            factor = FIT_SIZE_MM / extent
+            why = (f"largest extent {extent:.4g} is outside {MM_RANGE[0]:g}..{MM_RANGE[1]:g} mm: "
+                   f"scaled by {factor:.6g} to {FIT_SIZE_MM:g} mm")
+    else:
+        factor, why = scale, f"scaled by {scale:g} (given)"
+    v = v * factor
+    if _stands(v):
+        return Placement(trimesh.Trimesh(v, faces, process=False), source, factor, np.zeros(3),
+                         why + "; already stands on the platform: not moved")
+    lo, hi = v.min(0), v.max(0)
+    offset = -np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
+    return Placement(trimesh.Trimesh(v + offset, faces, process=False), source, factor, offset,
+                     why + "; moved to stand on the platform centre (min y = 0, bbox centre on the axis)")
+
+
+def _stands(v: np.ndarray) -> bool:
+    lo, hi = v.min(0), v.max(0)
+    return bool(abs(lo[1]) <= PLACE_TOL_MM and abs((lo[0] + hi[0]) / 2) <= PLACE_TOL_MM
+                and abs((lo[2] + hi[2]) / 2) <= PLACE_TOL_MM)
+
+
+def _positive_float(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    return v
+
+
+def _read_mesh(path: Path):
+    """The triangles of a mesh file as they are (not placed, not scaled); errors name the file."""
+    import trimesh  # heavy (~0.3 s): only objects need it, not `import hardware`
+
     if not path.exists():
         raise FileNotFoundError(f"mesh file {str(path)!r} does not exist")
     if path.is_dir():
         raise ValueError(f"mesh {str(path)!r} is a directory, not a mesh file")
-    if not scale > 0:
-        raise ValueError(f"scale must be > 0, got {scale}")
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for a corrupt file
         raise ValueError(f"mesh {str(path)!r} cannot be read: {exc}") from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or len(mesh.vertices) == 0:
         raise ValueError(f"mesh {str(path)!r} holds no triangles")
-    vertices = np.asarray(mesh.vertices, dtype=np.float64) * float(scale)
-    if not np.isfinite(vertices).all():
+    if not np.isfinite(np.asarray(mesh.vertices, dtype=np.float64)).all():
         raise ValueError(f"mesh {str(path)!r} has non-finite vertex coordinates")
-    if place:
-        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-        vertices = vertices - np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
-    return trimesh.Trimesh(vertices, np.asarray(mesh.faces, dtype=np.int64), process=False)
+    return mesh

@@ -14,7 +14,7 @@ __all__ = ["OpenCVCamera", "import_cv2"]
 def import_cv2():
     """Import ``cv2`` or raise an ``ImportError`` that says how to install it."""
     try:
-        import cv2
+        import cv2  # optional extra "camera": only real cameras need OpenCV
     except ImportError as exc:
         raise ImportError("OpenCV is needed for real cameras: pip install 'bpa-scan[camera]' "
                           "(opencv-python-headless)") from exc

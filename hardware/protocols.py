@@ -8,7 +8,10 @@ camera that has them exposes e.g. ``exposure`` as a settable attribute, and code
 such cameras).
 
 Units: the turntable API works in **degrees** (what the firmware speaks); the calibration
-(:class:`triangulation.Turntable`) and the triangulator work in radians. The scan loop converts.
+(:class:`triangulation.TurntableAxis`) and the triangulator work in radians. The scan loop converts.
+
+:class:`RigCalibration` is :class:`triangulation.calibration.RigCalibration` (one class, one file
+format), re-exported here because every :class:`Rig` holds one.
 """
 from __future__ import annotations
 
@@ -16,6 +19,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+
+from triangulation.calibration import RigCalibration
 
 __all__ = ["Camera", "Laser", "Turntable", "Rig", "RigCalibration", "has_capability"]
 
@@ -63,62 +68,6 @@ class Turntable(Protocol):
 def has_capability(device: Any, name: str) -> bool:
     """True when ``device`` offers the optional capability ``name`` (e.g. ``"exposure"``)."""
     return hasattr(device, name)
-
-
-@dataclass
-class RigCalibration:
-    """Where everything is, in the world frame of the paper (origin at the platform centre, y up).
-
-    Attributes
-    ----------
-    cameras : list of triangulation.Camera
-        One per physical camera, in the rig's camera order.
-    planes : list of triangulation.LaserPlane
-        One per laser, in the rig's laser order.
-    turntable : triangulation.Turntable
-    """
-
-    cameras: list
-    planes: list
-    turntable: Any
-
-    def to_dict(self) -> dict:
-        """A JSON-ready description (used in ``scan.json``)."""
-        return {
-            "cameras": [c.to_dict() for c in self.cameras],
-            "planes": [{"normal": [float(v) for v in np.asarray(p.normal)], "offset": float(p.offset)}
-                       for p in self.planes],
-            "turntable": {
-                "axis_point": [float(v) for v in np.asarray(self.turntable.axis_point)],
-                "axis_direction": [float(v) for v in np.asarray(self.turntable.axis_direction)],
-            },
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "RigCalibration":
-        """Inverse of :meth:`to_dict`; raises ``ValueError`` naming the missing key.
-
-        Also reads the file that calibration writes
-        (:meth:`triangulation.calibration.RigCalibration.save`: one ``laser_plane``), so that a
-        rig calibrated with :mod:`triangulation` can scan with ``bpa scan --calibration``.
-        """
-        from triangulation import Camera as CameraModel, LaserPlane, Turntable as TurntableModel
-
-        if isinstance(data, dict) and "planes" not in data and "laser_plane" in data:
-            from triangulation.calibration import RigCalibration as Calibrated
-
-            calibrated = Calibrated.from_dict(data)
-            return cls(list(calibrated.cameras), [calibrated.laser], calibrated.turntable)
-        try:
-            cameras = [CameraModel.from_dict(c) for c in data["cameras"]]
-            planes = [LaserPlane(np.asarray(p["normal"], dtype=np.float64), float(p["offset"]))
-                      for p in data["planes"]]
-            tt = data["turntable"]
-            turntable = TurntableModel(np.asarray(tt["axis_point"], dtype=np.float64),
-                                       np.asarray(tt["axis_direction"], dtype=np.float64))
-        except KeyError as exc:
-            raise ValueError(f"calibration: missing key {exc.args[0]!r}") from exc
-        return cls(cameras, planes, turntable)
 
 
 @dataclass

@@ -12,14 +12,20 @@ finished scan is refused unless ``force=True``; nothing is deleted before that c
 """
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
+
+from bpa.io import write_points
+from triangulation import (CameraPoints, RigCalibration, estimate_normals_toward, find_laser_line,
+                           triangulate)
 
 from .errors import ScanExistsError
 from .protocols import Rig
@@ -45,11 +51,6 @@ class ScanTimings:
     io_s: float = 0.0
     normals_s: float = 0.0
     total_s: float = 0.0
-
-    @property
-    def rendering_s(self) -> float:
-        """Alias of :attr:`capture_s` for the virtual rig."""
-        return self.capture_s
 
 
 @dataclass
@@ -94,8 +95,6 @@ class ScanResult:
 
 
 def _library_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("bpa-scan")
     except PackageNotFoundError:  # pragma: no cover - running from a source tree
@@ -128,8 +127,6 @@ def _frame_path(out: Path, k: int) -> Path:
 
 
 def _save_frame(path: Path, k: int, angle_deg: float, parts: list) -> None:
-    import io
-
     arrays = {"step": np.int64(k), "angle_deg": np.float64(angle_deg), "n_cameras": np.int64(len(parts))}
     for c, p in enumerate(parts):
         arrays[f"c{c}_points"] = p.points
@@ -142,8 +139,6 @@ def _save_frame(path: Path, k: int, angle_deg: float, parts: list) -> None:
 
 
 def _load_frame(path: Path, n_cameras: int):
-    from triangulation import CameraPoints
-
     try:
         with np.load(path) as z:
             k = int(z["step"])
@@ -172,6 +167,22 @@ def _our_files(out: Path, n_cameras: int):
     files = [out / _SIDECAR] + [out / f"camera{c + 1}.ply" for c in range(n_cameras)]
     frames = sorted((out / _FRAMES).glob("step_*.npz")) if (out / _FRAMES).is_dir() else []
     return [f for f in files if f.exists()], frames
+
+
+def _same_setting(key: str, before, now) -> bool:
+    """Whether a setting recorded in ``scan.json`` equals this call's (JSON-normalised).
+
+    A calibration is compared after reading it back, so that a scan started with an older
+    layout of the calibration (see :meth:`RigCalibration.from_dict`) can be resumed.
+    """
+    now = json.loads(json.dumps(now))
+    if key == "calibration" and before != now:
+        try:
+            before = RigCalibration.from_dict(before).to_dict()
+        except (ValueError, TypeError):
+            return False
+        before = json.loads(json.dumps(before))
+    return before == now
 
 
 def _prepare_out(out: Path, settings: dict, resume: bool, force: bool) -> dict | None:
@@ -204,7 +215,7 @@ def _prepare_out(out: Path, settings: dict, resume: bool, force: bool) -> dict |
                                  f"pass force=True (--force) to start over")
             return None
         for key in ("steps", "laser", "start_deg", "n_cameras", "calibration", "profiler"):
-            if previous.get("settings", {}).get(key) != json.loads(json.dumps(settings[key])):
+            if not _same_setting(key, previous.get("settings", {}).get(key), settings[key]):
                 raise ValueError(f"cannot resume the scan in {str(out)!r}: its {key!r} differs from "
                                  f"this call's; use the same settings, or force=True (--force) to "
                                  f"start over")
@@ -274,8 +285,6 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     >>> result.paths                                          # doctest: +SKIP
     [PosixPath('holder-scan/camera1.ply'), PosixPath('holder-scan/camera2.ply')]
     """
-    from triangulation import CameraPoints, estimate_normals_toward, find_laser_line, triangulate
-
     if not isinstance(rig, Rig):
         raise TypeError(f"rig must be a hardware.Rig, got {type(rig).__name__}")
     steps = _check_steps(steps)
@@ -291,106 +300,22 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     previous = _prepare_out(out, settings, resume, force)
     (out / _FRAMES).mkdir(parents=True, exist_ok=True)
 
-    __version__ = _library_version()
-    n_cam = len(rig.cameras)
-    cal = rig.calibration
-    plane = cal.planes[laser]
     sidecar = out / _SIDECAR
-    meta = previous or {
-        "format": FORMAT, "library_version": __version__, "finished": False,
-        "settings": json.loads(json.dumps(settings)), "rig_info": json.loads(json.dumps(rig.info, default=str)),
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "angles_deg": [None] * steps,
-    }
-    meta["library_version"] = __version__
-    _write_json(sidecar, meta)
-
-    done = {}
-    for path in sorted((out / _FRAMES).glob("step_*.npz")):
-        k, angle, parts = _load_frame(path, n_cam)
-        if 0 <= k < steps:
-            done[k] = (angle, parts)
+    meta = _start_sidecar(sidecar, previous, settings, rig, steps)
+    done = _frames_on_disk(out, len(rig.cameras), steps)
     todo = [k for k in range(steps) if k not in done]
 
     timings = ScanTimings()
     t_start = time.perf_counter()
     scene = getattr(rig, "scene", None)
     render0 = asdict(scene.times) if scene is not None else {}
-    lasers = rig.lasers
-    n_points = sum(len(p) for _, parts in done.values() for p in parts)
-
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=steps, initial=steps - len(todo), unit="step", desc="scan",
-                   dynamic_ncols=True)
-        bar.set_postfix(points=n_points)
-
-    def _flush():
-        for cam in rig.cameras:
-            flush = getattr(cam, "flush", None)
-            if flush is not None:
-                flush()
-
-    def _capture_all():
-        t0 = time.perf_counter()
-        frames = [cam.capture() for cam in rig.cameras]
-        timings.capture_s += time.perf_counter() - t0
-        return frames
-
-    try:
-        t0 = time.perf_counter()
-        for las in lasers:
-            las.off()
-        rig.turntable.enable()
-        timings.motion_s += time.perf_counter() - t0
-        for k in todo:
-            target = start_deg + 360.0 * k / steps
-            t0 = time.perf_counter()
-            rig.turntable.move_to(target)
-            angle_deg = float(rig.turntable.angle_deg)
-            _flush()
-            timings.motion_s += time.perf_counter() - t0
-            off = _capture_all()
-            t0 = time.perf_counter()
-            lasers[laser].on()
-            _flush()
-            timings.motion_s += time.perf_counter() - t0
-            on = _capture_all()
-            t0 = time.perf_counter()
-            lasers[laser].off()
-            timings.motion_s += time.perf_counter() - t0
-            parts = []
-            angle = math.radians(angle_deg)
-            for c in range(n_cam):
-                t0 = time.perf_counter()
-                line = find_laser_line(on[c], background=off[c], **profiler_options)
-                t1 = time.perf_counter()
-                parts.append(triangulate(line, cal.cameras[c], plane, cal.turntable, angle,
-                                         camera_index=c, frame=k))
-                t2 = time.perf_counter()
-                timings.profiling_s += t1 - t0
-                timings.triangulation_s += t2 - t1
-            t0 = time.perf_counter()
-            _save_frame(_frame_path(out, k), k, angle_deg, parts)
-            timings.io_s += time.perf_counter() - t0
-            done[k] = (angle_deg, parts)
-            n_points += sum(len(p) for p in parts)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(points=n_points)
-    finally:
-        for las in lasers:
-            try:
-                las.off()
-            except Exception:  # noqa: BLE001 - do not hide the original failure
-                pass
-        if bar is not None:
-            bar.close()
+    loop = _Loop(rig, int(laser), steps, start_deg, profiler_options, out, timings)
+    loop.run(todo, done, progress)
 
     t0 = time.perf_counter()
     angles = np.array([done[k][0] for k in range(steps)], dtype=np.float64)
-    clouds = [CameraPoints.concatenate([done[k][1][c] for k in range(steps)]) for c in range(n_cam)]
+    clouds = [CameraPoints.concatenate([done[k][1][c] for k in range(steps)])
+              for c in range(len(rig.cameras))]
     t1 = time.perf_counter()
     normals = []
     for cloud in clouds:
@@ -400,15 +325,7 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
             normals.append(np.zeros((len(cloud), 3)))
     t2 = time.perf_counter()
     timings.normals_s += t2 - t1
-    from bpa.io import write_points
-
-    paths = []
-    for c, (cloud, nrm) in enumerate(zip(clouds, normals)):
-        path = out / f"camera{c + 1}.ply"
-        write_points(path, cloud.points, nrm, {
-            "camera": cloud.camera.astype(np.int32), "frame": cloud.frame.astype(np.int32),
-            "row": cloud.row.astype(np.int32), "col": cloud.col.astype(np.float32)}, force=True)
-        paths.append(path)
+    paths = _write_clouds(out, clouds, normals)
     timings.io_s += (t1 - t0) + (time.perf_counter() - t2)
     timings.total_s = time.perf_counter() - t_start
     render_times = {}
@@ -422,6 +339,134 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     _write_json(sidecar, meta)
     return ScanResult(clouds, normals, paths, out, sidecar, angles, steps, len(todo), timings,
                       render_times)
+
+
+def _start_sidecar(sidecar: Path, previous: dict | None, settings: dict, rig, steps: int) -> dict:
+    """Write ``scan.json`` before the first step (a new one, or the resumed one, re-versioned)."""
+    library_version = _library_version()
+    meta = previous or {
+        "format": FORMAT, "library_version": library_version, "finished": False,
+        "settings": json.loads(json.dumps(settings)), "rig_info": json.loads(json.dumps(rig.info, default=str)),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "angles_deg": [None] * steps,
+    }
+    meta["library_version"] = library_version
+    _write_json(sidecar, meta)
+    return meta
+
+
+def _frames_on_disk(out: Path, n_cameras: int, steps: int) -> dict:
+    """Step -> (angle_deg, parts) of every frame file already in ``out/frames`` (on resume)."""
+    done = {}
+    for path in sorted((out / _FRAMES).glob("step_*.npz")):
+        k, angle, parts = _load_frame(path, n_cameras)
+        if 0 <= k < steps:
+            done[k] = (angle, parts)
+    return done
+
+
+def _write_clouds(out: Path, clouds: list, normals: list) -> list:
+    """``out/camera1.ply`` ... : points, normals and per-point camera, frame, row, col."""
+    paths = []
+    for c, (cloud, nrm) in enumerate(zip(clouds, normals)):
+        path = out / f"camera{c + 1}.ply"
+        write_points(path, cloud.points, nrm, {
+            "camera": cloud.camera.astype(np.int32), "frame": cloud.frame.astype(np.int32),
+            "row": cloud.row.astype(np.int32), "col": cloud.col.astype(np.float32)}, force=True)
+        paths.append(path)
+    return paths
+
+
+class _Loop:
+    """The steps of one :func:`scan` call: move, capture off/on, profile, triangulate, save.
+
+    Its arguments are :func:`scan`'s, already checked there; ``timings`` is updated in place.
+    """
+
+    def __init__(self, rig, laser: int, steps: int, start_deg: float, profiler_options: dict,
+                 out: Path, timings: ScanTimings):
+        self.rig, self.laser, self.steps, self.start_deg = rig, laser, steps, start_deg
+        self.profiler_options, self.out, self.timings = profiler_options, out, timings
+        self.plane = rig.calibration.planes[laser]
+
+    def run(self, todo: list, done: dict, progress: bool) -> None:
+        """Scan the steps ``todo``, adding each to ``done``; every laser is off afterwards."""
+        rig, timings = self.rig, self.timings
+        n_points = sum(len(p) for _, parts in done.values() for p in parts)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm  # only for the progress bar; keeps `import hardware` light
+
+            bar = tqdm(total=self.steps, initial=self.steps - len(todo), unit="step", desc="scan",
+                       dynamic_ncols=True)
+            bar.set_postfix(points=n_points)
+        try:
+            t0 = time.perf_counter()
+            for las in rig.lasers:
+                las.off()
+            rig.turntable.enable()
+            timings.motion_s += time.perf_counter() - t0
+            for k in todo:
+                angle_deg, parts = self._step(k)
+                done[k] = (angle_deg, parts)
+                n_points += sum(len(p) for p in parts)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(points=n_points)
+        finally:
+            for las in rig.lasers:
+                try:
+                    las.off()
+                except Exception:  # noqa: BLE001 - do not hide the original failure
+                    pass
+            if bar is not None:
+                bar.close()
+
+    def _flush(self) -> None:
+        for cam in self.rig.cameras:
+            flush = getattr(cam, "flush", None)
+            if flush is not None:
+                flush()
+
+    def _capture_all(self) -> list:
+        t0 = time.perf_counter()
+        frames = [cam.capture() for cam in self.rig.cameras]
+        self.timings.capture_s += time.perf_counter() - t0
+        return frames
+
+    def _step(self, k: int):
+        """Step ``k``: (the platform's reported angle in degrees, one CameraPoints per camera)."""
+        rig, timings, laser = self.rig, self.timings, self.rig.lasers[self.laser]
+        cal = rig.calibration
+        target = self.start_deg + 360.0 * k / self.steps
+        t0 = time.perf_counter()
+        rig.turntable.move_to(target)
+        angle_deg = float(rig.turntable.angle_deg)
+        self._flush()
+        timings.motion_s += time.perf_counter() - t0
+        off = self._capture_all()
+        t0 = time.perf_counter()
+        laser.on()
+        self._flush()
+        timings.motion_s += time.perf_counter() - t0
+        on = self._capture_all()
+        t0 = time.perf_counter()
+        laser.off()
+        timings.motion_s += time.perf_counter() - t0
+        parts = []
+        angle = math.radians(angle_deg)
+        for c in range(len(rig.cameras)):
+            t0 = time.perf_counter()
+            line = find_laser_line(on[c], background=off[c], **self.profiler_options)
+            t1 = time.perf_counter()
+            parts.append(triangulate(line, cal.cameras[c], self.plane, cal.turntable, angle,
+                                     camera_index=c, frame=k))
+            t2 = time.perf_counter()
+            timings.profiling_s += t1 - t0
+            timings.triangulation_s += t2 - t1
+        t0 = time.perf_counter()
+        _save_frame(_frame_path(self.out, k), k, angle_deg, parts)
+        timings.io_s += time.perf_counter() - t0
+        return angle_deg, parts
 
 
 def load_scan(out) -> dict:

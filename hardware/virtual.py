@@ -7,7 +7,7 @@ looking at the object.
 
 How a frame is rendered (per platform angle, then per camera):
 
-1. the mesh is rotated by the platform angle (:meth:`triangulation.Turntable.to_world`);
+1. the mesh is rotated by the platform angle (:meth:`triangulation.TurntableAxis.to_world`);
 2. the laser-lit curve is the mesh's section by the laser plane (exact, per triangle); samples
    along it are kept where the laser source sees them: no other part of the section crosses
    the ray from the source (an exact 2-D test inside the plane; the laser sheet is thin);
@@ -15,7 +15,7 @@ How a frame is rendered (per platform angle, then per camera):
    when it is not behind the buffer, so each camera's cloud gets the occlusion holes the paper
    describes (parts hidden from the laser, parts hidden from this camera);
 4. each visible sample adds a 2-D Gaussian of σ = ``stripe_sigma_px`` at its *distorted* pixel
-   position (:meth:`triangulation.Camera.project`), weighted by its projected length, so the
+   position (:meth:`triangulation.CameraModel.project`), weighted by its projected length, so the
    stripe is a ridge of set width centred exactly (sub-pixel) on the projected curve, with a
    peak ∝ cos(incidence) / distance² of the laser;
 5. the ambient image (the object flat-shaded under a fixed room light, a dark platform and
@@ -28,15 +28,19 @@ as dark, non-reflecting felt: the stripe is seen on the object only.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+import time
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
+
+from triangulation import CameraModel, LaserPlane, TurntableAxis
 
 from . import _config as cfg
 from ._render_kernels import (
     _ambient, _compose, _face_shading, _laser_lit, _project_pinhole, _rasterize, _slice_plane,
     _splat, _visible_from_camera,
 )
+from .objects import pencil_holder
 from .protocols import Rig, RigCalibration
 
 __all__ = ["RigGeometry", "RenderSettings", "VirtualScene", "VirtualCamera", "VirtualLaser",
@@ -97,24 +101,21 @@ class RigGeometry:
         return np.array([0.0, self.laser_height, self.laser_distance])
 
     def cameras(self):
-        """The two true :class:`triangulation.Camera` models: camera 0 at +x, camera 1 at −x."""
-        from triangulation import Camera
-
+        """The two true :class:`triangulation.CameraModel` models: camera 0 at +x, camera 1 at −x."""
         a = math.radians(self.camera_angle_deg)
         f = self.focal_px if self.focal_px is not None else 1.25 * self.width
         cams = []
         for sign in (1.0, -1.0):
             eye = (sign * self.camera_distance * math.sin(a), self.camera_height,
                    self.camera_distance * math.cos(a))
-            cams.append(Camera.look_at(eye, self.target, fx=f, width=int(self.width),
-                                       height=int(self.height), distortion=self.distortion))
+            cams.append(CameraModel.look_at(eye, self.target, fx=f, width=int(self.width),
+                                            height=int(self.height), distortion=self.distortion))
         return cams
 
     def calibration(self) -> RigCalibration:
         """The rig's true calibration: both cameras, the plane ``x = 0``, the y axis."""
-        from triangulation import LaserPlane, Turntable
-
-        return RigCalibration(self.cameras(), [LaserPlane((1.0, 0.0, 0.0), 0.0)], Turntable())
+        return RigCalibration(self.cameras(), [LaserPlane((1.0, 0.0, 0.0), 0.0)], TurntableAxis(),
+                              {"units": "mm"})
 
 
 @dataclass(frozen=True)
@@ -258,8 +259,6 @@ class VirtualScene:
     def _prepare(self, angle_rad: float):
         if self._state_angle == angle_rad:
             return self._state
-        import time
-
         t0 = time.perf_counter()
         tt = self.turntable
         rot = tt.rotation(angle_rad)
@@ -332,8 +331,6 @@ class VirtualScene:
     def _camera_state(self, index: int, state):
         if index in self._cam_cache:
             return self._cam_cache[index]
-        import time
-
         t0 = time.perf_counter()
         cam = self.cameras[index]
         rm = self._remaps[index]
@@ -361,8 +358,6 @@ class VirtualScene:
 
     def stripe_image(self, index: int, angle_rad: float):
         """The noise-free stripe alone, (h, w) float32 DN, and the visible samples' world points."""
-        import time
-
         state = self._prepare(angle_rad)
         cs = self._camera_state(index, state)
         t0 = time.perf_counter()
@@ -396,8 +391,6 @@ class VirtualScene:
 
     def render(self, index: int, angle_rad: float, laser_on: bool) -> np.ndarray:
         """One camera frame, (h, w) uint8."""
-        import time
-
         if not 0 <= index < len(self.cameras):
             raise ValueError(f"camera index must be in 0..{len(self.cameras) - 1}, got {index}")
         state = self._prepare(float(angle_rad))
@@ -496,7 +489,7 @@ def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
     Parameters
     ----------
     mesh : trimesh.Trimesh, optional
-        Object in mm, standing on ``y = 0`` (see :func:`hardware.objects.load_object`); the
+        Object in mm, standing on ``y = 0`` (see :func:`hardware.place_object`); the
         pencil holder by default.
     geometry : RigGeometry, optional
     settings : RenderSettings, optional
@@ -515,20 +508,14 @@ def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
     >>> from hardware import virtual_rig, scan                # doctest: +SKIP
     >>> result = scan(virtual_rig(width=640, height=480), steps=90, out="scan-out")
     """
-    from .objects import pencil_holder
-
     if mesh is None:
         mesh = pencil_holder()
     geometry = geometry or RigGeometry()
     if width is not None or height is not None:
-        from dataclasses import replace
-
         geometry = replace(geometry, width=int(width or geometry.width),
                            height=int(height or geometry.height))
     settings = settings or RenderSettings()
     if seed is not None:
-        from dataclasses import replace
-
         settings = replace(settings, seed=int(seed))
     scene = VirtualScene(mesh, geometry, settings)
     turntable = VirtualTurntable()

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from triangulation import Camera, CameraPoints, LaserPlane, Turntable, find_laser_line, triangulate
+from triangulation import CameraModel, CameraPoints, LaserPlane, TurntableAxis, find_laser_line, triangulate
 from triangulation.calibration import (CalibrationError, RigCalibration, board_pose,
                                        calibrate_camera, calibrate_laser_plane,
                                        calibrate_turntable, find_chessboard, relative_pose)
@@ -23,14 +23,14 @@ OBJ = chessboard_points(PATTERN, SQUARE)
 BOARD_CENTRE = OBJ.mean(axis=0)
 # the paper's frame: origin at the platform centre, y up (axis), laser plane x = 0
 TRUE_LASER = LaserPlane((1.0, 0.0, 0.0), 0.0)
-TRUE_TABLE = Turntable((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+TRUE_TABLE = TurntableAxis((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 LASER_ORIGIN = np.array([0.0, 90.0, 420.0])
 
 
 def true_cameras():
-    left = Camera.look_at((-140.0, 110.0, 330.0), (0.0, 45.0, 0.0), fx=700.0, fy=702.0,
+    left = CameraModel.look_at((-140.0, 110.0, 330.0), (0.0, 45.0, 0.0), fx=700.0, fy=702.0,
                           cx=W / 2 + 3.2, cy=H / 2 - 2.1, width=W, height=H, distortion=DIST)
-    right = Camera.look_at((150.0, 105.0, 320.0), (0.0, 45.0, 0.0), fx=690.0, fy=689.0,
+    right = CameraModel.look_at((150.0, 105.0, 320.0), (0.0, 45.0, 0.0), fx=690.0, fy=689.0,
                            cx=W / 2 - 4.0, cy=H / 2 + 1.5, width=W, height=H, distortion=DIST)
     return [left, right]
 
@@ -117,7 +117,7 @@ def rig():
     extent = (-SQUARE, PATTERN[0] * SQUARE, -SQUARE, PATTERN[1] * SQUARE)
     out["laser"] = calibrate_laser_plane(cam0, world_poses, lines, board_extent=extent,
                                          pose_covariances=covs)
-    out["rig_cam0_frame"] = RigCalibration([cam0, cam1], out["laser"].plane,
+    out["rig_cam0_frame"] = RigCalibration([cam0, cam1], [out["laser"].plane],
                                            out["table"].turntable, {"units": "mm"})
     return out
 
@@ -195,7 +195,7 @@ def test_sphere_scan_with_calibrated_rig(rig):
                                           laser_origin=LASER_ORIGIN, supersample=2)
             img8 = to_dtype(img * 220 + 8 + rng.normal(0, 1.5, img.shape), np.uint8)
             line = find_laser_line(img8)
-            parts.append(triangulate(line, cal.cameras[ci], cal.laser, cal.turntable, angle,
+            parts.append(triangulate(line, cal.cameras[ci], cal.planes[0], cal.turntable, angle,
                                      camera_index=ci, frame=frame))
     pts = CameraPoints.concatenate(parts)
     assert len(pts) > 500 and set(pts.camera.tolist()) == {0, 1}
@@ -395,11 +395,50 @@ def LaserLine_empty():
 def test_paper_frame_of_the_true_rig_is_the_identity():
     cams = true_cameras()
     c0 = cams[0]
-    rig = RigCalibration(cams, TRUE_LASER, TRUE_TABLE).transformed(c0.rotation, c0.translation)
+    rig = RigCalibration(cams, [TRUE_LASER], TRUE_TABLE).transformed(c0.rotation, c0.translation)
     # axis_point: pick the true platform centre back
     paper = rig.in_paper_frame()
     for a, b in zip(paper.cameras, cams):
         np.testing.assert_allclose(a.rotation, b.rotation, atol=1e-12)
         np.testing.assert_allclose(a.translation, b.translation, atol=1e-9)
-    np.testing.assert_allclose(paper.laser.normal, [1, 0, 0], atol=1e-12)
-    assert abs(paper.laser.offset) < 1e-9
+    np.testing.assert_allclose(paper.planes[0].normal, [1, 0, 0], atol=1e-12)
+    assert abs(paper.planes[0].offset) < 1e-9
+
+
+def test_reads_the_version_1_file(rig, tmp_path):
+    """A file saved before a rig could have several lasers (one ``laser_plane``) still loads."""
+    cal = rig["rig_cam0_frame"]
+    doc = cal.to_dict()
+    doc["version"] = 1
+    doc["laser_plane"] = doc.pop("laser_planes")[0]
+    path = tmp_path / "v1.json"
+    path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    back = RigCalibration.load(path)
+    assert back.to_dict() == cal.to_dict()
+    del doc["laser_plane"]
+    with pytest.raises(ValueError, match="missing key 'laser_plane'"):
+        RigCalibration.from_dict(doc)
+
+
+def test_reads_the_calibration_of_an_older_scan_json(rig):
+    """``scan.json`` once held the calibration without format, as ``planes`` (one per laser)."""
+    cal = rig["rig_cam0_frame"]
+    legacy = {"cameras": [c.to_dict() for c in cal.cameras],
+              "planes": [{"normal": [float(v) for v in p.normal], "offset": float(p.offset)}
+                         for p in cal.planes],
+              "turntable": cal.turntable.to_dict()}
+    back = RigCalibration.from_dict(json.loads(json.dumps(legacy)))
+    assert back.cameras == cal.cameras
+    np.testing.assert_array_equal(back.planes[0].normal, cal.planes[0].normal)
+    assert back.planes[0].offset == cal.planes[0].offset
+    np.testing.assert_array_equal(back.turntable.axis_point, cal.turntable.axis_point)
+    with pytest.raises(ValueError, match="missing key 'turntable'"):
+        RigCalibration.from_dict({"cameras": [], "planes": []})
+
+
+def test_rig_calibration_checks_its_parts(rig):
+    cal = rig["rig_cam0_frame"]
+    with pytest.raises(TypeError, match="planes must be a list of LaserPlane"):
+        RigCalibration(cal.cameras, cal.planes[0], cal.turntable)
+    with pytest.raises(TypeError, match=r"cameras\[1\] must be a CameraModel"):
+        RigCalibration([cal.cameras[0], None], cal.planes, cal.turntable)

@@ -7,19 +7,19 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from triangulation import Camera, LaserPlane, Turntable
+from triangulation import CameraModel, LaserPlane, TurntableAxis
 from triangulation.geometry import fit_circle_3d, fit_plane, rotation_about_axis
 
 DIST = (-0.25, 0.08, 0.0012, -0.0009, -0.01)
 
 
 def make_camera(distortion=DIST):
-    return Camera.look_at((250.0, 120.0, 420.0), (0.0, 40.0, 0.0), fx=1100.0, fy=1090.0,
+    return CameraModel.look_at((250.0, 120.0, 420.0), (0.0, 40.0, 0.0), fx=1100.0, fy=1090.0,
                           cx=330.2, cy=241.7, width=640, height=480, distortion=distortion)
 
 
 def test_project_pinhole_matches_formula():
-    cam = Camera(800.0, 810.0, 320.0, 240.0, 640, 480)
+    cam = CameraModel(800.0, 810.0, 320.0, 240.0, 640, 480)
     p = np.array([[10.0, -20.0, 400.0], [0.0, 0.0, 1.0]])
     px = cam.project(p)
     np.testing.assert_allclose(px[0], [320 + 800 * 10 / 400, 240 - 810 * 20 / 400], rtol=0, atol=1e-12)
@@ -38,7 +38,7 @@ def test_project_matches_opencv_when_available():
 
 
 def test_behind_camera_is_nan():
-    cam = Camera(800.0, 800.0, 320.0, 240.0, 640, 480)
+    cam = CameraModel(800.0, 800.0, 320.0, 240.0, 640, 480)
     px, depth = cam.project_with_depth([[0.0, 0.0, -5.0]])
     assert np.isnan(px).all() and depth[0] == -5.0
 
@@ -75,7 +75,7 @@ def test_rays_point_at_the_projected_points():
 
 
 def test_look_at_conventions():
-    cam = Camera.look_at((0.0, 0.0, 500.0), (0.0, 0.0, 0.0), fx=800, width=641, height=481)
+    cam = CameraModel.look_at((0.0, 0.0, 500.0), (0.0, 0.0, 0.0), fx=800, width=641, height=481)
     np.testing.assert_allclose(cam.center, [0, 0, 500], atol=1e-12)
     # world +x appears to the right, world +y (up) appears toward smaller rows
     px = cam.project([[0, 0, 0], [10, 0, 0], [0, 10, 0]])
@@ -86,14 +86,14 @@ def test_look_at_conventions():
 
 def test_dict_json_round_trip():
     cam = make_camera()
-    again = Camera.from_dict(json.loads(json.dumps(cam.to_dict())))
+    again = CameraModel.from_dict(json.loads(json.dumps(cam.to_dict())))
     assert again == cam
     np.testing.assert_array_equal(again.project([[1.0, 2.0, 3.0]]), cam.project([[1.0, 2.0, 3.0]]))
 
 
 def test_caller_arrays_not_mutated_and_frozen():
     rot = np.eye(3)
-    cam = Camera(800, 800, 320, 240, 640, 480, rotation=rot)
+    cam = CameraModel(800, 800, 320, 240, 640, 480, rotation=rot)
     p = np.array([[1.0, 2.0, 3.0]])
     p0 = p.copy()
     cam.project(p)
@@ -113,7 +113,7 @@ def test_bad_camera_arguments(kwargs, match):
     base = dict(fx=800.0, fy=800.0, cx=320.0, cy=240.0, width=640, height=480)
     base.update(kwargs)
     with pytest.raises(ValueError, match=match):
-        Camera(**base)
+        CameraModel(**base)
 
 
 def test_bad_points_shape():
@@ -123,21 +123,21 @@ def test_bad_points_shape():
     with pytest.raises(ValueError, match=r"pixels must have shape \(n, 2\)"):
         cam.undistort_pixels(np.zeros((4, 3)))
     with pytest.raises(TypeError, match="fx must be a real number"):
-        Camera("800", 800, 320, 240, 640, 480)
+        CameraModel("800", 800, 320, 240, 640, 480)
 
 
 def test_turntable_round_trip_and_convention():
-    t = Turntable((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+    t = TurntableAxis((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
     # right-hand rule about +y: +x goes to -z after a quarter turn
     np.testing.assert_allclose(t.to_world([[1.0, 0.0, 0.0]], np.pi / 2), [[0, 0, -1]], atol=1e-15)
-    t2 = Turntable((5.0, 0.0, -3.0), (0.1, 1.0, 0.2))
+    t2 = TurntableAxis((5.0, 0.0, -3.0), (0.1, 1.0, 0.2))
     rng = np.random.default_rng(3)
     p = rng.normal(size=(50, 3))
     np.testing.assert_allclose(t2.to_object(t2.to_world(p, 1.234), 1.234), p, atol=1e-13)
     # points on the axis do not move
     on_axis = t2.axis_point + 7.0 * t2.axis_direction
     np.testing.assert_allclose(t2.to_world(on_axis[None], 2.0)[0], on_axis, atol=1e-12)
-    assert Turntable.from_dict(json.loads(json.dumps(t2.to_dict()))).to_dict() == t2.to_dict()
+    assert TurntableAxis.from_dict(json.loads(json.dumps(t2.to_dict()))).to_dict() == t2.to_dict()
 
 
 def test_rotation_matrices_batch():

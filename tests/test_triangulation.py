@@ -5,24 +5,24 @@ import numpy as np
 import pytest
 
 from naive_triangulation import naive_triangulate, rodrigues, sphere_stripe_truth
-from triangulation import (Camera, CameraPoints, LaserLine, LaserPlane, Turntable,
+from triangulation import (CameraModel, CameraPoints, LaserLine, LaserPlane, TurntableAxis,
                            estimate_normals_toward, triangulate)
 
 DIST = (-0.21, 0.06, 0.0008, -0.0011, -0.005)
 
 
 def cams():
-    left = Camera.look_at((-180.0, 90.0, 330.0), (0.0, 40.0, 0.0), fx=950.0, fy=948.0,
+    left = CameraModel.look_at((-180.0, 90.0, 330.0), (0.0, 40.0, 0.0), fx=950.0, fy=948.0,
                           cx=318.7, cy=243.1, width=640, height=480, distortion=DIST)
-    right = Camera.look_at((190.0, 85.0, 320.0), (0.0, 40.0, 0.0), fx=960.0, fy=961.0,
+    right = CameraModel.look_at((190.0, 85.0, 320.0), (0.0, 40.0, 0.0), fx=960.0, fy=961.0,
                            cx=322.1, cy=238.4, width=640, height=480, distortion=DIST)
     return left, right
 
 
 @pytest.mark.parametrize("plane, turntable", [
-    (LaserPlane((1.0, 0.0, 0.0), 0.0), Turntable()),                      # the paper's frame
+    (LaserPlane((1.0, 0.0, 0.0), 0.0), TurntableAxis()),                      # the paper's frame
     (LaserPlane((0.98, 0.05, -0.19), 3.0),                                  # any calibrated rig
-     Turntable((2.0, -1.0, 1.5), (0.03, 1.0, -0.02))),
+     TurntableAxis((2.0, -1.0, 1.5), (0.03, 1.0, -0.02))),
 ])
 @pytest.mark.parametrize("cam_index", [0, 1])
 def test_noise_free_sphere_is_exact(plane, turntable, cam_index):
@@ -61,29 +61,29 @@ def test_matches_naive_linear_solve():
     rows = np.sort(rng.choice(480, 60, replace=False)).astype(np.int64)
     cols = rng.uniform(250, 400, 60)
     line = LaserLine(rows, cols, np.ones(60), np.ones(60), np.ones(60))
-    res = triangulate(line, cam, plane, Turntable(), 0.0)
+    res = triangulate(line, cam, plane, TurntableAxis(), 0.0)
     ref = naive_triangulate(cam.to_dict(), cam.undistort_pixels(line.pixels), plane.normal,
                             plane.offset)
     np.testing.assert_allclose(res.points, ref, rtol=1e-10, atol=1e-10)
 
 
 def test_rays_parallel_or_behind_are_dropped():
-    cam = Camera.look_at((0.0, 0.0, 100.0), (0.0, 0.0, 0.0), fx=500, width=101, height=101)
+    cam = CameraModel.look_at((0.0, 0.0, 100.0), (0.0, 0.0, 0.0), fx=500, width=101, height=101)
     # plane z = 200 is behind this camera (it looks toward -z)
     plane = LaserPlane((0.0, 0.0, 1.0), 200.0)
     line = LaserLine(np.array([50, 10, 10]), np.array([50.0, 80.0, 20.0]), np.ones(3), np.ones(3),
                      np.ones(3))
-    assert len(triangulate(line, cam, plane, Turntable(), 0.0)) == 0
+    assert len(triangulate(line, cam, plane, TurntableAxis(), 0.0)) == 0
     # plane x = 10 is parallel to the central ray; col 20 looks toward -x, away from it
     plane2 = LaserPlane((1.0, 0.0, 0.0), 10.0)
-    res = triangulate(line, cam, plane2, Turntable(), 0.0)
+    res = triangulate(line, cam, plane2, TurntableAxis(), 0.0)
     assert len(res) == 1 and res.row[0] == 10 and res.col[0] == 80.0
     assert abs(res.points[0, 0] - 10.0) < 1e-12
 
 
 def test_empty_line_and_concatenate():
     cam = cams()[0]
-    res = triangulate(LaserLine.empty(), cam, LaserPlane((1, 0, 0), 0), Turntable(), 0.3)
+    res = triangulate(LaserLine.empty(), cam, LaserPlane((1, 0, 0), 0), TurntableAxis(), 0.3)
     assert len(res) == 0 and res.points.shape == (0, 3)
     a = CameraPoints(np.zeros((2, 3)), np.ones((2, 3)), np.zeros(2, np.int64), np.zeros(2, np.int64),
                      np.arange(2), np.zeros(2))
@@ -97,13 +97,13 @@ def test_bad_arguments():
     cam = cams()[0]
     line = LaserLine.empty()
     with pytest.raises(TypeError, match="line must be a LaserLine"):
-        triangulate(np.zeros((3, 2)), cam, LaserPlane((1, 0, 0), 0), Turntable(), 0.0)
-    with pytest.raises(TypeError, match="camera must be a Camera"):
-        triangulate(line, None, LaserPlane((1, 0, 0), 0), Turntable(), 0.0)
+        triangulate(np.zeros((3, 2)), cam, LaserPlane((1, 0, 0), 0), TurntableAxis(), 0.0)
+    with pytest.raises(TypeError, match="camera must be a CameraModel"):
+        triangulate(line, None, LaserPlane((1, 0, 0), 0), TurntableAxis(), 0.0)
     with pytest.raises(TypeError, match="angle must be a real number"):
-        triangulate(line, cam, LaserPlane((1, 0, 0), 0), Turntable(), "0")
+        triangulate(line, cam, LaserPlane((1, 0, 0), 0), TurntableAxis(), "0")
     with pytest.raises(ValueError, match="camera_index must be >= 0"):
-        triangulate(line, cam, LaserPlane((1, 0, 0), 0), Turntable(), 0.0, camera_index=-1)
+        triangulate(line, cam, LaserPlane((1, 0, 0), 0), TurntableAxis(), 0.0, camera_index=-1)
 
 
 def test_normals_face_camera():

@@ -7,8 +7,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import trimesh
 
-from hardware.objects import load_object, pencil_holder, sphere
+from hardware.objects import FIT_SIZE_MM, pencil_holder, place_object, sphere
 from hardware.virtual import RenderSettings, RigGeometry, VirtualScene, virtual_rig
 
 SMALL = RigGeometry(width=320, height=240)
@@ -42,26 +43,89 @@ def test_pencil_holder_bad_arguments():
         pencil_holder(segments=4)
 
 
-def test_load_object_places_the_mesh(mesh_dir):
-    mesh = load_object(mesh_dir / "spot.obj", scale=50.0)
+def test_mesh_file_with_a_scale_is_placed(mesh_dir):
+    mesh = place_object(mesh_dir / "spot.obj", scale=50.0).mesh
     lo, hi = mesh.bounds
     assert lo[1] == pytest.approx(0.0, abs=1e-9)
     assert np.allclose((lo[[0, 2]] + hi[[0, 2]]) / 2, 0.0, atol=1e-9)
 
 
-def test_load_object_errors(tmp_path):
+def test_mesh_file_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"):
-        load_object(tmp_path / "nope.obj")
+        place_object(tmp_path / "nope.obj")
     empty = tmp_path / "empty.obj"
     empty.write_text("")
     with pytest.raises(ValueError, match="holds no triangles|cannot be read"):
-        load_object(empty)
+        place_object(empty)
     junk = tmp_path / "junk.stl"
     junk.write_bytes(b"\x00\x01garbage" * 3)
     with pytest.raises(ValueError, match="cannot be read|holds no triangles"):
-        load_object(junk)
+        place_object(junk)
     with pytest.raises(ValueError, match="is a directory"):
-        load_object(tmp_path)
+        place_object(tmp_path)
+
+
+# ---------------------------------------------------------------- placement rule
+
+def test_default_is_the_pencil_holder_in_place():
+    pl = place_object()
+    assert pl.scale == 1.0 and np.all(pl.offset == 0)
+    lo, hi = pl.mesh.bounds
+    assert abs(lo[1]) < 1e-9 and abs(hi[1] - 100.0) < 1e-9
+    assert pl.size == pytest.approx(100.0)
+
+
+def test_standing_mesh_in_mm_is_scanned_where_it_is():
+    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
+    box.apply_translation((0.0, 30.0, 0.0))  # stands on y = 0, centred on the axis
+    pl = place_object(box)
+    assert pl.scale == 1.0
+    np.testing.assert_array_equal(pl.mesh.vertices, box.vertices)
+    assert "where it is" in pl.rule
+
+
+def test_off_centre_mesh_in_mm_is_moved_not_scaled():
+    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
+    box.apply_translation((5.0, 12.0, -3.0))
+    pl = place_object(box)
+    assert pl.scale == 1.0
+    lo, hi = pl.mesh.bounds
+    assert lo[1] == pytest.approx(0.0, abs=1e-12)
+    assert (lo[0] + hi[0]) / 2 == pytest.approx(0.0, abs=1e-12)
+    assert (lo[2] + hi[2]) / 2 == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(pl.offset, [-5.0, -(12.0 - 30.0), 3.0])
+    np.testing.assert_allclose(pl.mesh.extents, [40.0, 60.0, 30.0])
+
+
+def test_sample_in_metres_is_scaled_to_fit_and_placed():
+    pl = place_object("bunny")  # metres, 0.156 m largest extent
+    assert pl.size == pytest.approx(FIT_SIZE_MM)
+    assert pl.scale == pytest.approx(FIT_SIZE_MM / 0.155699, rel=1e-4)
+    assert pl.mesh.bounds[0][1] == pytest.approx(0.0, abs=1e-9)
+    assert pl.source == "bunny (bundled sample)"
+
+
+def test_explicit_scale_wins_over_the_unit_rule():
+    pl = place_object("bunny", scale=1000.0)
+    assert pl.scale == 1000.0
+    assert pl.size == pytest.approx(155.699, rel=1e-4)
+
+
+def test_placement_never_modifies_the_callers_mesh():
+    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
+    before = box.vertices.copy()
+    place_object(box, scale=2.0)
+    np.testing.assert_array_equal(box.vertices, before)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(mesh=12), "mesh must be"),
+    (dict(mesh=None, scale=0.0), "scale must be a positive"),
+    (dict(mesh=None, scale=float("nan")), "scale must be a positive"),
+])
+def test_place_object_rejects_bad_input(bad, match):
+    with pytest.raises(ValueError, match=match):
+        place_object(**bad)
 
 
 def test_rig_geometry_validation():

@@ -13,9 +13,9 @@ from __future__ import annotations
 import importlib
 
 _LAZY = {
-    "Camera": "triangulation.camera",
+    "CameraModel": "triangulation.camera",
     "LaserPlane": "triangulation.geometry",
-    "Turntable": "triangulation.geometry",
+    "TurntableAxis": "triangulation.geometry",
     "PlaneFit": "triangulation.geometry",
     "CircleFit": "triangulation.geometry",
     "fit_plane": "triangulation.geometry",
@@ -28,6 +28,8 @@ _LAZY = {
     "triangulate": "triangulation.triangulator",
     "intersect_plane": "triangulation.triangulator",
     "estimate_normals_toward": "triangulation.triangulator",
+    "RigCalibration": "triangulation.calibration",
+    "CalibrationError": "triangulation.calibration",
 }
 
 __all__ = sorted(_LAZY)

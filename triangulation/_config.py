@@ -7,8 +7,6 @@ from __future__ import annotations
 
 #: Flags for leaf kernels (cached on disk so the first call of a session is cheap).
 NUMBA_FLAGS = dict(cache=True, fastmath=False)
-#: Flags for row-parallel kernels.
-NUMBA_PARALLEL_FLAGS = dict(cache=True, fastmath=False, parallel=True)
 
 #: Rotation matrices must satisfy |R Rᵀ - I| < ROTATION_TOL and det R > 0.
 ROTATION_TOL = 1e-6

@@ -119,12 +119,6 @@ class CameraPoints(NamedTuple):
         m = np.asarray(mask)
         return CameraPoints(*(getattr(self, f)[m] for f in self._fields))
 
-    def normals(self, k=16):
-        """(n, 3) float64 PCA normals oriented toward the camera; see :func:`estimate_normals_toward`."""
-        from .triangulator import estimate_normals_toward
-
-        return estimate_normals_toward(self.points, self.view_dirs, k=k)
-
 
 # NamedTuple's _make (used by _replace) checks len() of the new tuple, which __len__ above
 # redefines; typing.NamedTuple forbids overriding it in the class body.

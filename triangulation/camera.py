@@ -10,7 +10,7 @@ vector is OpenCV's ``(k1, k2, p1, p2, k3)``::
     u = fx x' + cx,  v = fy y' + cy
 
 Horus never undistorts its stripe points; every back-projection here goes through
-:meth:`Camera.undistort_pixels`, a Newton inverse of this forward model accurate to the
+:meth:`CameraModel.undistort_pixels`, a Newton inverse of this forward model accurate to the
 double-precision floor (far below the 1e-6 px the issue asks for).
 """
 from __future__ import annotations
@@ -20,10 +20,10 @@ import numpy as np
 from ._camera_kernels import _project_kernel, _undistort_kernel
 from ._validate import as_int, as_points, as_rotation, as_scalar, as_vector, rows_at, unit
 
-__all__ = ["Camera"]
+__all__ = ["CameraModel"]
 
 
-class Camera:
+class CameraModel:
     """A calibrated camera: intrinsics, distortion and world-to-camera pose.
 
     Parameters
@@ -48,7 +48,7 @@ class Camera:
 
     Examples
     --------
-    >>> cam = Camera.look_at((0, 0, 500), (0, 0, 0), fx=800, width=640, height=480)
+    >>> cam = CameraModel.look_at((0, 0, 500), (0, 0, 0), fx=800, width=640, height=480)
     >>> cam.project([[0.0, 0.0, 0.0]])
     array([[319.5, 239.5]])
     """
@@ -88,7 +88,7 @@ class Camera:
 
         Returns
         -------
-        Camera
+        CameraModel
         """
         eye = as_vector(eye, "eye", 3)
         target = as_vector(target, "target", 3)
@@ -114,7 +114,7 @@ class Camera:
 
     def with_pose(self, rotation, translation):
         """The same intrinsics with another world-to-camera pose."""
-        return Camera(self.fx, self.fy, self.cx, self.cy, self.width, self.height,
+        return CameraModel(self.fx, self.fy, self.cx, self.cy, self.width, self.height,
                       self.distortion, rotation, translation)
 
     # ------------------------------------------------------------------ properties
@@ -240,10 +240,10 @@ class Camera:
                    d.get("distortion"), d.get("rotation"), d.get("translation"))
 
     def __eq__(self, other):
-        if not isinstance(other, Camera):
+        if not isinstance(other, CameraModel):
             return NotImplemented
         return self.to_dict() == other.to_dict()
 
     def __repr__(self):
-        return (f"Camera(fx={self.fx:.6g}, fy={self.fy:.6g}, cx={self.cx:.6g}, cy={self.cy:.6g}, "
+        return (f"CameraModel(fx={self.fx:.6g}, fy={self.fy:.6g}, cx={self.cx:.6g}, cy={self.cy:.6g}, "
                 f"width={self.width}, height={self.height}, center={np.round(self.center, 6).tolist()})")

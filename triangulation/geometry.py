@@ -12,7 +12,7 @@ import numpy as np
 
 from ._validate import as_points, as_scalar, as_vector, rows_at, unit
 
-__all__ = ["LaserPlane", "Turntable", "PlaneFit", "CircleFit", "fit_plane", "fit_circle_3d",
+__all__ = ["LaserPlane", "TurntableAxis", "PlaneFit", "CircleFit", "fit_plane", "fit_circle_3d",
            "rotation_about_axis"]
 
 
@@ -307,7 +307,7 @@ class LaserPlane:
         return f"LaserPlane(normal={np.round(self.normal, 9).tolist()}, offset={self.offset:.9g})"
 
 
-class Turntable:
+class TurntableAxis:
     """The rotating platform: an axis in the world frame.
 
     A point fixed to the platform with object-frame coordinates ``X`` is, at platform angle
@@ -355,7 +355,7 @@ class Turntable:
     def transformed(self, rotation, translation):
         """The turntable after the rigid map ``X -> rotation @ X + translation``."""
         r = np.asarray(rotation, dtype=np.float64)
-        return Turntable(r @ self.axis_point + np.asarray(translation, dtype=np.float64),
+        return TurntableAxis(r @ self.axis_point + np.asarray(translation, dtype=np.float64),
                          r @ self.axis_direction)
 
     def to_dict(self):
@@ -369,5 +369,5 @@ class Turntable:
         return cls(d.get("axis_point", (0.0, 0.0, 0.0)), d.get("axis_direction", (0.0, 1.0, 0.0)))
 
     def __repr__(self):
-        return (f"Turntable(axis_point={np.round(self.axis_point, 9).tolist()}, "
+        return (f"TurntableAxis(axis_point={np.round(self.axis_point, 9).tolist()}, "
                 f"axis_direction={np.round(self.axis_direction, 9).tolist()})")

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.special import erf
 
 from ._validate import as_int, as_scalar, as_vector, rows_at
-from .camera import Camera
+from .camera import CameraModel
 from .geometry import LaserPlane
 
 __all__ = ["stripe_image", "stripe_crlb", "to_dtype", "pixel_rays_grid", "chessboard_points",
@@ -136,7 +136,7 @@ def pixel_rays_grid(camera, supersample=1, *, rows=None):
 
     Parameters
     ----------
-    camera : Camera
+    camera : CameraModel
     supersample : int
     rows : (r0, r1), optional
         Only these image rows.
@@ -146,8 +146,8 @@ def pixel_rays_grid(camera, supersample=1, *, rows=None):
     origin : (3,) float64, the camera centre.
     dirs : (h, w, s*s, 3) float64 unit directions.
     """
-    if not isinstance(camera, Camera):
-        raise TypeError(f"camera must be a Camera, got {type(camera).__name__}")
+    if not isinstance(camera, CameraModel):
+        raise TypeError(f"camera must be a CameraModel, got {type(camera).__name__}")
     s = as_int(supersample, "supersample", minimum=1)
     r0, r1 = (0, camera.height) if rows is None else rows
     off = (np.arange(s) + 0.5) / s - 0.5
@@ -234,7 +234,7 @@ def render_chessboard(camera, rotation, translation, pattern_size=(9, 6), square
     in closed form from the footprint's extent along the board axes (the local Jacobian of the
     pixel-to-board map). Point sampling or a few supersamples quantise edge positions and bias
     chessboard corner detectors by several hundredths of a pixel; this filter keeps every corner's
-    neighbourhood point-symmetric, so corners stay where :meth:`Camera.project` puts them.
+    neighbourhood point-symmetric, so corners stay where :meth:`CameraModel.project` puts them.
     ``supersample`` > 1 averages several such filtered samples per pixel.
 
     Returns

@@ -14,12 +14,13 @@ For a stripe centre ``(u, v)`` seen by ``camera`` at platform angle ``θ``:
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ._config import PARALLEL_TOL
 from ._types import CameraPoints, LaserLine
 from ._validate import as_int, as_points, as_scalar, rows_at
-from .camera import Camera
-from .geometry import LaserPlane, Turntable
+from .camera import CameraModel
+from .geometry import LaserPlane, TurntableAxis
 
 __all__ = ["triangulate", "intersect_plane", "estimate_normals_toward"]
 
@@ -61,10 +62,10 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
     ----------
     line : LaserLine
         From :func:`find_laser_line` on an image of ``camera``.
-    camera : Camera
+    camera : CameraModel
     plane : LaserPlane
         Laser plane in the world frame.
-    turntable : Turntable
+    turntable : TurntableAxis
     angle : float
         Platform angle of this frame in radians.
     camera_index, frame : int
@@ -84,21 +85,21 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
 
     Examples
     --------
-    >>> from triangulation import Camera, LaserPlane, Turntable, LaserLine
-    >>> cam = Camera.look_at((200, 0, 400), (0, 0, 0), fx=1000, width=640, height=480)
+    >>> from triangulation import CameraModel, LaserPlane, TurntableAxis, LaserLine
+    >>> cam = CameraModel.look_at((200, 0, 400), (0, 0, 0), fx=1000, width=640, height=480)
     >>> line = LaserLine(np.array([239]), np.array([300.0]), np.ones(1), np.ones(1), np.ones(1))
-    >>> pts = triangulate(line, cam, LaserPlane((1, 0, 0), 0.0), Turntable(), 0.0)
+    >>> pts = triangulate(line, cam, LaserPlane((1, 0, 0), 0.0), TurntableAxis(), 0.0)
     >>> bool(abs(pts.points[0, 0]) < 1e-9)
     True
     """
     if not isinstance(line, LaserLine):
         raise TypeError(f"line must be a LaserLine, got {type(line).__name__}")
-    if not isinstance(camera, Camera):
-        raise TypeError(f"camera must be a Camera, got {type(camera).__name__}")
+    if not isinstance(camera, CameraModel):
+        raise TypeError(f"camera must be a CameraModel, got {type(camera).__name__}")
     if not isinstance(plane, LaserPlane):
         raise TypeError(f"plane must be a LaserPlane, got {type(plane).__name__}")
-    if not isinstance(turntable, Turntable):
-        raise TypeError(f"turntable must be a Turntable, got {type(turntable).__name__}")
+    if not isinstance(turntable, TurntableAxis):
+        raise TypeError(f"turntable must be a TurntableAxis, got {type(turntable).__name__}")
     angle = as_scalar(angle, "angle")
     camera_index = as_int(camera_index, "camera_index", minimum=0)
     frame = as_int(frame, "frame", minimum=0)
@@ -145,8 +146,6 @@ def estimate_normals_toward(points, view_dirs, k=16):
     ValueError
         Shapes differ, fewer than 3 points, ``k < 3``, zero view directions.
     """
-    from scipy.spatial import cKDTree
-
     p = as_points(points, "points")
     v = as_points(view_dirs, "view_dirs")
     if v.shape != p.shape:
