@@ -46,8 +46,8 @@ def write_manifest(out, n, plan, tile_res, seam_res, infos, ninfos, stats, nroun
     ``infos``: the tile and seam tasks' infos; ``ninfos``: the normals tasks'; ``nrounds``:
     rounds of the normals phase, or None when the normals were given.
     """
-    files = [f"faces_tile_{r['info']['tile']:05d}.npy" for r in tile_res] + \
-            [f"faces_seam_{r['info']['seam']:05d}.npy" for r in seam_res]
+    files = [f"faces_tile_{r.info['tile']:05d}.npy" for r in tile_res] + \
+            [f"faces_seam_{r.info['seam']:05d}.npy" for r in seam_res]
     manifest = {"format": _FORMAT, "n_points": int(n),
                 "n_faces": int(sum(i["faces"] for i in infos)),
                 "radii": [float(r) for r in plan.radii], "axis": plan.axis,
@@ -57,8 +57,8 @@ def write_manifest(out, n, plan, tile_res, seam_res, infos, ninfos, stats, nroun
                 "tasks": infos + ninfos, "stats": stats.as_dict()}
     if nrounds is not None:
         # the estimated normals of each tile's owned points, and which points they are
-        manifest["normals_files"] = [f"normals_tile_{r['info']['tile']:05d}.npy" for r in tile_res]
-        manifest["vertex_ids_files"] = [f"vertex_ids_tile_{r['info']['tile']:05d}.npy"
+        manifest["normals_files"] = [f"normals_tile_{r.info['tile']:05d}.npy" for r in tile_res]
+        manifest["vertex_ids_files"] = [f"vertex_ids_tile_{r.info['tile']:05d}.npy"
                                         for r in tile_res]
         manifest["normals_rounds"] = nrounds
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))

@@ -13,18 +13,19 @@ from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR
 from bpa._mesh import Mesh, ReconstructionStats
 from bpa._validate import as_radii
+from bpa.audit import boundary_edge_count
 from bpa.distributed._client import get_client
 from bpa.distributed._folder import prepare_folder, write_manifest
 from bpa.distributed._normals import first_halo, normals_phase, oriented_tile_pieces, owned_normals
 from bpa.distributed._sources import gather_points, open_source, ship
-from bpa.distributed._tiling import make_plan, split_pieces, submit_tiles_and_seams
+from bpa.distributed._tiling import Plan, make_plan, split_pieces, submit_tiles_and_seams
 
 
 class _Ran(NamedTuple):
     """What the cluster sent back: task results, the plan and the bookkeeping."""
 
-    results: list         # tile results in cut order, then seam results
-    plan: object          # _tiling.Plan
+    results: list         # TileTaskResults in cut order, then SeamTaskResults
+    plan: Plan
     pspecs: list          # the points' chunk specs, as shipped
     timings: dict
     ninfos: list          # the normals tasks' infos
@@ -94,7 +95,7 @@ def _on_cluster(client, src, radii, *, tile, halo, out, gather, radius_factor, p
 def _stats_fields(ran, infos, estimate):
     """The ReconstructionStats fields common to the gathered and the written mesh."""
     plan, ntiles = ran.plan, len(ran.plan.cuts) + 1
-    counters = np.sum([r["info"]["counters"] for r in ran.results], axis=0)
+    counters = np.sum([r.info["counters"] for r in ran.results], axis=0)
     return dict(radii=tuple(plan.radii), radius_rule=plan.rule, seeds=int(counters[K.C_SEEDS]),
                 pivots=int(counters[K.C_PIVOTS]), seed_candidates=int(counters[K.C_SEED_TRIED]),
                 reactivated=int(counters[K.C_REACTIVATED]),
@@ -108,12 +109,10 @@ def _stats_fields(ran, infos, estimate):
 
 def _gathered_mesh(ran, stats_kw, source, src) -> Mesh:
     """The tiles' and seams' faces as one Mesh over the input points, in input order."""
-    faces = np.concatenate([r["faces"] for r in ran.results]).astype(np.int64)
-    face_radius = np.concatenate([r["radius"] for r in ran.results]).astype(np.float64)
-    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    _, cnt = np.unique(e[:, 0] * np.int64(src.n) + e[:, 1], return_counts=True)
+    faces = np.concatenate([r.faces for r in ran.results]).astype(np.int64)
+    face_radius = np.concatenate([r.face_radius for r in ran.results]).astype(np.float64)
     radii = ran.plan.radii
-    stats = ReconstructionStats(boundary_edges=int((cnt == 1).sum()),
+    stats = ReconstructionStats(boundary_edge_count=boundary_edge_count(faces, src.n),
                                 faces_per_radius=tuple(int((face_radius == r).sum()) for r in radii),
                                 **stats_kw)
     if src.estimate:
@@ -145,7 +144,7 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
             client.close()
             cluster.close()
     ntiles = len(ran.plan.cuts) + 1
-    infos = [{k: v for k, v in r["info"].items() if k != "counters"} for r in ran.results]
+    infos = [{k: v for k, v in r.info.items() if k != "counters"} for r in ran.results]
     ran.timings["total"] = time.perf_counter() - t_start
     stats_kw = _stats_fields(ran, infos, src.estimate)
     if not gather:

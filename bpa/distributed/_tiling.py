@@ -195,7 +195,8 @@ def split_pieces(client, uid, plan, pspecs, nspecs, pdata, ndata, offsets):
 
 
 def submit_tiles_and_seams(client, uid, plan, tile_pieces, out, estimate):
-    """Submit one tile task per slab and one seam task per cut: (tiles, seams) futures.
+    """Submit one tile task per slab and one seam task per cut: futures of their
+    ``TileTaskResult`` and ``SeamTaskResult`` (:mod:`bpa._tiles`).
 
     ``out``: the folder the workers write to (str), or None to send the faces back.
     """
@@ -206,8 +207,8 @@ def submit_tiles_and_seams(client, uid, plan, tile_pieces, out, estimate):
                                    key=f"bpa-tile-{ti}-{uid}", retries=2))
     seams = []
     for c, xc in enumerate(plan.cuts):
-        a = client.submit(operator.getitem, tiles[c], "right", key=f"bpa-band-r-{c}-{uid}")
-        b = client.submit(operator.getitem, tiles[c + 1], "left", key=f"bpa-band-l-{c}-{uid}")
+        a = client.submit(getattr, tiles[c], "right", key=f"bpa-band-r-{c}-{uid}")
+        b = client.submit(getattr, tiles[c + 1], "left", key=f"bpa-band-l-{c}-{uid}")
         seams.append(client.submit(stitch_task, c, float(xc), plan.axis, plan.band, plan.radii,
                                    out, a, b, key=f"bpa-seam-{c}-{uid}", retries=2))
     return tiles, seams
