@@ -97,4 +97,4 @@ def test_cli_method_list_is_the_library_list():
     from averaging import _config
     from bpa.app.commands import average
 
-    assert average._METHODS == _config.METHODS
+    assert average.METHODS == _config.METHODS

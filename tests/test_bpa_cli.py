@@ -37,7 +37,7 @@ def test_reconstruct_writes_a_closed_mesh(sphere_ply, tmp_path, suffix):
     mesh = trimesh.load(out, process=False, force="mesh")
     assert len(mesh.faces) == 2 * len(points) - 4
     report = json.loads(stats.read_text())
-    assert report["boundary_edges"] == 0 and report["radii"][0] > 0
+    assert report["boundary_edge_count"] == 0 and report["radii"][0] > 0
 
 
 def test_reconstruct_reads_xyz_text_and_mesh_vertices(tmp_path):

@@ -1,4 +1,4 @@
-"""``bpa experiment`` on a small scan, and bpa.app.pipeline.radius_experiment."""
+"""``bpa experiment`` on a small scan, and bpa.app.experiment.radius_experiment."""
 from __future__ import annotations
 
 import json
@@ -83,7 +83,7 @@ def test_experiment_reuses_a_scan_and_rejects_a_missing_one(run, tmp_path, capsy
 
 
 def test_radius_experiment_validates():
-    from bpa.app.pipeline import radius_experiment
+    from bpa.app.experiment import radius_experiment
 
     pts = [np.random.default_rng(0).random((50, 3))]
     with pytest.raises(ValueError, match="normals must hold one"):

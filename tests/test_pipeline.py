@@ -1,18 +1,22 @@
-"""Unit tests of bpa.app.pipeline (placement, edges, distances, radius) and bpa.app.preview."""
+"""Unit tests of the front door's pipeline (placement, radius, stages), its report (edges,
+distances) and bpa.app.preview."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import trimesh
 
+import hardware
 from bpa.app import pipeline as P
+from bpa.app import report
 from bpa.app.preview import render, save_preview, tile
+from bpa.audit import edge_report
 
 
 # ---------------------------------------------------------------- placement
 
 def test_default_is_the_pencil_holder_in_place():
-    pl = P.place_object()
+    pl = hardware.place_object()
     assert pl.scale == 1.0 and np.all(pl.offset == 0)
     lo, hi = pl.mesh.bounds
     assert abs(lo[1]) < 1e-9 and abs(hi[1] - 100.0) < 1e-9
@@ -22,7 +26,7 @@ def test_default_is_the_pencil_holder_in_place():
 def test_standing_mesh_in_mm_is_scanned_where_it_is():
     box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
     box.apply_translation((0.0, 30.0, 0.0))  # stands on y = 0, centred on the axis
-    pl = P.place_object(box)
+    pl = hardware.place_object(box)
     assert pl.scale == 1.0
     np.testing.assert_array_equal(pl.mesh.vertices, box.vertices)
     assert "where it is" in pl.rule
@@ -31,7 +35,7 @@ def test_standing_mesh_in_mm_is_scanned_where_it_is():
 def test_off_centre_mesh_in_mm_is_moved_not_scaled():
     box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
     box.apply_translation((5.0, 12.0, -3.0))
-    pl = P.place_object(box)
+    pl = hardware.place_object(box)
     assert pl.scale == 1.0
     lo, hi = pl.mesh.bounds
     assert lo[1] == pytest.approx(0.0, abs=1e-12)
@@ -42,14 +46,14 @@ def test_off_centre_mesh_in_mm_is_moved_not_scaled():
 
 
 def test_tiny_mesh_is_scaled_to_fit_and_placed():
-    pl = P.place_object("bunny")  # metres, 0.156 m largest extent
-    assert pl.size == pytest.approx(P.FIT_SIZE_MM)
-    assert pl.scale == pytest.approx(P.FIT_SIZE_MM / 0.155699, rel=1e-4)
+    pl = hardware.place_object("bunny")  # metres, 0.156 m largest extent
+    assert pl.size == pytest.approx(hardware.objects.FIT_SIZE_MM)
+    assert pl.scale == pytest.approx(hardware.objects.FIT_SIZE_MM / 0.155699, rel=1e-4)
     assert pl.mesh.bounds[0][1] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_explicit_scale_wins_over_the_unit_rule():
-    pl = P.place_object("bunny", scale=1000.0)
+    pl = hardware.place_object("bunny", scale=1000.0)
     assert pl.scale == 1000.0
     assert pl.size == pytest.approx(155.699, rel=1e-4)
 
@@ -57,7 +61,7 @@ def test_explicit_scale_wins_over_the_unit_rule():
 def test_placement_never_modifies_the_callers_mesh():
     box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
     before = box.vertices.copy()
-    P.place_object(box, scale=2.0)
+    hardware.place_object(box, scale=2.0)
     np.testing.assert_array_equal(box.vertices, before)
 
 
@@ -68,47 +72,47 @@ def test_placement_never_modifies_the_callers_mesh():
 ])
 def test_place_object_rejects_bad_input(bad, match):
     with pytest.raises(ValueError, match=match):
-        P.place_object(**bad)
+        hardware.place_object(**bad)
 
 
 def test_place_object_missing_file(tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"):
-        P.place_object(tmp_path / "nope.obj")
+        hardware.place_object(tmp_path / "nope.obj")
 
 
 # ---------------------------------------------------------------- edges and distances
 
 def test_edge_report_closed_and_open_meshes():
     sphere = trimesh.creation.icosphere(subdivisions=2)
-    rep = P.edge_report(sphere.faces)
+    rep = edge_report(sphere.faces)
     assert rep == {"faces": len(sphere.faces), "boundary_edges": 0, "non_manifold_edges": 0,
                    "misoriented_edges": 0, "holes": 0}
     # Remove two faces far apart: two holes of three boundary edges each.
     far = int(np.argmin(sphere.triangles_center @ sphere.triangles_center[0]))
     keep = np.setdiff1d(np.arange(len(sphere.faces)), [0, far])
-    rep = P.edge_report(sphere.faces[keep])
+    rep = edge_report(sphere.faces[keep])
     assert rep["boundary_edges"] == 6 and rep["holes"] == 2
 
 
 def test_edge_report_finds_flipped_and_non_manifold_faces():
     f = np.array([[0, 1, 2], [0, 2, 3]])
-    assert P.edge_report(f)["misoriented_edges"] == 0
-    assert P.edge_report(np.array([[0, 1, 2], [0, 3, 2]]))["misoriented_edges"] == 1
+    assert edge_report(f)["misoriented_edges"] == 0
+    assert edge_report(np.array([[0, 1, 2], [0, 3, 2]]))["misoriented_edges"] == 1
     fan = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]])
-    assert P.edge_report(fan)["non_manifold_edges"] == 1
-    assert P.edge_report(np.zeros((0, 3), int))["faces"] == 0
+    assert edge_report(fan)["non_manifold_edges"] == 1
+    assert edge_report(np.zeros((0, 3), int))["faces"] == 0
 
 
-def test_audit_of_a_perfect_and_a_shifted_reconstruction():
+def test_report_of_a_perfect_and_a_shifted_reconstruction():
     truth = trimesh.creation.icosphere(subdivisions=4, radius=40.0)
-    rep = P.audit(truth, truth, samples=2000)
+    rep = report.mesh_report(truth, truth, samples=2000)
     assert rep["distance"]["mesh_to_truth"]["hausdorff"] < 1e-9
     assert rep["distance"]["truth_to_mesh"]["hausdorff"] < 1e-9
     assert rep["acceptance"]["symmetric"] and rep["holes"] == 0
     assert rep["area_fraction"] == pytest.approx(1.0)
     shifted = truth.copy()
     shifted.apply_translation((0.0, 2.0, 0.0))  # 2 mm off: 2.5 % of the 80 mm sphere
-    rep = P.audit(shifted, truth, samples=2000)
+    rep = report.mesh_report(shifted, truth, samples=2000)
     h = rep["distance"]["mesh_to_truth"]["hausdorff"]
     assert 1.8 < h <= 2.0 + 1e-6
     assert not rep["acceptance"]["mesh_to_truth"]
@@ -118,7 +122,7 @@ def test_truth_to_mesh_sees_missing_surface():
     truth = trimesh.creation.icosphere(subdivisions=4, radius=40.0)
     top = truth.triangles_center[:, 1] > 0
     half = trimesh.Trimesh(truth.vertices, truth.faces[top], process=False)
-    rep = P.audit(half, truth, samples=4000)
+    rep = report.mesh_report(half, truth, samples=4000)
     assert rep["distance"]["mesh_to_truth"]["hausdorff"] < 1e-6
     # the far pole of the missing half is 40*sqrt(2) from the rim
     assert rep["distance"]["truth_to_mesh"]["hausdorff"] > 40.0
@@ -131,7 +135,7 @@ def test_point_to_mesh_matches_trimesh():
     rng = np.random.default_rng(0)
     q = rng.normal(size=(300, 3)) * 8
     _, ref, _ = trimesh.proximity.closest_point(m, q)
-    np.testing.assert_allclose(P._point_to_mesh(q, np.asarray(m.triangles), k=32), ref, atol=1e-9)
+    np.testing.assert_allclose(report._point_to_mesh(q, np.asarray(m.triangles), k=32), ref, atol=1e-9)
 
 
 # ---------------------------------------------------------------- radius and BPA
@@ -162,7 +166,7 @@ def test_average_then_mesh_from_cloud_on_two_noisy_samples():
     assert av.counts.sum(axis=0).tolist() == [len(c) for c in clouds]
     mesh = P.mesh_from_cloud(av, c=2.5)
     assert mesh.stats.radii[0] == pytest.approx(2.5 * av.d_estimate)
-    rep = P.audit(mesh, truth, samples=5000)
+    rep = report.mesh_report(mesh, truth, samples=5000)
     assert rep["non_manifold_edges"] == 0 and rep["misoriented_edges"] == 0
     assert rep["distance"]["mesh_to_truth"]["hausdorff"] < 0.01 * 80
     assert rep["area_fraction"] > 0.9
@@ -251,14 +255,14 @@ def test_empty_ball_check_finds_a_point_inside_a_ball():
 
     g = np.stack(np.meshgrid(np.arange(8.0), np.arange(8.0), [0.0]), -1).reshape(-1, 3)
     mesh = bpa.reconstruct(g, 0.8, normals=np.tile([0.0, 0.0, 1.0], (len(g), 1)))
-    ok = P.empty_ball_check(mesh)
+    ok = report.empty_ball_check(mesh)
     assert ok == {"checked": mesh.n_faces, "violations": 0, "no_ball": 0}
     # a point just above the middle of the first face sits inside its ball (on the normal side)
     f0 = mesh.faces[0]
     extra = g[f0].mean(axis=0) + [0.0, 0.0, 0.3]
     bad = bpa.Mesh(np.vstack([g, extra]), mesh.faces[:1], np.vstack([mesh.normals, [0, 0, 1.0]]),
                    mesh.stats, mesh.face_radius[:1])
-    assert P.empty_ball_check(bad)["violations"] == 1
+    assert report.empty_ball_check(bad)["violations"] == 1
     # a radius smaller than the circumradius: no ball at all
     tiny = bpa.Mesh(g, mesh.faces[:1], mesh.normals, mesh.stats, np.array([0.1]))
-    assert P.empty_ball_check(tiny)["no_ball"] == 1
+    assert report.empty_ball_check(tiny)["no_ball"] == 1

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -26,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+import bpa
 from bpa.audit import edge_report, empty_ball_check
+from bpa.samples import sample_cloud
 from bpa.spacing import mean_spacing
 
 CASES = ("bunny", "bunny-3radii", "five-scans", "two-cameras")
@@ -53,8 +56,6 @@ class BenchResult:
 
 def make_cloud(case: str, n: int, seed: int = 0):
     """The cloud of a benchmark case: points (n, 3), normals (n, 3), radii (tuple)."""
-    from bpa.samples import sample_cloud
-
     if case not in CASES:
         raise ValueError(f"case must be one of {CASES}, got {case!r}")
     if n < 100:
@@ -89,11 +90,9 @@ def _ball_failures(points, faces, radii):
 def reconstruct_with(impl: str, points, normals, radii, workers=None):
     """Run one implementation; returns faces (m, 3) int64 indexing ``points``."""
     if impl == "bpa":
-        import bpa
-
         return bpa.reconstruct(points, radii, normals=normals, workers=workers or None).faces
     if impl == "open3d":
-        import open3d as o3d
+        import open3d as o3d  # optional extra, loaded only when compared against
 
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         cloud.normals = o3d.utility.Vector3dVector(normals)
@@ -102,7 +101,7 @@ def reconstruct_with(impl: str, points, normals, radii, workers=None):
         # Open3D keeps the input points as vertices, in order
         return np.asarray(mesh.triangles, dtype=np.int64)
     if impl == "meshlab":
-        import pymeshlab
+        import pymeshlab  # optional extra, loaded only when compared against
 
         ms = pymeshlab.MeshSet()
         ms.add_mesh(pymeshlab.Mesh(vertex_matrix=points, v_normals_matrix=normals))
@@ -135,14 +134,10 @@ def _rss_mb():
 
 def _child(args):
     """Entry point of the measuring subprocess: load the cloud, run once, print JSON."""
-    import resource
-
     impl, case, path, workers = args[0], args[1], args[2], int(args[3])
     data = np.load(path)
     points, normals, radii = data["points"], data["normals"], tuple(data["radii"])
     if impl == "bpa":  # load the compiled kernels before the baseline is taken
-        import bpa
-
         bpa.reconstruct(points[:500], radii[0] * 10, normals=normals[:500], workers=1)
     else:
         reconstruct_with(impl, points[:500], normals[:500], (radii[0] * 10,), workers)

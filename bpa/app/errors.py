@@ -1,5 +1,5 @@
-"""Exceptions of the front door (kept apart so that ``python -m bpa.cli`` and the sub-commands
-share one class)."""
+"""Exceptions of the front door (a module of its own so that the CLI and every sub-command
+share one class without importing each other)."""
 
 
 class CommandError(Exception):

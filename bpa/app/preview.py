@@ -6,8 +6,8 @@ soft background, and the *back* side of the surface (seen through holes, e.g. wh
 saw the object) drawn in a different colour so that holes are obvious rather than hidden.
 Rendered at ``supersample`` × the size and averaged down, so edges are anti-aliased.
 
-Used by the front door (``bpa demo``, ``bpa experiment``); nothing in the Ball-Pivoting core
-imports it. Only NumPy, Numba and Pillow.
+Used by ``bpa demo`` and ``bpa experiment``; nothing below the front door imports it. Only
+NumPy, Numba and Pillow.
 """
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from bpa._config import NUMBA_OPTS
+from bpa.app._config import NUMBA_OPTS
+from bpa.io import check_output_path
 
 __all__ = ["render", "save_preview", "tile"]
 
@@ -222,7 +223,7 @@ def _to_srgb8(linear: np.ndarray) -> np.ndarray:
 
 def _label(image: np.ndarray, lines, *, size: int = 14) -> np.ndarray:
     """Write text lines at the top left of an image (Pillow's default font)."""
-    from PIL import Image, ImageDraw, ImageFont
+    from PIL import Image, ImageDraw, ImageFont  # Pillow loads only when text is drawn
 
     im = Image.fromarray(image)
     draw = ImageDraw.Draw(im)
@@ -258,9 +259,7 @@ def save_preview(mesh, path, *, title=None, views=None, force: bool = False, **o
     -------
     Path
     """
-    from PIL import Image
-
-    from bpa.io import check_output_path
+    from PIL import Image  # Pillow loads only when a PNG is written
 
     path = Path(path)
     if path.suffix.lower() != ".png":
@@ -318,7 +317,7 @@ def tile(images, columns: int, *, captions=None, row_labels=None, pad: int = 4,
         y, x = pad + r * (h + pad), label_width + pad + c * (w + pad)
         grid[y:y + h, x:x + w] = im
     if row_labels and label_width:
-        from PIL import Image, ImageDraw, ImageFont
+        from PIL import Image, ImageDraw, ImageFont  # Pillow loads only when text is drawn
 
         pil = Image.fromarray(grid)
         draw = ImageDraw.Draw(pil)

@@ -3,25 +3,29 @@ from __future__ import annotations
 
 import sys
 
-# Kept in step with averaging._config.METHODS; not imported here so that ``bpa --help`` does
-# not load Numba.
-_METHODS = ("match", "pairs", "grid")
+import numpy as np
+
+from averaging import average_clouds, ball_radius
+from bpa.app.errors import CommandError
+from bpa.io import check_output_path, read_points, write_points
+from bpa.spacing import mean_spacing
+
+# The averaging package's methods (averaging._config.METHODS, which it does not export); a test
+# keeps the two in step.
+METHODS = ("match", "pairs", "grid")
 
 
-def register(sub) -> None:
-    p = sub.add_parser(
-        "average",
-        help="average the cameras' point clouds into one reduced cloud P'",
-        description="Average two (or more) cameras' clouds, given in one world frame, into the "
-                    "reduced cloud P' (Koyuncu & Kullu, Section 5). Writes a PLY whose vertices carry "
-                    "count_0, count_1, ...: how many points of each input cloud each output averages. "
-                    "Prints d(P_i), d(P), the region size s, d(P') and the suggested ball radius.",
-    )
+def configure(p) -> None:
+    p.description = (
+        "Average two (or more) cameras' clouds, given in one world frame, into the reduced cloud "
+        "P' (Koyuncu & Kullu, Section 5). Writes a PLY whose vertices carry count_0, count_1, ...: "
+        "how many points of each input cloud each output averages. Prints d(P_i), d(P), the region "
+        "size s, d(P') and the suggested ball radius.")
     p.add_argument("clouds", nargs="+", metavar="CLOUD", help="input clouds (.ply, .xyz, ...), one per camera")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="averaged cloud to write (.ply)")
     p.add_argument("--region-size", type=float, default=None, metavar="S",
                    help="region size s (default: the smallest d(P_i))")
-    p.add_argument("--method", choices=_METHODS, default=_METHODS[0],
+    p.add_argument("--method", choices=METHODS, default=METHODS[0],
                    help="match (default): greedy one-point-per-cloud matching within s*sqrt(3); "
                         "pairs: mutual nearest neighbours within s; grid: the paper's fixed grid")
     p.add_argument("--match-radius", type=float, default=None, metavar="R",
@@ -29,22 +33,15 @@ def register(sub) -> None:
     p.add_argument("--c", type=float, default=2.5, metavar="C",
                    help="ball radius constant for the suggested radius r = c*d(P') (default 2.5, the paper's best)")
     p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=run)
 
 
-def _run(args) -> int:
-    import numpy as np
-
-    from bpa.app.errors import CommandError
-    from bpa.io import check_output_path, read_points, write_points
-
+def run(args) -> int:
     if not str(args.output).lower().endswith(".ply"):
         raise CommandError(f"output {args.output!r} must be a .ply file (it carries per-cloud counts)")
     check_output_path(args.output, args.force)  # fail before the work, not after
     if args.c is not None and not args.c > 0:
         raise CommandError(f"--c must be > 0, got {args.c}")
-
-    from averaging import average_clouds, average_minimum_distance, ball_radius
 
     data = [read_points(path) for path in args.clouds]
     clouds = [d.points for d in data]
@@ -59,11 +56,12 @@ def _run(args) -> int:
     if args.match_radius is not None:
         kw["match_radius"] = args.match_radius
     out = average_clouds(clouds, normals=normals, region_size=args.region_size, method=args.method, **kw)
-    d_union = average_minimum_distance(np.concatenate(clouds)) if sum(map(len, clouds)) > 1 else 0.0
+    n_union = sum(map(len, clouds))
+    d_union = mean_spacing(np.concatenate(clouds)) if n_union > 1 else 0.0
 
     for i, (path, pts, d) in enumerate(zip(args.clouds, clouds, out.d_clouds), start=1):
         print(f"d(P{i})  = {d:.6e}   ({len(pts)} points, {path})")
-    print(f"d(P)   = {d_union:.6e}   (union, {sum(map(len, clouds))} points)")
+    print(f"d(P)   = {d_union:.6e}   (union, {n_union} points)")
     print(f"s      = {out.region_size:.6e}   (region size; method {out.method}, max shift {out.max_shift:.6e})")
     print(f"d(P')  = {out.d_measured:.6e}   (measured; paper's estimate 2*min d(P_i) = {out.d_estimate:.6e})")
     print(f"P'     : {len(out.points)} points, {int(np.count_nonzero(out.merged))} averaged from more than "

@@ -1,13 +1,19 @@
 """``bpa bench``: time bpa.reconstruct beside Open3D and MeshLab on this machine."""
 from __future__ import annotations
 
+import importlib.util
+import json
+from dataclasses import asdict
 
-def register(sub):
-    p = sub.add_parser(
-        "bench", help="benchmark Ball-Pivoting against Open3D and MeshLab on this machine",
-        description="Runs each implementation in a fresh process on the same cloud and prints "
-                    "time, microseconds per point, peak memory, faces, boundary edges, "
-                    "non-manifold edges and empty-ball violations (sampled).")
+from bpa.app.benchmarking import (CASES, IMPLEMENTATIONS, compile_times, format_table,
+                                  make_cloud, run_isolated)
+from bpa.io import check_output_path
+
+
+def configure(p) -> None:
+    p.description = ("Runs each implementation in a fresh process on the same cloud and prints "
+                     "time, microseconds per point, peak memory, faces, boundary edges, "
+                     "non-manifold edges and empty-ball violations (sampled).")
     p.add_argument("--sizes", default="100000,1000000", help="comma-separated point counts")
     p.add_argument("--cases", default="bunny,five-scans",
                    help="comma-separated cases: bunny, bunny-3radii, five-scans, two-cameras")
@@ -20,18 +26,10 @@ def register(sub):
                    help="skip measuring the first-call compile time (about a minute)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     p.add_argument("--force", action="store_true", help="overwrite the JSON file")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=run)
 
 
-def _run(args) -> int:
-    import importlib.util
-    import json
-    from dataclasses import asdict
-
-    from bpa.app.benchmarking import (CASES, IMPLEMENTATIONS, compile_times, format_table,
-                                  make_cloud, run_isolated)
-    from bpa.io import check_output_path
-
+def run(args) -> int:
     sizes = [int(s) for s in args.sizes.split(",") if s]
     cases = [c for c in args.cases.split(",") if c]
     impls = [i for i in args.impl.split(",") if i]

@@ -1,24 +1,23 @@
 """``bpa devices``: list the serial ports and cameras a rig could use."""
 from __future__ import annotations
 
+import json
+from dataclasses import asdict
 
-def register(sub):
-    p = sub.add_parser("devices", help="list serial ports and cameras",
-                       description="List serial ports (pyserial) and the OpenCV camera indices "
-                                   "that deliver frames (needs the 'camera' extra).")
+from bpa.app.errors import CommandError
+from hardware.devices import list_cameras, list_serial_ports
+
+
+def configure(p) -> None:
+    p.description = ("List serial ports (pyserial) and the OpenCV camera indices that deliver "
+                     "frames (needs the 'camera' extra).")
     p.add_argument("--max-cameras", type=int, default=8, metavar="N",
                    help="probe camera indices 0..N-1 (default 8; 0 skips cameras)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=run)
 
 
-def _run(args) -> int:
-    import json
-    from dataclasses import asdict
-
-    from bpa.app.errors import CommandError
-    from hardware.devices import list_cameras, list_serial_ports
-
+def run(args) -> int:
     if args.max_cameras < 0:
         raise CommandError(f"--max-cameras must be >= 0, got {args.max_cameras}")
     ports = list_serial_ports()

@@ -1,16 +1,23 @@
 """``bpa reconstruct IN -o OUT``: a point file (or a built-in sample) to a mesh file."""
 from __future__ import annotations
 
+import argparse
 import json
+import re
 import sys
+from pathlib import Path
+
+import bpa
+import bpa.distributed
+from bpa.app.errors import CommandError
+from bpa.io import check_output_path, read_points
+from bpa.samples import sample_cloud
 
 
-def register(sub):
-    p = sub.add_parser(
-        "reconstruct", help="point cloud -> triangle mesh (Ball-Pivoting)",
-        description="Reconstruct a mesh from a point cloud with the Ball-Pivoting Algorithm. "
-                    "Input: PLY (with or without normals), XYZ text (3 or 6 columns) or the "
-                    "vertices of a mesh file. Output: PLY, OBJ, STL or OFF by suffix.")
+def configure(p) -> None:
+    p.description = ("Reconstruct a mesh from a point cloud with the Ball-Pivoting Algorithm. "
+                     "Input: PLY (with or without normals), XYZ text (3 or 6 columns) or the "
+                     "vertices of a mesh file. Output: PLY, OBJ, STL or OFF by suffix.")
     p.add_argument("input", nargs="?", help="point file; omit it and pass --sample to use a built-in cloud")
     p.add_argument("-o", "--output", required=True, help="mesh file to write (.ply, .obj, .stl, .off)")
     p.add_argument("--radius", "-r", type=float, action="append", metavar="R",
@@ -38,7 +45,7 @@ def register(sub):
                    help="with --distributed: a Dask scheduler to attach to (default: a local cluster)")
     p.add_argument("--workers", type=int, metavar="N",
                    help="with --distributed and no --scheduler: worker processes (default: all cores)")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=run)
 
 
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
@@ -46,9 +53,6 @@ _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
 
 def _size(text: str) -> float:
     """Bytes from '8G', '500M', '1.5T', '2e9' (binary units, an optional trailing B)."""
-    import argparse
-    import re
-
     m = re.fullmatch(r"\s*([0-9.]+(?:[eE][+-]?[0-9]+)?)\s*([KMGT]?)(?:i?B)?\s*", text, re.I)
     if m is None:
         raise argparse.ArgumentTypeError(f"not a size: {text!r} (examples: 8G, 500M, 2e9)")
@@ -58,21 +62,13 @@ def _size(text: str) -> float:
     return value
 
 
-def _run(args) -> int:
-    from pathlib import Path
-
-    import bpa
-    from bpa.app.errors import CommandError
-    from bpa.io import check_output_path, read_points
-
+def run(args) -> int:
     if (args.input is None) == (args.sample is None):
         raise CommandError("give exactly one of INPUT or --sample")
     out = check_output_path(args.output, args.force)
     if args.stats:
         check_output_path(args.stats, args.force)
     if args.sample:
-        from bpa.samples import sample_cloud
-
         points, normals = sample_cloud(args.sample, args.sample_points, seed=0)
     else:
         data = read_points(args.input)
@@ -91,7 +87,7 @@ def _run(args) -> int:
         Path(args.stats).write_text(json.dumps(mesh.stats.as_dict(), indent=2))
     if not args.quiet:
         s = mesh.stats
-        print(f"{len(points)} points -> {mesh.n_faces} faces, {s.boundary_edges} boundary edges, "
+        print(f"{len(points)} points -> {mesh.n_faces} faces, {s.boundary_edge_count} boundary edges, "
               f"radii {', '.join(f'{r:.6g}' for r in s.radii)} ({s.radius_rule}), "
               f"{s.timings['total']:.2f} s -> {out}", file=sys.stderr)
         if s.reason:
@@ -100,11 +96,8 @@ def _run(args) -> int:
 
 
 def _run_distributed(args, points, normals, radii):
-    from bpa.app.errors import CommandError
-
     try:
-        import bpa.distributed
-        from distributed import Client
+        from distributed import Client  # optional extra: the command runs without it
     except ImportError:
         raise CommandError("--distributed needs dask: pip install 'bpa-scan[distributed]'") from None
     client = Client(args.scheduler) if args.scheduler else None

@@ -1,18 +1,28 @@
 """``bpa scan --out DIR``: scan an object on the virtual rig (default) or on a real rig."""
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
+
+from bpa.app.errors import CommandError
+from hardware.scan import scan
+from hardware.virtual import virtual_rig
+from hardware.fabscan import FabScanBoard
+from hardware.horus import HorusBoard
+from hardware.objects import pencil_holder, place_object, sphere
+from hardware.opencv_camera import OpenCVCamera, import_cv2
+from hardware.protocols import Rig, RigCalibration
 
 
-def register(sub):
-    p = sub.add_parser(
-        "scan", help="scan an object: virtual rig by default, real rig with --port/--camera",
-        description="Turn the platform through a full turn in --steps steps; at each step every "
-                    "camera takes a laser-off and a laser-on frame, the stripe is profiled and "
-                    "triangulated, and the step is written to DIR/frames/. At the end "
-                    "DIR/camera1.ply, DIR/camera2.ply ... hold one cloud per camera (normals and "
-                    "per-point camera, frame, row, col). Without --port the virtual rig renders "
-                    "the built-in pencil holder (or --mesh FILE).")
+def configure(p) -> None:
+    p.description = (
+        "Turn the platform through a full turn in --steps steps; at each step every camera takes "
+        "a laser-off and a laser-on frame, the stripe is profiled and triangulated, and the step "
+        "is written to DIR/frames/. At the end DIR/camera1.ply, DIR/camera2.ply ... hold one "
+        "cloud per camera (normals and per-point camera, frame, row, col). Without --port the "
+        "virtual rig renders the built-in pencil holder (or --mesh FILE, placed on the platform "
+        "by the same rule as in `bpa demo`).")
     p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
     p.add_argument("--steps", "-n", type=int, default=400, metavar="N",
                    help="platform steps per turn (default 400)")
@@ -20,11 +30,14 @@ def register(sub):
     p.add_argument("--force", action="store_true", help="overwrite a scan already in DIR")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     v = p.add_argument_group("virtual rig")
-    v.add_argument("--mesh", metavar="FILE", help="object to scan (any mesh trimesh reads; mm)")
+    v.add_argument("--mesh", metavar="FILE",
+                   help="object to scan: a mesh file trimesh reads, or a bundled sample (bunny, spot, "
+                        "fandisk)")
     v.add_argument("--object", choices=["pencil-holder", "sphere"], default="pencil-holder",
                    help="built-in object when no --mesh is given (default pencil-holder)")
-    v.add_argument("--mesh-scale", type=float, default=1.0, metavar="S",
-                   help="scale factor for --mesh (e.g. 1000 for a mesh in metres)")
+    v.add_argument("--mesh-scale", type=float, default=None, metavar="S",
+                   help="scale factor for --mesh (e.g. 1000 for a mesh in metres); default the "
+                        "automatic unit rule of `bpa demo` (10..200 mm as it is, else scaled to 100 mm)")
     v.add_argument("--width", type=int, default=1280, help="image width in pixels (default 1280)")
     v.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
     v.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
@@ -36,16 +49,10 @@ def register(sub):
                    help="OpenCV camera index; repeat for each camera, in calibration order")
     r.add_argument("--calibration", metavar="JSON",
                    help="rig calibration (cameras, planes, turntable), e.g. a previous scan.json")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=run)
 
 
 def _load_calibration(path):
-    import json
-    from pathlib import Path
-
-    from bpa.app.errors import CommandError
-    from hardware.protocols import RigCalibration
-
     path = Path(path)
     if not path.exists():
         raise CommandError(f"--calibration {str(path)!r} does not exist")
@@ -64,9 +71,6 @@ def _load_calibration(path):
 
 
 def _real_rig(args):
-    from bpa.app.errors import CommandError
-    from hardware.protocols import Rig
-
     if args.mesh:
         raise CommandError("--mesh is for the virtual rig; it cannot be combined with --port")
     if not args.camera:
@@ -77,16 +81,11 @@ def _real_rig(args):
     if len(cal.cameras) != len(args.camera):
         raise CommandError(f"--calibration describes {len(cal.cameras)} cameras but "
                            f"{len(args.camera)} --camera were given")
-    from hardware.opencv_camera import OpenCVCamera, import_cv2
-
     try:
         import_cv2()
     except ImportError as exc:
         raise CommandError(str(exc)) from exc
-    if args.firmware == "horus":
-        from hardware.horus import HorusBoard as Board
-    else:
-        from hardware.fabscan import FabScanBoard as Board
+    Board = HorusBoard if args.firmware == "horus" else FabScanBoard
     board = Board(args.port)
     cameras = []
     try:
@@ -105,23 +104,16 @@ def _real_rig(args):
         raise
 
 
-def _run(args) -> int:
-    from bpa.app.errors import CommandError
-
+def run(args) -> int:
     if args.steps <= 0:
         raise CommandError(f"--steps must be > 0, got {args.steps}")
     if (args.port is None) != (args.camera is None) and args.port is None:
         raise CommandError("--camera needs --port (the board that turns the platform)")
-    from hardware.scan import scan
-
     if args.port:
         rig = _real_rig(args)
     else:
-        from hardware.objects import load_object, pencil_holder, sphere
-        from hardware.virtual import virtual_rig
-
         if args.mesh:
-            mesh = load_object(args.mesh, scale=args.mesh_scale)
+            mesh = place_object(args.mesh, scale=args.mesh_scale).mesh
         else:
             mesh = pencil_holder() if args.object == "pencil-holder" else sphere()
         if args.width < 16 or args.height < 16:
