@@ -37,7 +37,7 @@ def test_virtual_scan(benchmark, tmp_path, case):
     t = result.timings
     assert result.steps_scanned == steps and min(result.n_points) > 0
     report(benchmark, steps=steps, cameras=len(rig.cameras), frame=f"{width}x{height}",
-           total_s=round(t.total_s, 2), rendering_s=round(t.capture_s, 2),
+           total_s=round(t.total_s, 2), capture_s=round(t.capture_s, 2),
            profiling_s=round(t.profiling_s, 2), triangulation_s=round(t.triangulation_s, 2),
            io_normals_s=round(t.io_s + t.normals_s, 2), setup_s=round(setup_s, 2),
            points=result.n_points,

@@ -155,18 +155,7 @@ def find_laser_line(image, *, background=None, method="fit", roi=None, axis="row
     flat = baseline == "flat" or (baseline == "auto" and background is not None)
     if axis not in ("rows", "cols"):
         raise ValueError(f"axis must be 'rows' or 'cols', got {axis!r}")
-    n_ch = img.shape[2]
-    if channel is None:
-        weights = np.full(n_ch, 1.0 / n_ch)
-    elif isinstance(channel, (numbers.Integral, np.integer)) and not isinstance(channel, bool):
-        if not 0 <= int(channel) < n_ch:
-            raise ValueError(f"channel must be in [0, {n_ch}) for this image, got {channel}")
-        weights = np.zeros(n_ch)
-        weights[int(channel)] = 1.0
-    else:
-        weights = np.asarray(channel, dtype=np.float64).ravel()
-        if weights.shape != (n_ch,) or not np.all(np.isfinite(weights)):
-            raise ValueError(f"channel weights must be {n_ch} finite numbers, got {channel!r}")
+    weights = _channel_weights(channel, img.shape[2])
     min_peak = as_scalar(min_peak, "min_peak")
     noise_threshold = as_scalar(noise_threshold, "noise_threshold")
     relative_threshold = as_scalar(relative_threshold, "relative_threshold")
@@ -187,22 +176,7 @@ def find_laser_line(image, *, background=None, method="fit", roi=None, axis="row
             bg = bg.transpose(1, 0, 2)
     img = np.ascontiguousarray(img)
     bg = np.ascontiguousarray(bg) if background is not None else np.zeros((1, 1, 1), img.dtype)
-    n_lines, n_pos = img.shape[0], img.shape[1]
-    if roi is None:
-        r0, r1, c0, c1 = 0, n_lines, 0, n_pos
-    else:
-        try:
-            rr = [as_int(v, "roi") for v in roi]
-        except TypeError as exc:
-            raise TypeError("roi must be four integers (row_start, row_stop, col_start, col_stop)") from exc
-        if len(rr) != 4:
-            raise ValueError("roi must be (row_start, row_stop, col_start, col_stop)")
-        if axis == "cols":
-            rr = [rr[2], rr[3], rr[0], rr[1]]
-        r0, r1, c0, c1 = rr
-        if not (0 <= r0 < r1 <= n_lines and 0 <= c0 < c1 <= n_pos) or c1 - c0 < 3:
-            raise ValueError(f"roi {tuple(roi)} is empty or outside the image "
-                             f"({np.shape(image)[0]} rows, {np.shape(image)[1]} cols)")
+    r0, r1, c0, c1 = _line_window(roi, axis, img.shape[0], img.shape[1], np.shape(image))
     k = r1 - r0
     found = np.zeros(k, dtype=np.bool_)
     centre = np.empty(k)
@@ -215,3 +189,42 @@ def find_laser_line(image, *, background=None, method="fit", roi=None, axis="row
     idx = np.flatnonzero(found)
     return LaserLine((idx + r0).astype(np.int64), centre[idx], width[idx], peak[idx],
                      quality[idx], axis)
+
+
+def _channel_weights(channel, n_ch):
+    """(n_ch,) float64 weights of the image's channels; see :func:`find_laser_line`'s ``channel``."""
+    if channel is None:
+        return np.full(n_ch, 1.0 / n_ch)
+    if isinstance(channel, (numbers.Integral, np.integer)) and not isinstance(channel, bool):
+        if not 0 <= int(channel) < n_ch:
+            raise ValueError(f"channel must be in [0, {n_ch}) for this image, got {channel}")
+        weights = np.zeros(n_ch)
+        weights[int(channel)] = 1.0
+        return weights
+    weights = np.asarray(channel, dtype=np.float64).ravel()
+    if weights.shape != (n_ch,) or not np.all(np.isfinite(weights)):
+        raise ValueError(f"channel weights must be {n_ch} finite numbers, got {channel!r}")
+    return weights
+
+
+def _line_window(roi, axis, n_lines, n_pos, image_shape):
+    """``(r0, r1, c0, c1)``: the half-open window of scan lines and positions to profile.
+
+    ``n_lines, n_pos`` are the (already transposed for ``axis="cols"``) image's sizes; ``roi`` is
+    in image coordinates and swapped here for ``axis="cols"``.
+    """
+    if roi is None:
+        return 0, n_lines, 0, n_pos
+    try:
+        rr = [as_int(v, "roi") for v in roi]
+    except TypeError as exc:
+        raise TypeError("roi must be four integers (row_start, row_stop, col_start, col_stop)") from exc
+    if len(rr) != 4:
+        raise ValueError("roi must be (row_start, row_stop, col_start, col_stop)")
+    if axis == "cols":
+        rr = [rr[2], rr[3], rr[0], rr[1]]
+    r0, r1, c0, c1 = rr
+    if not (0 <= r0 < r1 <= n_lines and 0 <= c0 < c1 <= n_pos) or c1 - c0 < 3:
+        raise ValueError(f"roi {tuple(roi)} is empty or outside the image "
+                         f"({image_shape[0]} rows, {image_shape[1]} cols)")
+    return r0, r1, c0, c1

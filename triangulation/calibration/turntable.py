@@ -110,19 +110,7 @@ def calibrate_turntable(board_poses, angles, object_points, *, max_center_ratio=
     # expected scatter of each circle centre from the circle fit's covariance (σ² (JᵀJ)⁻¹ of the
     # geometric fit in its plane): a partial arc leaves the centre poorly fixed along its bisector
     sigma = max(circle_rms * math.sqrt(m / max(m - 3, 1)), plane_rms, 1e-12 * float(radii.mean()))
-    e1 = np.cross(axis, [1.0, 0.0, 0.0])
-    if np.linalg.norm(e1) < 0.5:
-        e1 = np.cross(axis, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
-    var_c = []
-    for k, f in enumerate(fits):
-        dxy = np.column_stack([(traj[k] - f.center) @ e1, (traj[k] - f.center) @ e2])
-        dn = dxy / np.linalg.norm(dxy, axis=1, keepdims=True)
-        jac = np.column_stack([-dn, -np.ones(m)])
-        cov = np.linalg.pinv(jac.T @ jac) * sigma ** 2
-        var_c.append(cov[0, 0] + cov[1, 1])
-    expected_spread = float(np.sqrt(np.mean(var_c)))
+    expected_spread = _expected_centre_spread(traj, fits, axis, sigma)
     # axis line through the centres along `axis`
     c_mean = centres.mean(axis=0)
     off = centres - c_mean
@@ -146,13 +134,7 @@ def calibrate_turntable(board_poses, angles, object_points, *, max_center_ratio=
     angle_rms = float(np.degrees(np.sqrt(np.mean((phi[1:] - dcmd[1:]) ** 2))))
     # expected corner-position noise: from the pose covariances, or from the rotation noise
     if pose_covariances is not None:
-        if len(pose_covariances) != m:
-            raise ValueError(f"pose_covariances has {len(pose_covariances)} entries, poses {m}")
-        var = []
-        for (r, t), cv in zip(board_poses, pose_covariances):
-            pc = _point_covariances(np.asarray(r, float), obj, np.asarray(cv, float))
-            var.append(np.trace(pc, axis1=1, axis2=2) - np.einsum("i,nij,j->n", axis, pc, axis))
-        expected_res = float(np.sqrt(np.mean(np.concatenate(var)) / 2.0))
+        expected_res = _expected_residual(board_poses, pose_covariances, obj, axis)
     else:
         expected_res = sigma_rot * float(radii.max())
     expected_res = max(expected_res, 1e-9 * float(radii.mean()))
@@ -174,3 +156,37 @@ def calibrate_turntable(board_poses, angles, object_points, *, max_center_ratio=
             f"{angle_rms:.3f}° RMS (gate {max_angle_rms_deg:.3f}°); check the angle list/steps")
     return TurntableCalibration(TurntableAxis(a0, axis), circle_rms, plane_rms, center_spread,
                                 expected_spread, angle_rms, fitted, math.degrees(sigma_rot))
+
+
+def _expected_centre_spread(traj, fits, axis, sigma):
+    """RMS scatter of the circle centres that each circle fit's covariance predicts.
+
+    ``traj`` (n, m, 3): the n corners at the m angles; ``fits``: their circles about ``axis``;
+    ``sigma``: the point noise. σ² (JᵀJ)⁻¹ of the geometric circle fit, in its plane.
+    """
+    m = traj.shape[1]
+    e1 = np.cross(axis, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.5:
+        e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    var_c = []
+    for k, f in enumerate(fits):
+        dxy = np.column_stack([(traj[k] - f.center) @ e1, (traj[k] - f.center) @ e2])
+        dn = dxy / np.linalg.norm(dxy, axis=1, keepdims=True)
+        jac = np.column_stack([-dn, -np.ones(m)])
+        cov = np.linalg.pinv(jac.T @ jac) * sigma ** 2
+        var_c.append(cov[0, 0] + cov[1, 1])
+    return float(np.sqrt(np.mean(var_c)))
+
+
+def _expected_residual(board_poses, pose_covariances, obj, axis):
+    """Circle residual that the board poses' covariances predict (noise across the axis)."""
+    m = len(board_poses)
+    if len(pose_covariances) != m:
+        raise ValueError(f"pose_covariances has {len(pose_covariances)} entries, poses {m}")
+    var = []
+    for (r, t), cv in zip(board_poses, pose_covariances):
+        pc = _point_covariances(np.asarray(r, float), obj, np.asarray(cv, float))
+        var.append(np.trace(pc, axis1=1, axis2=2) - np.einsum("i,nij,j->n", axis, pc, axis))
+    return float(np.sqrt(np.mean(np.concatenate(var)) / 2.0))
