@@ -102,24 +102,24 @@ def sweep(points, normals, radii, *, slab_points: int, workers: int, progress=No
 
     def seam_task(c):
         return ticked(stitch_task(c, cuts[c], axis, band, radii, None,
-                                   tiles[c]["right"], tiles[c + 1]["left"]))
+                                   tiles[c].right, tiles[c + 1].left))
 
     lock = threading.Lock()
 
     def ticked(result):
         if progress is not None:
             with lock:
-                progress(len(result["faces"]))
+                progress(len(result.faces))
         return result
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         tiles = list(pool.map(slab_task, range(slabs)))
         seams = list(pool.map(seam_task, range(slabs - 1)))
     results = tiles + seams
-    faces = np.concatenate([r["faces"] for r in results]).astype(np.int64, copy=False)
-    face_radius = np.concatenate([r["radius"] for r in results]).astype(np.float64, copy=False)
-    counters = np.sum([r["info"]["counters"] for r in results], axis=0).astype(np.int64)
-    frozen = int(sum(r["info"]["frozen"] for r in tiles))
+    faces = np.concatenate([r.faces for r in results]).astype(np.int64, copy=False)
+    face_radius = np.concatenate([r.face_radius for r in results]).astype(np.float64, copy=False)
+    counters = np.sum([r.info["counters"] for r in results], axis=0).astype(np.int64)
+    frozen = int(sum(r.info["frozen"] for r in tiles))
     return faces, face_radius, counters, slabs, frozen
 
 

@@ -51,7 +51,8 @@ from bpa._front import grown, new_front, run
 from bpa._grid import build_grid, in_cell_order
 from bpa.normals import _mst_forest, _pca_normals, _propagate, _orient_toward
 
-__all__ = ["TileResult", "StitchResult", "TileNormals", "reconstruct_tile", "stitch",
+__all__ = ["TileResult", "StitchResult", "TileNormals", "Band", "TileTaskResult", "SeamTaskResult",
+           "reconstruct_tile", "stitch",
            "tile_normals", "join_components", "quantile_cuts", "tile_task", "stitch_task",
            "HALO_FACTOR", "BAND_FACTOR"]
 
@@ -150,8 +151,9 @@ def _internal_order(points, normals, mask, rho0):
     return order, grid0.perm, grid, P, N, m
 
 
-def _passes(f, P, N, radii, grid, perm, mine, start_with_run):
-    """Run radius passes (the first one already prepared in ``f`` when ``start_with_run``)."""
+def _passes(f, P, N, radii, grid, perm, mine):
+    """Run the radius passes on ``f`` (its first pass prepared: seeds or opened frozen edges),
+    re-opening the editable boundary edges before each larger radius."""
     owner = np.where(mine, 0, 1).astype(np.int8)
     counts = []
     for i, rho in enumerate(radii):
@@ -211,7 +213,7 @@ def reconstruct_tile(points, normals, owned, radii) -> TileResult:
     n = len(pts)
     order, perm, grid, P, N, mine = _internal_order(pts, nrm, own, radii[0])
     f = new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
-    f, counts = _passes(f, P, N, radii, grid, perm, mine, True)
+    f, counts = _passes(f, P, N, radii, grid, perm, mine)
     nf = int(f.sc[K.SC_NFACES])
     he = f.he[: int(f.sc[K.SC_NHE])]
     fr = he[he[:, K.HE_STATE] == K.FROZEN]
@@ -275,7 +277,7 @@ def stitch(points, normals, faces, frozen, editable, radii) -> StitchResult:
         raise ValueError(f"faces are not edge-manifold and oriented: {clashes} directed edges repeat")
     n0 = int(f.sc[K.SC_NFACES])
     _open_frozen(np.ascontiguousarray(inv[fz].astype(np.int32)), mine, f)
-    f, counts = _passes(f, P, N, radii, grid, perm, mine, True)
+    f, counts = _passes(f, P, N, radii, grid, perm, mine)
     nf = int(f.sc[K.SC_NFACES])
     return StitchResult(
         faces=order[f.faces[n0:nf]].astype(np.int64),
@@ -460,22 +462,75 @@ def quantile_cuts(sample_x, ntiles, min_gap):
     return np.asarray(cuts, dtype=np.float64)
 
 
+class Band(NamedTuple):
+    """The owned points of a tile within reach of one of its cuts, for that seam's stitch.
+
+    Attributes
+    ----------
+    points, normals : (b, 3) float64
+    ids : (b,) int64
+        Their indices in the whole cloud.
+    faces : (f, 3) int64
+        The tile's faces among them, in the whole cloud's indices.
+    frozen : (k, 2) int64
+        The tile's frozen half-edges among them, likewise.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    ids: np.ndarray
+    faces: np.ndarray
+    frozen: np.ndarray
+
+
+class TileTaskResult(NamedTuple):
+    """What :func:`tile_task` returns.
+
+    Attributes
+    ----------
+    faces : (m, 3) int64 or None
+        The tile's faces in the whole cloud's indices; None when written to files.
+    face_radius : (m,) float64 or None
+        The radius of the pass that made each face; None when written to files.
+    left, right : Band or None
+        The bands at the tile's lower and upper cut; None at an end of the cloud.
+    info : dict
+        ``tile``, ``points``, ``halo_points``, ``faces``, ``frozen``, ``seconds`` and the kernel
+        ``counters`` ((NCOUNTERS,) int64), for the run's manifest and statistics.
+    """
+
+    faces: np.ndarray | None
+    face_radius: np.ndarray | None
+    left: Band | None
+    right: Band | None
+    info: dict
+
+
+class SeamTaskResult(NamedTuple):
+    """What :func:`stitch_task` returns: like :class:`TileTaskResult`, without bands; ``info``
+    holds ``seam``, ``points``, ``editable``, ``frozen``, ``faces``, ``seconds``, ``counters``."""
+
+    faces: np.ndarray | None
+    face_radius: np.ndarray | None
+    info: dict
+
+
 def _band(pts, nrm, gid, faces, frozen, keep):
     """The owned points selected by ``keep`` and the faces / frozen edges among them (global)."""
     sel = gid[keep]
     inside = np.zeros(len(gid), bool)
     inside[keep] = True
     loc_ok = lambda e: inside[e].all(axis=1)  # noqa: E731
-    return (pts[keep], nrm[keep], sel, gid[faces[loc_ok(faces)]], gid[frozen[loc_ok(frozen)]])
+    return Band(pts[keep], nrm[keep], sel, gid[faces[loc_ok(faces)]], gid[frozen[loc_ok(frozen)]])
 
 
-def tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, save_normals, *pieces):
+def tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, save_normals, *pieces) -> TileTaskResult:
     """Reconstruct tile ``t`` (its core between ``cut_lo`` and ``cut_hi`` along ``axis``).
 
     ``pieces``: (points, normals, global ids, owned) tuples that together hold the core and its
-    halo. Returns {"faces": global (m, 3) int64 or None when written to ``out``, "radius",
-    "left"/"right": the bands within ``reach`` of each cut for the seams (points, normals, ids,
-    faces and frozen edges among them, global), "info": counts and seconds}.
+    halo. The faces are written to files in the folder ``out`` instead of returned when it is
+    not None (and the owned points' normals too with ``save_normals``); the bands are those
+    within ``reach`` of each cut.
     """
     pts = np.concatenate([p[0] for p in pieces])
     nrm = np.concatenate([p[1] for p in pieces])
@@ -506,24 +561,25 @@ def tile_task(t, cut_lo, cut_hi, axis, radii, reach, out, save_normals, *pieces)
             np.save(Path(out) / f"vertex_ids_tile_{t:05d}.npy", gid[own])
             np.save(Path(out) / f"normals_tile_{t:05d}.npy", nrm[own])
         gfaces, frad = None, None
-    return {"faces": gfaces, "radius": frad, "left": left, "right": right, "info": info}
+    return TileTaskResult(gfaces, frad, left, right, info)
 
 
-def stitch_task(c, xc, axis, band, radii, out, a, b):
+def stitch_task(c, xc, axis, band, radii, out, a: Band, b: Band) -> SeamTaskResult:
     """Stitch seam ``c`` at ``xc`` from the neighbouring tiles' bands ``a`` (left tile's right
-    band) and ``b``: new faces among the points within ``band`` of the cut, global indices."""
+    band) and ``b``: new faces among the points within ``band`` of the cut, global indices
+    (written to files in ``out`` instead when it is not None)."""
     t0 = time.perf_counter()
-    pts = np.concatenate([a[0], b[0]])
-    nrm = np.concatenate([a[1], b[1]])
-    gid = np.concatenate([a[2], b[2]])
+    pts = np.concatenate([a.points, b.points])
+    nrm = np.concatenate([a.normals, b.normals])
+    gid = np.concatenate([a.ids, b.ids])
     order = np.argsort(gid, kind="stable")
     sg = gid[order]
 
     def loc(e):
         return order[np.searchsorted(sg, e)]
 
-    faces = loc(np.concatenate([a[3], b[3]]).reshape(-1, 3))
-    frozen = loc(np.concatenate([a[4], b[4]]).reshape(-1, 2))
+    faces = loc(np.concatenate([a.faces, b.faces]).reshape(-1, 3))
+    frozen = loc(np.concatenate([a.frozen, b.frozen]).reshape(-1, 2))
     editable = np.abs(pts[:, axis] - xc) < band
     if editable.any():
         s = stitch(pts, nrm, faces, frozen, editable, radii)
@@ -537,4 +593,4 @@ def stitch_task(c, xc, axis, band, radii, out, a, b):
         np.save(Path(out) / f"faces_seam_{c:05d}.npy", gfaces)
         np.save(Path(out) / f"radius_seam_{c:05d}.npy", frad)
         gfaces, frad = None, None
-    return {"faces": gfaces, "radius": frad, "info": info}
+    return SeamTaskResult(gfaces, frad, info)
