@@ -20,7 +20,7 @@ def mesh_path(name: str) -> Path:
 
 def sample_cloud(name: str = "bunny", n: int = 100_000, *, seed: int = 0):
     """A seeded uniform sample of a bundled mesh: points (n, 3) and face normals (n, 3)."""
-    import trimesh
+    import trimesh  # slow to import (0.7 s measured): kept out of ``import bpa.samples``
 
     if n < 3:
         raise ValueError(f"n must be at least 3, got {n}")

@@ -6,11 +6,12 @@ import doctest
 import pytest
 
 import bpa.audit
+import bpa.io
 import bpa.normals
 import bpa.pivoting
 
 
-@pytest.mark.parametrize("module", [bpa.pivoting, bpa.normals, bpa.audit])
+@pytest.mark.parametrize("module", [bpa.pivoting, bpa.normals, bpa.audit, bpa.io])
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0
