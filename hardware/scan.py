@@ -172,16 +172,17 @@ def _our_files(out: Path, n_cameras: int):
 def _same_setting(key: str, before, now) -> bool:
     """Whether a setting recorded in ``scan.json`` equals this call's (JSON-normalised).
 
-    A calibration is compared after reading it back, so that a scan started with an older
-    layout of the calibration (see :meth:`RigCalibration.from_dict`) can be resumed.
+    A calibration is compared by its geometry (cameras, laser planes, turntable axis) after
+    reading it back, so that a scan started with an older layout of the calibration (see
+    :meth:`RigCalibration.from_dict`, which has no units) can be resumed.
     """
     now = json.loads(json.dumps(now))
     if key == "calibration" and before != now:
         try:
-            before = RigCalibration.from_dict(before).to_dict()
+            before = json.loads(json.dumps(RigCalibration.from_dict(before).to_dict()))
         except (ValueError, TypeError):
             return False
-        before = json.loads(json.dumps(before))
+        return all(before[k] == now[k] for k in ("cameras", "laser_planes", "turntable"))
     return before == now
 
 

@@ -108,6 +108,30 @@ def test_interrupted_scan_resumes_to_the_same_result(tmp_path):
         assert np.array_equal(a.points, b.points) and np.array_equal(a.frame, b.frame)
 
 
+def test_scan_started_with_the_older_calibration_layout_resumes(tmp_path):
+    """``scan.json`` of an older version (calibration as ``planes``, no format) still resumes."""
+    rig = _rig()
+    broken = Rig([rig.cameras[0], Exploding(rig.cameras[1], 5)], rig.lasers, rig.turntable,
+                 rig.calibration, name=rig.name)
+    out = tmp_path / "cut"
+    with pytest.raises(OSError, match="camera unplugged"):
+        scan(broken, steps=4, out=out, progress=False)
+    meta = json.loads((out / "scan.json").read_text())
+    cal = meta["settings"]["calibration"]
+    meta["settings"]["calibration"] = {
+        "cameras": cal["cameras"], "turntable": cal["turntable"],
+        "planes": [{"normal": p["normal"], "offset": p["offset"]} for p in cal["laser_planes"]]}
+    (out / "scan.json").write_text(json.dumps(meta))
+    resumed = scan(_rig(), steps=4, out=out, resume=True, progress=False)
+    assert resumed.steps_scanned == 2
+    moved = json.loads((out / "scan.json").read_text())
+    moved["settings"]["calibration"]["cameras"][0]["fx"] += 1.0
+    moved["finished"] = False
+    (out / "scan.json").write_text(json.dumps(moved))
+    with pytest.raises(ValueError, match="'calibration' differs"):
+        scan(_rig(), steps=4, out=out, resume=True, progress=False)
+
+
 @pytest.mark.skipif(sys.platform == "win32", reason="pty emulators need POSIX")
 def test_scan_over_the_horus_driver_survives_a_disconnect(tmp_path):
     from hardware.emulators import HorusEmulator
