@@ -78,3 +78,12 @@ def test_devices(capsys):
     assert main(["devices", "--json", "--max-cameras", "0"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert isinstance(data["serial_ports"], list) and data["cameras"] == []
+
+
+def test_scan_places_a_bundled_sample_like_demo(tmp_path):
+    # One placement rule for both commands: the bunny (metres) is scaled to 100 mm and stood on
+    # the platform, so a short scan finds points on it.
+    assert main(["scan", "--out", str(tmp_path / "s"), "--steps", "2", "--mesh", "bunny",
+                 "--width", "160", "--height", "120", "-q"]) == 0
+    meta = json.loads((tmp_path / "s" / "scan.json").read_text())
+    assert meta["finished"] and sum(meta["points"]) > 0

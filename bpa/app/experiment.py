@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from averaging import paper_table_1
+from averaging import PAPER_C, paper_table_1
 from bpa import reconstruct
 from bpa.app._checks import d_choice, positive_float, positive_int
 from bpa.app.pipeline import average, say
@@ -20,11 +20,8 @@ from bpa.app.report import mesh_report
 from bpa.spacing import mean_spacing, spatial_tree
 from triangulation import CameraPoints
 
-__all__ = ["PAPER_C", "radius_experiment", "best_of_set_a", "results_table", "render_grid",
+__all__ = ["radius_experiment", "best_of_set_a", "results_table", "render_grid",
            "save_grid", "results_page"]
-
-#: The paper's constants c of Table 1.
-PAPER_C = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 
 _TILE = (210, 250)  # width, height of one picture in the grid
 

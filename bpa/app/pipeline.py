@@ -23,7 +23,6 @@ Example
 from __future__ import annotations
 
 import json
-import math
 import sys
 import tempfile
 import time
@@ -39,11 +38,10 @@ from bpa import Mesh, reconstruct
 from bpa.app._checks import d_choice, integer, positive_float, positive_int
 from bpa.app.preview import save_preview
 from bpa.app.report import mesh_report
-from bpa.io import read_points, write_points
+from bpa.io import json_safe, read_points, write_points
 from bpa.spacing import mean_spacing
-from hardware.scan import load_scan, scan
-from hardware.virtual import virtual_rig
-from hardware.objects import Placement, place_object
+from hardware import Placement, load_scan, place_object, virtual_rig
+from hardware.scan import scan  # the function: ``hardware.scan`` is also the module's name
 from triangulation import CameraPoints
 
 
@@ -518,16 +516,3 @@ def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radiu
                                             force=True, views=PREVIEW_VIEWS, width=560, height=600)
     return paths
 
-
-def json_safe(obj):
-    """``obj`` with every non-finite float (an empty mesh's infinite distance) replaced by None,
-    so that ``json.dumps(..., allow_nan=False)`` writes strict JSON."""
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj

@@ -158,6 +158,26 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     sy = np.ascontiguousarray(H / 2 - p[:, 1] * scale)
     sz = np.ascontiguousarray(-p[:, 2])  # smaller = nearer the viewer
 
+    shade, back = _shading(v, f, normals, R)
+    zbuf = np.full((H, W), np.inf)
+    ibuf = np.zeros((H, W))
+    bbuf = np.zeros((H, W), np.bool_)
+    _raster(sx, sy, sz, shade, np.ascontiguousarray(back), np.ascontiguousarray(f), W, H, zbuf, ibuf, bbuf)
+    hit = np.isfinite(zbuf)
+    colour = np.where(bbuf[..., None], np.asarray(BACK_COLOUR), np.asarray(FRONT_COLOUR))
+    shaded = np.clip(colour * ibuf[..., None], 0.0, 1.0)
+    # Soft contact shadow of the silhouette, offset down-right, under the object.
+    shadow = _box_blur(hit.astype(np.float64), max(2, W // 160))
+    shift = max(1, W // 200)
+    shadow = np.roll(np.roll(shadow, shift, axis=0), shift, axis=1)
+    image *= (1.0 - 0.25 * shadow)[..., None]
+    image[hit] = shaded[hit]
+    return _to_srgb8(_downsample(image, supersample))
+
+
+def _shading(v, f, normals, R):
+    """Per face-corner Lambert + Blinn shade (m, 3) float64 of the side the viewer sees, and
+    (m,) bool: the face is turned away (its back side is seen)."""
     tri = v[f]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     if normals is None:
@@ -181,21 +201,7 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     half = key + np.array([0.0, 0.0, 1.0]); half /= np.linalg.norm(half)
     lam += 0.18 * np.clip(nf @ half, 0, None) ** 24
     shade = np.ascontiguousarray(lam, dtype=np.float64)
-
-    zbuf = np.full((H, W), np.inf)
-    ibuf = np.zeros((H, W))
-    bbuf = np.zeros((H, W), np.bool_)
-    _raster(sx, sy, sz, shade, np.ascontiguousarray(back), np.ascontiguousarray(f), W, H, zbuf, ibuf, bbuf)
-    hit = np.isfinite(zbuf)
-    colour = np.where(bbuf[..., None], np.asarray(BACK_COLOUR), np.asarray(FRONT_COLOUR))
-    shaded = np.clip(colour * ibuf[..., None], 0.0, 1.0)
-    # Soft contact shadow of the silhouette, offset down-right, under the object.
-    shadow = _box_blur(hit.astype(np.float64), max(2, W // 160))
-    shift = max(1, W // 200)
-    shadow = np.roll(np.roll(shadow, shift, axis=0), shift, axis=1)
-    image *= (1.0 - 0.25 * shadow)[..., None]
-    image[hit] = shaded[hit]
-    return _to_srgb8(_downsample(image, supersample))
+    return shade, back
 
 
 def _box_blur(a: np.ndarray, r: int) -> np.ndarray:

@@ -9,9 +9,9 @@ from pathlib import Path
 from bpa.app.errors import CommandError
 from bpa.app.experiment import (best_of_set_a, radius_experiment, render_grid, results_page,
                                 results_table, save_grid)
-from bpa.app.pipeline import (DEFAULT_STEPS, json_safe, place_object, read_scan_clouds, say,
-                              virtual_scan)
-from bpa.io import check_output_path
+from bpa.app.pipeline import DEFAULT_STEPS, read_scan_clouds, say, virtual_scan
+from bpa.io import check_output_path, json_safe
+from hardware import place_object
 
 
 def configure(p) -> None:

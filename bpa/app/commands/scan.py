@@ -1,18 +1,11 @@
 """``bpa scan --out DIR``: scan an object on the virtual rig (default) or on a real rig."""
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
 
 from bpa.app.errors import CommandError
-from hardware.scan import scan
-from hardware.virtual import virtual_rig
-from hardware.fabscan import FabScanBoard
-from hardware.horus import HorusBoard
-from hardware.objects import pencil_holder, place_object, sphere
-from hardware.opencv_camera import OpenCVCamera, import_cv2
-from hardware.protocols import Rig, RigCalibration
+from hardware import open_rig, pencil_holder, place_object, sphere, virtual_rig
+from hardware.scan import scan  # the function: ``hardware.scan`` is also the module's name
 
 
 def configure(p) -> None:
@@ -52,56 +45,14 @@ def configure(p) -> None:
     p.set_defaults(func=run)
 
 
-def _load_calibration(path):
-    path = Path(path)
-    if not path.exists():
-        raise CommandError(f"--calibration {str(path)!r} does not exist")
-    try:
-        data = json.loads(path.read_text())
-    except ValueError as exc:
-        raise CommandError(f"--calibration {str(path)!r} is not valid JSON: {exc}") from exc
-    if "settings" in data and "calibration" in data.get("settings", {}):
-        data = data["settings"]["calibration"]  # a scan.json
-    elif "calibration" in data:
-        data = data["calibration"]
-    try:
-        return RigCalibration.from_dict(data)
-    except (ValueError, TypeError) as exc:
-        raise CommandError(f"--calibration {str(path)!r}: {exc}") from exc
-
-
 def _real_rig(args):
     if args.mesh:
         raise CommandError("--mesh is for the virtual rig; it cannot be combined with --port")
-    if not args.camera:
-        raise CommandError("a real rig needs --camera I for each camera (see `bpa devices`)")
-    if not args.calibration:
-        raise CommandError("a real rig needs --calibration JSON (cameras, laser planes, turntable)")
-    cal = _load_calibration(args.calibration)
-    if len(cal.cameras) != len(args.camera):
-        raise CommandError(f"--calibration describes {len(cal.cameras)} cameras but "
-                           f"{len(args.camera)} --camera were given")
     try:
-        import_cv2()
-    except ImportError as exc:
+        return open_rig(args.port, firmware=args.firmware, cameras=args.camera,
+                        calibration=args.calibration)
+    except ImportError as exc:  # OpenCV missing: a message with the install line, not a traceback
         raise CommandError(str(exc)) from exc
-    Board = HorusBoard if args.firmware == "horus" else FabScanBoard
-    board = Board(args.port)
-    cameras = []
-    try:
-        for index, model in zip(args.camera, cal.cameras):
-            cameras.append(OpenCVCamera(index, width=model.width, height=model.height))
-        lasers = board.lasers[:len(cal.planes)]
-        if len(lasers) < len(cal.planes):
-            raise CommandError(f"--calibration has {len(cal.planes)} laser planes, the board "
-                               f"{len(board.lasers)} lasers")
-        return Rig(cameras, lasers, board, cal, name=f"{args.firmware}:{args.port}",
-                   info={"port": args.port, "firmware": args.firmware, "cameras": args.camera})
-    except BaseException:
-        for cam in cameras:
-            cam.close()
-        board.close()
-        raise
 
 
 def run(args) -> int:
