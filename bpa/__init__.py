@@ -1,8 +1,8 @@
 """bpa: Ball-Pivoting surface reconstruction (Bernardini et al. 1999) in Numba.
 
 This package is the bottom floor of the project: it imports nothing from ``averaging``,
-``triangulation`` or ``hardware``. The scan-to-mesh pipeline (:mod:`bpa.pipeline`) and the CLI
-(:mod:`bpa.cli`) import those lazily.
+``triangulation`` or ``hardware``. The front door, :mod:`bpa.app` (the ``bpa`` command, the
+scan-to-mesh pipeline), stands on all of them; nothing of the core imports it.
 
 Public names: :func:`reconstruct`, :func:`estimate_normals`, :func:`mean_spacing`, :class:`Mesh`,
 :class:`ReconstructionStats`. They are imported on first use so that ``import bpa`` (and
