@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bpa.io import json_safe
+
 from .._validate import as_scalar
 from ..camera import CameraModel
 from ..geometry import LaserPlane, TurntableAxis
@@ -66,7 +68,7 @@ class RigCalibration:
                 "cameras": [c.to_dict() for c in self.cameras],
                 "laser_planes": [p.to_dict() for p in self.planes],
                 "turntable": self.turntable.to_dict(),
-                "quality": _jsonable(self.quality)}
+                "quality": json_safe(self.quality)}
 
     @classmethod
     def from_dict(cls, d):
@@ -149,17 +151,3 @@ def _parts(d, planes_key):
         [LaserPlane.from_dict(p) for p in raw]
     return ([CameraModel.from_dict(c) for c in d["cameras"]], planes,
             TurntableAxis.from_dict(d["turntable"]))
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.floating, float)):
-        return float(v)
-    if isinstance(v, (np.integer, int)) and not isinstance(v, bool):
-        return int(v)
-    return v
