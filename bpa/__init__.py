@@ -1,12 +1,20 @@
 """bpa: Ball-Pivoting surface reconstruction (Bernardini et al. 1999) in Numba.
 
-This package is the bottom floor of the project: it imports nothing from ``averaging``,
-``triangulation`` or ``hardware``. The front door, :mod:`bpa.app` (the ``bpa`` command, the
-scan-to-mesh pipeline), stands on all of them; nothing of the core imports it.
+This package is the bottom floor of the project, the Ball-Pivoting core: reconstruction in
+memory, in slabs and on Dask (:mod:`bpa.distributed`), normal estimation (:mod:`bpa.normals`),
+the point spacing d(P) (:mod:`bpa.spacing`, the project's one implementation of it), point and
+mesh I/O and the JSON sanitiser (:mod:`bpa.io`), mesh audits (:mod:`bpa.audit`) and the bundled
+sample meshes (:mod:`bpa.samples`). The core imports nothing of ours outside itself, at module
+level or inside functions: ``averaging``, ``triangulation`` and ``hardware`` stand on it.
+
+The front door (the ``bpa`` command, the scan-to-mesh pipeline, the paper's experiment,
+previews and benchmarks) is the sub-package :mod:`bpa.app`, the only place that imports every
+floor; ``python -m bpa`` runs its CLI. Nothing in the core imports :mod:`bpa.app`.
 
 Public names: :func:`reconstruct`, :func:`estimate_normals`, :func:`mean_spacing`, :class:`Mesh`,
-:class:`ReconstructionStats`. They are imported on first use so that ``import bpa`` (and
-``bpa --help``) do not pay for Numba and SciPy until a reconstruction is asked for.
+:class:`ReconstructionStats`. They are loaded on first use (a module ``__getattr__``), so that
+``import bpa`` (and with it ``bpa --help``) does not pay about a second for Numba and SciPy
+until a reconstruction is asked for.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Numba kernels of the Ball-Pivoting Algorithm: seed search, pivot, join and glue.
 
 Everything here takes contiguous arrays, scalars and tuples of arrays only; :mod:`bpa.pivoting`
-owns validation, allocation, growth and threads. Vertices are numbered in the internal, cell-
+owns validation and threads, :mod:`bpa._front` allocation and growth. Vertices are numbered in the internal, cell-
 sorted order (spatially coherent memory); the caller's indices are restored at the end.
 
 The mesh under construction is a set of directed half-edges u→w, each stored with the opposite

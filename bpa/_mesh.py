@@ -5,8 +5,32 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bpa import _kernels as K
 from bpa.audit import boundary_edges
 from bpa.io import write_mesh
+
+
+def counter_fields(counters) -> dict:
+    """The :class:`ReconstructionStats` fields read off the kernels' counters.
+
+    Parameters
+    ----------
+    counters : (NCOUNTERS,) int64
+        Summed over every front, slab, tile and seam of a run (see :mod:`bpa._kernels`).
+
+    Returns
+    -------
+    dict
+        ``seeds``, ``pivots``, ``seed_candidates``, ``reactivated`` and ``rejections``, as
+        Python ints.
+    """
+    c = counters
+    return dict(seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
+                seed_candidates=int(c[K.C_SEED_TRIED]), reactivated=int(c[K.C_REACTIVATED]),
+                rejections={"no_hit": int(c[K.C_NO_HIT]), "normal": int(c[K.C_NORMAL]),
+                            "interior_vertex": int(c[K.C_INTERIOR]),
+                            "non_manifold": int(c[K.C_NONMANIFOLD]),
+                            "degenerate": int(c[K.C_DEGENERATE])})
 
 
 @dataclass

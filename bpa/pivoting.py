@@ -1,16 +1,18 @@
 """The public Ball-Pivoting entry point: validation, neighbour grid, slabs, radius passes.
 
-The work itself happens in :mod:`bpa._kernels`; this module validates the input, sorts the points
-once into a spatially coherent internal order, builds the bucket-sorted grid once per radius,
-owns the growable state arrays, runs the slab threads of the first pass and the serial stitch
-that continues their fronts across the seams, and turns the kernels' counters into
-:class:`~bpa._mesh.ReconstructionStats`.
+The work itself happens in :mod:`bpa._kernels`, driven through the growable fronts of
+:mod:`bpa._front`; this module validates the input once, chooses the radii, sorts the points once
+into a spatially coherent internal order, builds the bucket-sorted grid once per radius, runs the
+slab threads of the first pass and the serial stitch that continues their fronts across the
+seams (or hands a cloud too large for memory to the slab sweep of :mod:`bpa._sweep`), and turns
+the kernels' counters into :class:`~bpa._mesh.ReconstructionStats`.
 """
 from __future__ import annotations
 
 import os
 import threading
 import time
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -19,7 +21,7 @@ from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import build_grid, in_cell_order
-from bpa._mesh import Mesh, ReconstructionStats
+from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
 from bpa._validate import as_normals, as_points, as_radii
 from bpa.audit import boundary_edge_count
@@ -238,6 +240,67 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     """
     t_start = time.perf_counter()
     timings = {}
+    arg = _checked(points, radii, normals, radius_factor, workers, max_memory)
+    pts = arg.points
+    timings["validate"] = time.perf_counter() - t_start
+
+    t = time.perf_counter()
+    estimated = arg.normals is None
+    nrm = estimate_normals(pts, viewpoints=viewpoints) if estimated else arg.normals
+    timings["normals"] = time.perf_counter() - t
+
+    radii, rule, spacing = _radii(pts, arg.radii, radius_factor)
+    if radii is None:
+        stats = ReconstructionStats(radius_rule=rule, normals_estimated=estimated,
+                                    reason="all points coincide: d(P) = 0, no ball radius can be chosen",
+                                    timings=timings)
+        return Mesh(arg.caller_points, np.zeros((0, 3), np.int64), nrm, stats, np.zeros(0))
+
+    n = len(pts)
+    budget = 0.8 * available_memory() if arg.max_memory is None else float(arg.max_memory)
+    if n * IN_MEMORY_BYTES_PER_POINT > budget and n >= 2 * _MIN_SLAB_POINTS:
+        return _reconstruct_in_slabs(arg.caller_points, pts, nrm, radii, rule, estimated,
+                                     budget, arg.threads, timings, t_start, progress)
+
+    bar, update = _progress_bar(progress, n)
+    try:
+        f, order, faces_after_pass, used_workers = _in_memory(pts, nrm, radii, arg.workers,
+                                                              update, timings)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    nf = int(f.sc[K.SC_NFACES])
+    faces = _caller_indices(f.faces, nf, order)
+    per_radius = np.diff(np.concatenate(([0], faces_after_pass)))
+    face_radius = np.repeat(np.asarray(radii, dtype=np.float64), per_radius)
+    stats = ReconstructionStats(
+        radii=radii, radius_rule=rule, boundary_edge_count=int(K.count_front(f.he, f.sc[K.SC_NHE])),
+        normals_estimated=estimated, timings=timings,
+        faces_per_radius=tuple(int(x) for x in per_radius),
+        workers=used_workers, seam_pivots=int(f.counters[K.C_FROZEN]),
+        **counter_fields(f.counters),
+    )
+    if nf == 0:
+        stats.reason = _why_empty(pts, radii, spacing)
+    stats.timings["total"] = time.perf_counter() - t_start
+    return Mesh(arg.caller_points, faces, nrm, stats, face_radius)
+
+
+class _Checked(NamedTuple):
+    """The arguments of :func:`reconstruct`, checked once at the entry."""
+
+    caller_points: np.ndarray   # what Mesh.vertices holds: the caller's array, unchanged
+    points: np.ndarray          # (n, 3) float64, C-contiguous
+    normals: np.ndarray | None  # (n, 3) float64 unit normals, None: to be estimated
+    radii: tuple | None         # increasing radii, None: from the radius rule
+    workers: int                # slab threads of the in-memory first pass
+    threads: int                # slab threads of the out-of-core sweep
+    max_memory: float | None    # bytes the reconstruction may use, None: 80 % of what is free
+
+
+def _checked(points, radii, normals, radius_factor, workers, max_memory) -> _Checked:
+    """Validate every argument of :func:`reconstruct` before any expensive work."""
     pts = as_points(points)
     caller_points = points if isinstance(points, np.ndarray) else pts
     n = len(pts)
@@ -254,36 +317,31 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         raise ValueError(f"max_memory must be a positive number of bytes, got {max_memory!r}")
     if radii is not None:
         radii = as_radii(radii)
-    if normals is not None:
-        nrm = as_normals(normals, n)
-    timings["validate"] = time.perf_counter() - t_start
+    nrm = as_normals(normals, n) if normals is not None else None
+    return _Checked(caller_points, pts, nrm, radii, workers, threads, max_memory)
 
-    t = time.perf_counter()
-    estimated = normals is None
-    if estimated:
-        nrm = estimate_normals(pts, viewpoints=viewpoints)
-    timings["normals"] = time.perf_counter() - t
 
-    spacing = None
-    if radii is None:
-        spacing = mean_spacing(pts)
-        rule = f"r = {radius_factor:g} * d(P), d(P) = {spacing:.6g} (mean nearest-neighbour distance)"
-        if spacing <= 0:
-            stats = ReconstructionStats(radius_rule=rule, normals_estimated=estimated,
-                                        reason="all points coincide: d(P) = 0, no ball radius can be chosen",
-                                        timings=timings)
-            return Mesh(caller_points, np.zeros((0, 3), np.int64), nrm, stats, np.zeros(0))
-        radii = (radius_factor * spacing,)
-    else:
-        rule = "given"
+def _radii(pts, radii, radius_factor):
+    """(radii, rule, d(P) or None): the given radii, or the paper's r = c·d(P).
 
-    budget = 0.8 * available_memory() if max_memory is None else float(max_memory)
-    if n * IN_MEMORY_BYTES_PER_POINT > budget and n >= 2 * _MIN_SLAB_POINTS:
-        return _reconstruct_in_slabs(caller_points, pts, nrm, tuple(radii), rule, estimated,
-                                     budget, threads, timings, t_start, progress)
+    ``radii`` is None when d(P) = 0 (all points coincide): no radius can be chosen.
+    """
+    if radii is not None:
+        return tuple(radii), "given", None
+    spacing = mean_spacing(pts)
+    rule = f"r = {radius_factor:g} * d(P), d(P) = {spacing:.6g} (mean nearest-neighbour distance)"
+    if spacing <= 0:
+        return None, rule, spacing
+    return (radius_factor * spacing,), rule, spacing
 
+
+def _in_memory(pts, nrm, radii, workers, update, timings):
+    """All radius passes on the whole cloud: (front, internal order, faces after each pass,
+    threads of the first pass). Adds the ``grid`` and ``pivot_and_seed`` seconds to ``timings``.
+    """
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
+    n = len(pts)
     t = time.perf_counter()
     grid0, slab_cells = build_grid(pts, 2.0 * radii[0], slabs=workers)
     order = grid0.ids
@@ -291,61 +349,38 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     grid, N = in_cell_order(grid0, nrm)
     t_grid = time.perf_counter() - t
 
-    bar, update = _progress_bar(progress, n)
     faces_after_pass = []
-    used_workers = 1
-    t_pivot = 0.0
-    try:
+    t = time.perf_counter()
+    f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, update)
+    faces_after_pass.append(int(f.sc[K.SC_NFACES]))
+    t_pivot = time.perf_counter() - t
+    for rho in radii[1:]:
         t = time.perf_counter()
-        f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, update)
+        grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm)
+        t_grid += time.perf_counter() - t
+        t = time.perf_counter()
+        f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
+        owner = np.zeros(n, np.int8)
+        K.reactivate(P, rho, grid, f, owner, -1)
+        f = run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
         faces_after_pass.append(int(f.sc[K.SC_NFACES]))
         t_pivot += time.perf_counter() - t
-        for rho in radii[1:]:
-            t = time.perf_counter()
-            grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm)
-            t_grid += time.perf_counter() - t
-            t = time.perf_counter()
-            f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
-            owner = np.zeros(n, np.int8)
-            K.reactivate(P, rho, grid, f, owner, -1)
-            f = run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
-            faces_after_pass.append(int(f.sc[K.SC_NFACES]))
-            t_pivot += time.perf_counter() - t
-    finally:
-        if bar is not None:
-            bar.close()
     timings["grid"] = t_grid
     timings["pivot_and_seed"] = t_pivot
+    return f, order, faces_after_pass, used_workers
 
-    nf = int(f.sc[K.SC_NFACES])
-    faces = _caller_indices(f.faces, nf, order)
-    face_radius = np.repeat(np.asarray(radii, dtype=np.float64),
-                            np.diff(np.concatenate(([0], faces_after_pass))))
-    c = f.counters
-    stats = ReconstructionStats(
-        radii=tuple(radii), radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
-        seed_candidates=int(c[K.C_SEED_TRIED]), reactivated=int(c[K.C_REACTIVATED]),
-        boundary_edge_count=int(K.count_front(f.he, f.sc[K.SC_NHE])),
-        rejections={"no_hit": int(c[K.C_NO_HIT]), "normal": int(c[K.C_NORMAL]),
-                    "interior_vertex": int(c[K.C_INTERIOR]),
-                    "non_manifold": int(c[K.C_NONMANIFOLD]), "degenerate": int(c[K.C_DEGENERATE])},
-        normals_estimated=estimated, timings=timings,
-        faces_per_radius=tuple(int(x) for x in np.diff(np.concatenate(([0], faces_after_pass)))),
-        workers=used_workers, seam_pivots=int(c[K.C_FROZEN]),
-    )
-    if nf == 0:
-        spacing = mean_spacing(pts) if spacing is None else spacing
-        if spacing <= 0:
-            stats.reason = "all points coincide: no triangle can be formed"
-        elif max(radii) < 0.5 * spacing:
-            stats.reason = (f"no seed triangle found: the largest radius {max(radii):.6g} is smaller than "
-                            f"half the mean point spacing d(P) = {spacing:.6g}, so no ball touches three points")
-        else:
-            stats.reason = (f"no seed triangle found with radii {[round(r, 9) for r in radii]} "
-                            f"(d(P) = {spacing:.6g}): the points may be collinear, their normals may "
-                            "disagree with every candidate triangle, or the radius is too small")
-    stats.timings["total"] = time.perf_counter() - t_start
-    return Mesh(caller_points, faces, nrm, stats, face_radius)
+
+def _why_empty(pts, radii, spacing):
+    """``stats.reason`` of an empty in-memory result; ``spacing`` is d(P) if known."""
+    spacing = mean_spacing(pts) if spacing is None else spacing
+    if spacing <= 0:
+        return "all points coincide: no triangle can be formed"
+    if max(radii) < 0.5 * spacing:
+        return (f"no seed triangle found: the largest radius {max(radii):.6g} is smaller than "
+                f"half the mean point spacing d(P) = {spacing:.6g}, so no ball touches three points")
+    return (f"no seed triangle found with radii {[round(r, 9) for r in radii]} "
+            f"(d(P) = {spacing:.6g}): the points may be collinear, their normals may "
+            "disagree with every candidate triangle, or the radius is too small")
 
 
 def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budget, threads,
@@ -365,15 +400,10 @@ def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budge
             bar.close()
     timings["sweep"] = time.perf_counter() - t
     stats = ReconstructionStats(
-        radii=radii, radius_rule=rule, seeds=int(c[K.C_SEEDS]), pivots=int(c[K.C_PIVOTS]),
-        seed_candidates=int(c[K.C_SEED_TRIED]), reactivated=int(c[K.C_REACTIVATED]),
-        boundary_edge_count=boundary_edge_count(faces, n),
-        rejections={"no_hit": int(c[K.C_NO_HIT]), "normal": int(c[K.C_NORMAL]),
-                    "interior_vertex": int(c[K.C_INTERIOR]),
-                    "non_manifold": int(c[K.C_NONMANIFOLD]), "degenerate": int(c[K.C_DEGENERATE])},
+        radii=radii, radius_rule=rule, boundary_edge_count=boundary_edge_count(faces, n),
         normals_estimated=estimated, timings=timings,
         faces_per_radius=tuple(int((face_radius == r).sum()) for r in radii),
-        workers=min(threads, slabs), seam_pivots=frozen, slabs=slabs,
+        workers=min(threads, slabs), seam_pivots=frozen, slabs=slabs, **counter_fields(c),
     )
     if len(faces) == 0:
         stats.reason = (f"no seed triangle found in any of the {slabs} slabs with radii "
@@ -385,7 +415,7 @@ def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budge
 def _progress_bar(enabled, n):
     if not enabled:
         return None, None
-    from tqdm.auto import tqdm
+    from tqdm.auto import tqdm  # only when a bar is asked for: tqdm.auto probes for Jupyter
 
     # a closed surface of n points has 2n - 4 faces: the total is an estimate, raised if passed
     bar = tqdm(total=2 * n, unit="face", unit_scale=True, desc="ball pivoting", leave=False)
