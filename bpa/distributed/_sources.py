@@ -184,13 +184,11 @@ def _load_points(pspec, pdata):
 
 def _load_chunk(pspec, nspec, pdata, ndata):
     """The points and normals of one chunk, checked: two (rows, 3) float64 arrays."""
-    pts = _load(pspec, pdata, slice(0, 3))
+    pts = _load_points(pspec, pdata)
     if nspec is None:
         nrm = _load(pspec, pdata, slice(3, 6))
     else:
         nrm = _load(nspec, ndata, slice(0, 3))
-    if not np.isfinite(pts).all():
-        raise ValueError(f"source holds NaN or infinite coordinates (rows {pspec[2]}..{pspec[3]})")
     if nrm.shape != pts.shape or not np.isfinite(nrm).all() or \
             (np.einsum("ij,ij->i", nrm, nrm) == 0).any():
         raise ValueError(f"normals must be finite, non-zero and one per point (rows {pspec[2]}..)")
