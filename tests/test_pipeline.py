@@ -2,13 +2,15 @@
 distances) and bpa.app.preview."""
 from __future__ import annotations
 
+import doctest
+
 import numpy as np
 import pytest
 import trimesh
 
 import hardware
 from bpa.app import pipeline as P
-from bpa.app import report
+from bpa.app import preview, report
 from bpa.app.preview import render, save_preview, tile
 from bpa.audit import edge_report
 
@@ -266,3 +268,9 @@ def test_empty_ball_check_finds_a_point_inside_a_ball():
     # a radius smaller than the circumradius: no ball at all
     tiny = bpa.Mesh(g, mesh.faces[:1], mesh.normals, mesh.stats, np.array([0.1]))
     assert report.empty_ball_check(tiny)["no_ball"] == 1
+
+
+@pytest.mark.parametrize("module", [report, preview])
+def test_front_door_docstring_examples(module):
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0 and result.attempted > 0
