@@ -1,5 +1,5 @@
-"""Unit tests of the front door's pipeline (placement, radius, stages), its report (edges,
-distances) and bpa.app.preview."""
+"""Unit tests of the front door's pipeline (radius, stages), its report (edges, distances) and
+bpa.app.preview."""
 from __future__ import annotations
 
 import doctest
@@ -8,79 +8,14 @@ import numpy as np
 import pytest
 import trimesh
 
-import hardware
 from bpa.app import pipeline as P
 from bpa.app import preview, report
 from bpa.app.preview import render, save_preview, tile
 from bpa.audit import edge_report
 
 
-# ---------------------------------------------------------------- placement
-
-def test_default_is_the_pencil_holder_in_place():
-    pl = hardware.place_object()
-    assert pl.scale == 1.0 and np.all(pl.offset == 0)
-    lo, hi = pl.mesh.bounds
-    assert abs(lo[1]) < 1e-9 and abs(hi[1] - 100.0) < 1e-9
-    assert pl.size == pytest.approx(100.0)
-
-
-def test_standing_mesh_in_mm_is_scanned_where_it_is():
-    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
-    box.apply_translation((0.0, 30.0, 0.0))  # stands on y = 0, centred on the axis
-    pl = hardware.place_object(box)
-    assert pl.scale == 1.0
-    np.testing.assert_array_equal(pl.mesh.vertices, box.vertices)
-    assert "where it is" in pl.rule
-
-
-def test_off_centre_mesh_in_mm_is_moved_not_scaled():
-    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
-    box.apply_translation((5.0, 12.0, -3.0))
-    pl = hardware.place_object(box)
-    assert pl.scale == 1.0
-    lo, hi = pl.mesh.bounds
-    assert lo[1] == pytest.approx(0.0, abs=1e-12)
-    assert (lo[0] + hi[0]) / 2 == pytest.approx(0.0, abs=1e-12)
-    assert (lo[2] + hi[2]) / 2 == pytest.approx(0.0, abs=1e-12)
-    np.testing.assert_allclose(pl.offset, [-5.0, -(12.0 - 30.0), 3.0])
-    np.testing.assert_allclose(pl.mesh.extents, [40.0, 60.0, 30.0])
-
-
-def test_tiny_mesh_is_scaled_to_fit_and_placed():
-    pl = hardware.place_object("bunny")  # metres, 0.156 m largest extent
-    assert pl.size == pytest.approx(hardware.objects.FIT_SIZE_MM)
-    assert pl.scale == pytest.approx(hardware.objects.FIT_SIZE_MM / 0.155699, rel=1e-4)
-    assert pl.mesh.bounds[0][1] == pytest.approx(0.0, abs=1e-9)
-
-
-def test_explicit_scale_wins_over_the_unit_rule():
-    pl = hardware.place_object("bunny", scale=1000.0)
-    assert pl.scale == 1000.0
-    assert pl.size == pytest.approx(155.699, rel=1e-4)
-
-
-def test_placement_never_modifies_the_callers_mesh():
-    box = trimesh.creation.box(extents=(40.0, 60.0, 30.0))
-    before = box.vertices.copy()
-    hardware.place_object(box, scale=2.0)
-    np.testing.assert_array_equal(box.vertices, before)
-
-
-@pytest.mark.parametrize("bad, match", [
-    (dict(mesh=12), "mesh must be"),
-    (dict(mesh=None, scale=0.0), "scale must be a positive"),
-    (dict(mesh=None, scale=float("nan")), "scale must be a positive"),
-])
-def test_place_object_rejects_bad_input(bad, match):
-    with pytest.raises(ValueError, match=match):
-        hardware.place_object(**bad)
-
-
-def test_place_object_missing_file(tmp_path):
-    with pytest.raises(FileNotFoundError, match="does not exist"):
-        hardware.place_object(tmp_path / "nope.obj")
-
+# The placement rule (hardware.place_object) is tested with the rest of hardware, in
+# test_virtual_rig.py.
 
 # ---------------------------------------------------------------- edges and distances
 
