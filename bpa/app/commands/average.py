@@ -16,6 +16,7 @@ METHODS = ("match", "pairs", "grid")
 
 
 def configure(p) -> None:
+    """The description, options and runner of ``bpa average`` on its sub-parser ``p``."""
     p.description = (
         "Average two (or more) cameras' clouds, given in one world frame, into the reduced cloud "
         "P' (Koyuncu & Kullu, Section 5). Writes a PLY whose vertices carry count_0, count_1, ...: "
@@ -37,6 +38,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
+    """Run ``bpa average`` with the parsed ``args``; returns the exit status."""
     if not str(args.output).lower().endswith(".ply"):
         raise CommandError(f"output {args.output!r} must be a .ply file (it carries per-cloud counts)")
     check_output_path(args.output, args.force)  # fail before the work, not after

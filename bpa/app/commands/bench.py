@@ -11,6 +11,7 @@ from bpa.io import check_output_path
 
 
 def configure(p) -> None:
+    """The description, options and runner of ``bpa bench`` on its sub-parser ``p``."""
     p.description = ("Runs each implementation in a fresh process on the same cloud and prints "
                      "time, microseconds per point, peak memory, faces, boundary edges, "
                      "non-manifold edges and empty-ball violations (sampled).")
@@ -30,6 +31,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
+    """Run ``bpa bench`` with the parsed ``args``; returns the exit status."""
     sizes = [int(s) for s in args.sizes.split(",") if s]
     cases = [c for c in args.cases.split(",") if c]
     impls = [i for i in args.impl.split(",") if i]

@@ -8,6 +8,7 @@ from bpa.app.pipeline import DEFAULT_STEPS, scan_to_mesh
 
 
 def configure(p) -> None:
+    """The description, options and runner of ``bpa demo`` on its sub-parser ``p``."""
     p.description = (
         "Scan an object on the virtual two-camera rig (the built-in pencil holder by default), "
         "average the two cameras' clouds (Koyuncu & Kullu, Section 5), run Ball-Pivoting with the "
@@ -39,6 +40,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
+    """Run ``bpa demo`` with the parsed ``args``; returns the exit status."""
     if args.steps <= 0:
         raise CommandError(f"--steps must be > 0, got {args.steps}")
     if not args.c > 0:

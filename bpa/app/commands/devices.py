@@ -9,6 +9,7 @@ from hardware.devices import list_cameras, list_serial_ports
 
 
 def configure(p) -> None:
+    """The description, options and runner of ``bpa devices`` on its sub-parser ``p``."""
     p.description = ("List serial ports (pyserial) and the OpenCV camera indices that deliver "
                      "frames (needs the 'camera' extra).")
     p.add_argument("--max-cameras", type=int, default=8, metavar="N",
@@ -18,6 +19,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
+    """Run ``bpa devices`` with the parsed ``args``; returns the exit status."""
     if args.max_cameras < 0:
         raise CommandError(f"--max-cameras must be >= 0, got {args.max_cameras}")
     ports = list_serial_ports()

@@ -15,6 +15,7 @@ from hardware import place_object
 
 
 def configure(p) -> None:
+    """The description, options and runner of ``bpa experiment`` on its sub-parser ``p``."""
     p.description = (
         "Scan the pencil holder on the virtual rig (or reuse a scan with --scan), then run "
         "Ball-Pivoting for the paper's sets (a) r = c*d(P') on the averaged cloud and "
@@ -49,6 +50,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
+    """Run ``bpa experiment`` with the parsed ``args``; returns the exit status."""
     if args.steps <= 0:
         raise CommandError(f"--steps must be > 0, got {args.steps}")
     if args.samples < 100:

@@ -15,6 +15,7 @@ from bpa.samples import sample_cloud
 
 
 def configure(p) -> None:
+    """The description, options and runner of ``bpa reconstruct`` on its sub-parser ``p``."""
     p.description = ("Reconstruct a mesh from a point cloud with the Ball-Pivoting Algorithm. "
                      "Input: PLY (with or without normals), XYZ text (3 or 6 columns) or the "
                      "vertices of a mesh file. Output: PLY, OBJ, STL or OFF by suffix.")
@@ -63,6 +64,7 @@ def _size(text: str) -> float:
 
 
 def run(args) -> int:
+    """Run ``bpa reconstruct`` with the parsed ``args``; returns the exit status."""
     if (args.input is None) == (args.sample is None):
         raise CommandError("give exactly one of INPUT or --sample")
     out = check_output_path(args.output, args.force)

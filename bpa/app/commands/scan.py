@@ -9,6 +9,7 @@ from hardware.scan import scan  # the function: ``hardware.scan`` is also the mo
 
 
 def configure(p) -> None:
+    """The description, options and runner of ``bpa scan`` on its sub-parser ``p``."""
     p.description = (
         "Turn the platform through a full turn in --steps steps; at each step every camera takes "
         "a laser-off and a laser-on frame, the stripe is profiled and triangulated, and the step "
@@ -56,6 +57,7 @@ def _real_rig(args):
 
 
 def run(args) -> int:
+    """Run ``bpa scan`` with the parsed ``args``; returns the exit status."""
     if args.steps <= 0:
         raise CommandError(f"--steps must be > 0, got {args.steps}")
     if (args.port is None) != (args.camera is None) and args.port is None:
