@@ -11,7 +11,7 @@ import time
 import pytest
 
 from benchconf import report, sizes
-from hardware.scan import scan
+from hardware.scan_loop import scan
 from hardware.virtual import virtual_rig
 
 CASES = sizes(small=[(24, 320, 240)], full=[(400, 1280, 960)])

@@ -33,9 +33,10 @@ _LAZY = {
     "VirtualRig": "hardware.virtual",
     "virtual_rig": "hardware.virtual",
     "RigGeometry": "hardware.virtual",
-    "scan": "hardware.scan",
-    "ScanResult": "hardware.scan",
-    "load_scan": "hardware.scan",
+    "scan": "hardware.scan_loop",
+    "ScanResult": "hardware.scan_loop",
+    "ScanTimings": "hardware.scan_loop",
+    "load_scan": "hardware.scan_loop",
 }
 
 __all__ = sorted(_LAZY)

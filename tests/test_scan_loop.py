@@ -196,3 +196,11 @@ def test_each_camera_has_holes_the_other_fills(tmp_path):
         assert only[c].mean() > 0.01, (c, only[c].mean())   # camera c sees what the other misses
     # the union covers more than either camera alone
     assert union.mean() > max(covered[0].mean(), covered[1].mean()) + 0.01
+
+
+def test_hardware_scan_is_the_function_whatever_was_imported_first():
+    """``hardware.scan`` names the scan function only: its module is ``hardware.scan_loop``."""
+    import hardware
+    import hardware.scan_loop
+
+    assert hardware.scan is hardware.scan_loop.scan and callable(hardware.scan)
