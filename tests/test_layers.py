@@ -181,7 +181,7 @@ def test_graph_sees_the_library():
     edges = build_graph()
     importers = {e.importer for e in edges}
     # A guard against a walker that silently finds nothing.
-    assert {"bpa.pivoting", "averaging.merge", "hardware.scan"} <= importers
+    assert {"bpa.pivoting", "averaging.merge", "hardware.scan_loop"} <= importers
 
 
 def test_no_import_cycles():
@@ -200,7 +200,7 @@ def test_floors_and_private_names():
         ("bpa.pivoting", "from averaging import average_clouds\n", "core may not import averaging"),
         ("averaging.merge", "from triangulation import triangulate\n",
          "averaging may not import triangulation"),
-        ("hardware.scan", "from bpa._grid import build_grid\n", "a private module of core"),
+        ("hardware.scan_loop", "from bpa._grid import build_grid\n", "a private module of core"),
         ("triangulation.camera", "from bpa.io import _read_ply\n", "private names"),
         ("bpa.io", "def f():\n    import bpa.pivoting\n", "inside a function"),
     ],

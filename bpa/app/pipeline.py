@@ -40,8 +40,7 @@ from bpa.app.preview import save_preview
 from bpa.app.report import mesh_report
 from bpa.io import json_safe, read_points, write_points
 from bpa.spacing import mean_spacing
-from hardware import Placement, load_scan, place_object, virtual_rig
-from hardware.scan import scan  # the function: ``hardware.scan`` is also the module's name
+from hardware import Placement, load_scan, place_object, scan, virtual_rig
 from triangulation import CameraPoints
 
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 import sys
 
 from bpa.app.errors import CommandError
-from hardware import open_rig, pencil_holder, place_object, sphere, virtual_rig
-from hardware.scan import scan  # the function: ``hardware.scan`` is also the module's name
+from hardware import open_rig, pencil_holder, place_object, scan, sphere, virtual_rig
 
 
 def configure(p) -> None:
