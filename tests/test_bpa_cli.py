@@ -111,3 +111,24 @@ def test_sizes_in_binary_units():
 
     assert _size("8G") == 8 * 2**30 and _size("500 MiB") == 500 * 2**20 and _size("2e9") == 2e9
     assert _size("1.5k") == 1536
+
+
+def test_python_dash_m_bpa_runs_the_command():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "bpa", "--version"], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip().startswith("bpa ")
+
+
+def test_top_level_help_loads_no_command_and_no_numpy():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom bpa.app.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n"
+            "    pass\nprint(sorted(m for m in sys.modules if m == 'numpy' or m.startswith('bpa.app.commands.')"
+            " or m.split('.')[0] in ('averaging', 'triangulation', 'hardware')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "demo" in out.stdout and "reconstruct" in out.stdout      # every command is listed
+    assert out.stdout.strip().splitlines()[-1] == "[]"
