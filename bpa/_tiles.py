@@ -49,7 +49,7 @@ from bpa import _kernels as K
 from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import build_grid, in_cell_order
-from bpa.normals import _mst_forest, _pca_normals, _propagate, _orient_toward
+from bpa.normals import _mst_forest, _orient_toward, _pca_normals, _propagate, _toward_viewpoints
 
 __all__ = ["TileResult", "StitchResult", "TileNormals", "Band", "TileTaskResult", "SeamTaskResult",
            "reconstruct_tile", "stitch",
@@ -367,7 +367,7 @@ def tile_normals(points, owned, axis, lo, hi, *, k=NORMAL_NEIGHBOURS, viewpoint=
     normals = np.full((n, 3), np.nan)
     labels = np.full(n, -1, np.int32)
     if viewpoint is not None:
-        normals[ids] = _orient_toward(pts[ids], raw, np.asarray(viewpoint, dtype=np.float64))
+        normals[ids] = _orient_toward(raw, _toward_viewpoints(pts[ids], np.asarray(viewpoint, dtype=np.float64)))
         labels[ids] = 0
         return TileNormals(exact, normals, labels, 1, 0.0)
     local = np.full(n, -1, np.int64)

@@ -94,26 +94,32 @@ def _propagate(tree, normals, roots, sign):
                      np.ascontiguousarray(normals), np.asarray(roots, dtype=np.int64), sign)
 
 
-def _orient_toward(points, normals, viewpoints):
-    """Unit normals turned toward their viewpoints (``normals`` is flipped in place).
+def _orient_toward(normals, toward):
+    """PCA normals turned toward where their points were seen from (flipped in place).
 
     Parameters
     ----------
-    points : (m, 3) float64
     normals : (m, 3) float64
-        Unoriented normals of ``points`` (PCA); rows that point away are negated in place.
-    viewpoints : (3,) or (m, 3) float64
-        Where each point was seen from (checked by the caller).
+        Unoriented unit normals (PCA eigenvectors); rows that point away are negated in place.
+    toward : (m, 3) float64
+        A direction from each point toward its viewer: ``viewpoint - point``, or a scanner's
+        per-point view direction.
 
     Returns
     -------
     (m, 3) float64
-        ``normals`` with ``normal · (viewpoint - point) >= 0``, divided by their lengths.
+        ``normals``, with ``normal · toward >= 0``. Not divided by their lengths again: LAPACK's
+        eigenvectors are unit to rounding, and a second division would only move the last bit
+        (and the camera clouds' normals, which the scan loop estimates here, with it).
     """
-    toward = np.broadcast_to(viewpoints, points.shape) - points
     flip = np.einsum("ij,ij->i", normals, toward) < 0
     normals[flip] *= -1.0
-    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    return normals
+
+
+def _toward_viewpoints(points, viewpoints):
+    """(m, 3) directions from ``points`` toward ``viewpoints`` ((3,) or (m, 3), checked)."""
+    return np.broadcast_to(viewpoints, points.shape) - points
 
 
 def _orient_mst(points, normals, neighbours):
@@ -135,7 +141,8 @@ def _orient_mst(points, normals, neighbours):
     return normals * sign[:, None]
 
 
-def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None) -> np.ndarray:
+def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None,
+                     view_dirs=None) -> np.ndarray:
     """Estimate unit normals by PCA and orient them consistently.
 
     Parameters
@@ -149,16 +156,23 @@ def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None) -> 
         viewpoints, signs propagate along a minimum spanning tree of the k-nearest-neighbour
         graph, each component's root pointing away from the component's centroid (outward on
         closed surfaces).
+    view_dirs : (n, 3) array_like of float, optional
+        Instead of ``viewpoints``: a direction from each point toward the camera that saw it
+        (need not be unit), as a scanner records it (``triangulation.CameraPoints.view_dirs``).
+        Normals are turned so that ``normal · view_dir >= 0``.
 
     Returns
     -------
     normals : (n, 3) float64
-        Unit normals.
+        Unit normals (to rounding: oriented PCA eigenvectors are not divided again).
 
     Raises
     ------
     ValueError
-        Bad ``points``, ``k`` < 3, or ``viewpoints`` of the wrong shape or not finite.
+        Bad ``points``, ``k`` < 3, ``viewpoints`` or ``view_dirs`` of the wrong shape, not
+        finite, or (``view_dirs``) of zero length; both ``viewpoints`` and ``view_dirs`` given.
+    TypeError
+        ``points`` or ``view_dirs`` do not hold real numbers.
 
     Examples
     --------
@@ -173,16 +187,27 @@ def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None) -> 
     n = len(pts)
     if not isinstance(k, (int, np.integer)) or k < 3:
         raise ValueError(f"k must be an integer >= 3, got {k!r}")
-    k = int(min(k, n))
-    _, neighbours = cKDTree(pts).query(pts, k=k, workers=-1)
-    neighbours = np.asarray(neighbours, dtype=np.int64).reshape(n, k)
-    normals = _pca_normals(pts, neighbours)
-    if viewpoints is not None:
+    if viewpoints is not None and view_dirs is not None:
+        raise ValueError("give viewpoints or view_dirs, not both")
+    toward = None
+    if view_dirs is not None:
+        toward = as_points(view_dirs, "view_dirs", min_points=0)
+        if toward.shape != pts.shape:
+            raise ValueError(f"view_dirs must have the shape of points {pts.shape}, got {toward.shape}")
+        if (np.einsum("ij,ij->i", toward, toward) == 0.0).any():
+            raise ValueError("view_dirs contains zero-length vectors")
+    elif viewpoints is not None:
         vp = np.asarray(viewpoints, dtype=np.float64)
         if vp.shape not in ((3,), (n, 3)):
             raise ValueError(f"viewpoints must have shape (3,) or ({n}, 3), got {vp.shape}")
         if not np.isfinite(vp).all():
             raise ValueError("viewpoints contain NaN or infinite values")
-        return _orient_toward(pts, normals, vp)
+        toward = _toward_viewpoints(pts, vp)
+    k = int(min(k, n))
+    _, neighbours = cKDTree(pts).query(pts, k=k, workers=-1)
+    neighbours = np.asarray(neighbours, dtype=np.int64).reshape(n, k)
+    normals = _pca_normals(pts, neighbours)
+    if toward is not None:
+        return _orient_toward(normals, toward)
     normals = _orient_mst(pts, normals, neighbours)
     return normals / np.linalg.norm(normals, axis=1, keepdims=True)

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+import bpa
 from bpa.io import write_points
-from triangulation import (CameraPoints, RigCalibration, estimate_normals_toward, find_laser_line,
-                           triangulate)
+from triangulation import CameraPoints, RigCalibration, find_laser_line, triangulate
 
 from .errors import ScanExistsError
 from .protocols import Rig
@@ -321,7 +321,7 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     normals = []
     for cloud in clouds:
         if len(cloud) >= 3:
-            normals.append(estimate_normals_toward(cloud.points, cloud.view_dirs, k=normals_k))
+            normals.append(bpa.estimate_normals(cloud.points, k=normals_k, view_dirs=cloud.view_dirs))
         else:
             normals.append(np.zeros((len(cloud), 3)))
     t2 = time.perf_counter()

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from naive_triangulation import naive_triangulate, rodrigues, sphere_stripe_truth
-from triangulation import (CameraModel, CameraPoints, LaserLine, LaserPlane, TurntableAxis,
-                           estimate_normals_toward, triangulate)
+import bpa
+from triangulation import CameraModel, CameraPoints, LaserLine, LaserPlane, TurntableAxis, triangulate
 
 DIST = (-0.21, 0.06, 0.0008, -0.0011, -0.005)
 
@@ -107,22 +107,23 @@ def test_bad_arguments():
 
 
 def test_normals_face_camera():
+    """The scan loop's normals: the core's PCA turned toward each point's camera."""
     rng = np.random.default_rng(8)
     d = rng.normal(size=(800, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     pts = 20.0 * d
     cam_center = np.array([0.0, 0.0, 200.0])
     view = cam_center - pts
-    normals = estimate_normals_toward(pts, view, k=12)
+    normals = bpa.estimate_normals(pts, k=12, view_dirs=view)
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-12)
     assert (np.einsum("ij,ij->i", normals, view) >= 0).all()
     # on the visible hemisphere the PCA normal is the outward normal
     vis = d[:, 2] > 0.3
     assert np.abs(np.einsum("ij,ij->i", normals[vis], d[vis]) - 1).max() < 0.02
     with pytest.raises(ValueError, match="view_dirs must have the shape of points"):
-        estimate_normals_toward(pts, view[:5])
+        bpa.estimate_normals(pts, view_dirs=view[:5])
     with pytest.raises(ValueError, match="zero-length"):
-        estimate_normals_toward(pts, np.zeros_like(pts))
+        bpa.estimate_normals(pts, view_dirs=np.zeros_like(pts))
 
 
 def test_result_types_behave_as_named_tuples():

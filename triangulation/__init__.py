@@ -27,7 +27,6 @@ _LAZY = {
     "METHODS": "triangulation.profiler",
     "triangulate": "triangulation.triangulator",
     "intersect_plane": "triangulation.triangulator",
-    "estimate_normals_toward": "triangulation.triangulator",
     "RigCalibration": "triangulation.calibration",
     "CalibrationError": "triangulation.calibration",
 }

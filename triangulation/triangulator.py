@@ -14,15 +14,14 @@ For a stripe centre ``(u, v)`` seen by ``camera`` at platform angle ``θ``:
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ._config import PARALLEL_TOL
 from ._types import CameraPoints, LaserLine
-from ._validate import as_int, as_points, as_scalar, rows_at
+from ._validate import as_int, as_scalar, rows_at
 from .camera import CameraModel
 from .geometry import LaserPlane, TurntableAxis
 
-__all__ = ["triangulate", "intersect_plane", "estimate_normals_toward"]
+__all__ = ["triangulate", "intersect_plane"]
 
 
 def intersect_plane(origin, directions, plane):
@@ -122,47 +121,3 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
                         np.full(n, camera_index, dtype=np.int64),
                         np.full(n, frame, dtype=np.int64),
                         line.rows[ok].astype(np.int64), line.cols[ok].astype(np.float64))
-
-
-def estimate_normals_toward(points, view_dirs, k=16):
-    """PCA normals from the ``k`` nearest neighbours, flipped to face the camera.
-
-    Parameters
-    ----------
-    points : (n, 3) float64
-    view_dirs : (n, 3) float64
-        Directions from each point toward the camera that saw it (need not be unit).
-    k : int
-        Neighbourhood size including the point itself, ``3 <= k``; clipped to ``n``.
-
-    Returns
-    -------
-    (n, 3) float64
-        Unit normals with ``normal · view_dir >= 0``; the eigenvector of the smallest eigenvalue of
-        the neighbourhood covariance.
-
-    Raises
-    ------
-    ValueError
-        Shapes differ, fewer than 3 points, ``k < 3``, zero view directions.
-    """
-    p = as_points(points, "points")
-    v = as_points(view_dirs, "view_dirs")
-    if v.shape != p.shape:
-        raise ValueError(f"view_dirs must have the shape of points {p.shape}, got {v.shape}")
-    k = as_int(k, "k", minimum=3)
-    n = p.shape[0]
-    if n < 3:
-        raise ValueError(f"points: need at least 3 points for PCA normals, got {n}")
-    if np.any(np.linalg.norm(v, axis=1) == 0):
-        raise ValueError("view_dirs contains zero-length vectors")
-    k = min(k, n)
-    _, idx = cKDTree(p).query(p, k=k)
-    nb = p[idx]                                    # (n, k, 3)
-    centred = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", centred, centred)
-    _, vecs = np.linalg.eigh(cov)
-    normals = np.ascontiguousarray(vecs[:, :, 0])
-    flip = np.einsum("ij,ij->i", normals, v) < 0
-    normals[flip] *= -1.0
-    return normals
