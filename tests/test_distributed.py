@@ -15,10 +15,8 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-import averaging.distributed as ad  # noqa: E402
 import bpa  # noqa: E402
 import bpa.distributed as bd  # noqa: E402
-from averaging import average_clouds  # noqa: E402
 from bpa.distributed import _normals, _sources, _tiling  # noqa: E402
 from bpa.samples import sample_cloud  # noqa: E402
 from naive import empty_ball_violations, normal_disagreements  # noqa: E402
@@ -143,22 +141,6 @@ def test_a_worker_killed_mid_run_gives_the_same_mesh(client):
     client.wait_for_workers(2, timeout=60)
 
 
-def test_grid_averaging_is_identical_to_the_single_machine_call(client):
-    a, na = sample_cloud("bunny", 120_000, seed=4)
-    b, nb = sample_cloud("bunny", 90_000, seed=5)
-    b = b + np.random.default_rng(0).normal(scale=2e-4, size=b.shape)
-    for kw in ({}, {"region_size": 0.003, "origin": (0.001, -0.002, 0.0)}):
-        ref = average_clouds([a, b], normals=[na, nb], method="grid", **kw)
-        got = ad.average_clouds([a, b], normals=[na, nb], method="grid", client=client, tiles=7, **kw)
-        np.testing.assert_array_equal(got.points, ref.points)
-        np.testing.assert_array_equal(got.normals, ref.normals)
-        np.testing.assert_array_equal(got.counts, ref.counts)
-        for gi, ri in zip(got.inverse, ref.inverse):
-            np.testing.assert_array_equal(gi, ri)
-        assert (got.region_size, got.max_shift, got.d_clouds, got.d_estimate, got.d_measured) == \
-            (ref.region_size, ref.max_shift, ref.d_clouds, ref.d_estimate, ref.d_measured)
-
-
 def test_validation(client, tmp_path):
     p, n = sample_cloud("bunny", 5_000, seed=0)
     with pytest.raises(ValueError, match="normals must be an array, memmap or zarr array"):
@@ -181,8 +163,6 @@ def test_validation(client, tmp_path):
         bd.reconstruct(bad, 0.01, normals=n, client=client)
     with pytest.raises(ValueError, match="holds no .npy"):
         bd.reconstruct(tmp_path, 0.01, client=client)
-    with pytest.raises(ValueError, match="method must be one of"):
-        ad.average_clouds([p], method="nearest", client=client)
 
 
 def test_default_tile_follows_the_worker_memory_limit(tmp_path):

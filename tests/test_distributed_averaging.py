@@ -1,5 +1,5 @@
-"""averaging.distributed.average_clouds ("match", "pairs") on a LocalCluster of 2 worker processes:
-bit-for-bit identical to averaging.average_clouds, through retries, ties and degenerate input."""
+"""averaging.distributed.average_clouds on a LocalCluster of 2 worker processes: bit-for-bit
+identical to averaging.average_clouds, through retries, ties and degenerate input."""
 from __future__ import annotations
 
 import numpy as np
@@ -258,3 +258,25 @@ def test_validation(client, kwargs, match):
     clouds = kw.pop("clouds", [np.random.default_rng(0).random((50, 3))])
     with pytest.raises(ValueError, match=match):
         dav.average_clouds(clouds, client=client, **kw)
+
+
+def test_grid_averaging_is_identical_to_the_single_machine_call(client):
+    a, na = sample_cloud("bunny", 120_000, seed=4)
+    b, nb = sample_cloud("bunny", 90_000, seed=5)
+    b = b + np.random.default_rng(0).normal(scale=2e-4, size=b.shape)
+    for kw in ({}, {"region_size": 0.003, "origin": (0.001, -0.002, 0.0)}):
+        ref = average_clouds([a, b], normals=[na, nb], method="grid", **kw)
+        got = dav.average_clouds([a, b], normals=[na, nb], method="grid", client=client, tiles=7, **kw)
+        np.testing.assert_array_equal(got.points, ref.points)
+        np.testing.assert_array_equal(got.normals, ref.normals)
+        np.testing.assert_array_equal(got.counts, ref.counts)
+        for gi, ri in zip(got.inverse, ref.inverse):
+            np.testing.assert_array_equal(gi, ri)
+        assert (got.region_size, got.max_shift, got.d_clouds, got.d_estimate, got.d_measured) == \
+            (ref.region_size, ref.max_shift, ref.d_clouds, ref.d_estimate, ref.d_measured)
+
+
+def test_unknown_method_is_refused(client):
+    p, _ = sample_cloud("bunny", 1_000, seed=0)
+    with pytest.raises(ValueError, match="method must be one of"):
+        dav.average_clouds([p], method="nearest", client=client)
