@@ -9,9 +9,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR
-from bpa._mesh import Mesh, ReconstructionStats
+from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._validate import as_radii
 from bpa.audit import boundary_edge_count
 from bpa.distributed._client import get_client
@@ -96,13 +95,7 @@ def _stats_fields(ran, infos, estimate):
     """The ReconstructionStats fields common to the gathered and the written mesh."""
     plan, ntiles = ran.plan, len(ran.plan.cuts) + 1
     counters = np.sum([r.info["counters"] for r in ran.results], axis=0)
-    return dict(radii=tuple(plan.radii), radius_rule=plan.rule, seeds=int(counters[K.C_SEEDS]),
-                pivots=int(counters[K.C_PIVOTS]), seed_candidates=int(counters[K.C_SEED_TRIED]),
-                reactivated=int(counters[K.C_REACTIVATED]),
-                rejections={"no_hit": int(counters[K.C_NO_HIT]), "normal": int(counters[K.C_NORMAL]),
-                            "interior_vertex": int(counters[K.C_INTERIOR]),
-                            "non_manifold": int(counters[K.C_NONMANIFOLD]),
-                            "degenerate": int(counters[K.C_DEGENERATE])},
+    return dict(radii=tuple(plan.radii), radius_rule=plan.rule, **counter_fields(counters),
                 timings=ran.timings, workers=ntiles, normals_estimated=estimate,
                 seam_pivots=int(sum(i.get("frozen", 0) for i in infos[:ntiles])))
 
