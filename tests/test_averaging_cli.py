@@ -95,6 +95,6 @@ def test_average_keeps_normals_when_every_cloud_has_them(tmp_path):
 
 def test_cli_method_list_is_the_library_list():
     from averaging import _config
-    from bpa.app.commands import average
+    from bpa.app.options import AVERAGING_METHODS
 
-    assert average.METHODS == _config.METHODS
+    assert AVERAGING_METHODS == _config.METHODS

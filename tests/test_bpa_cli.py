@@ -107,7 +107,7 @@ def test_reconstruct_rejects_a_bad_max_memory(tmp_path, capsys, size, message):
 
 
 def test_sizes_in_binary_units():
-    from bpa.app.commands.reconstruct import _size
+    from bpa.app.options import _size
 
     assert _size("8G") == 8 * 2**30 and _size("500 MiB") == 500 * 2**20 and _size("2e9") == 2e9
     assert _size("1.5k") == 1536
@@ -122,13 +122,20 @@ def test_python_dash_m_bpa_runs_the_command():
     assert out.stdout.strip().startswith("bpa ")
 
 
-def test_top_level_help_loads_no_command_and_no_numpy():
+@pytest.mark.parametrize("argv", [["--help"]] + [[name, "--help"] for name in
+                                                   ("demo", "scan", "average", "reconstruct",
+                                                    "experiment", "devices", "bench")])
+def test_help_loads_no_command_and_no_numpy(argv):
+    """``bpa --help`` and ``bpa COMMAND --help`` answer without loading NumPy or a floor."""
     import subprocess
     import sys
 
-    code = ("import sys\nfrom bpa.app.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n"
+    code = (f"import sys\nfrom bpa.app.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n"
             "    pass\nprint(sorted(m for m in sys.modules if m == 'numpy' or m.startswith('bpa.app.commands.')"
             " or m.split('.')[0] in ('averaging', 'triangulation', 'hardware')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "demo" in out.stdout and "reconstruct" in out.stdout      # every command is listed
+    if argv == ["--help"]:
+        assert "demo" in out.stdout and "reconstruct" in out.stdout      # every command is listed
+    else:
+        assert "--" in out.stdout and "options" in out.stdout             # the command's options
     assert out.stdout.strip().splitlines()[-1] == "[]"

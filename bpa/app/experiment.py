@@ -255,7 +255,6 @@ def _page_scan(results: dict) -> list:
 
 
 def _page_results(results: dict, rows: list, grid_rel: str) -> list:
-    size = results["object"]["size_mm"]
     L = []
     L.append("## Results")
     L.append("")

@@ -36,6 +36,7 @@ import numpy as np
 from averaging import AveragedCloud, average_clouds, ball_radius
 from bpa import Mesh, reconstruct
 from bpa.app._checks import d_choice, integer, positive_float, positive_int
+from bpa.app._config import DEFAULT_STEPS
 from bpa.app.preview import save_preview
 from bpa.app.report import mesh_report
 from bpa.io import json_safe, read_points, write_points
@@ -49,11 +50,6 @@ __all__ = [
     "paper_radius", "mesh_from_cloud", "scan_to_mesh", "say", "DEMO_FILES", "DEFAULT_STEPS",
     "PREVIEW_VIEWS",
 ]
-
-#: Steps per turn of ``bpa demo``: the laser lines are 2π·40/400 ≈ 0.63 mm apart on the pencil
-#: holder's wall, less than the ball's diameter 2·2.5·d(P') ≈ 1.85 mm, so the ball can pivot
-#: from one line to the next (at 100 steps they are 2.5 mm apart and BPA makes almost nothing).
-DEFAULT_STEPS = 400
 
 #: Files of a finished demo folder (the scan's own scan.json and frames/ are there too).
 DEMO_FILES = ("camera1.ply", "camera2.ply", "averaged.ply", "mesh.ply", "report.json", "preview.png")

@@ -1,5 +1,5 @@
-"""Sub-commands of the ``bpa`` CLI, one module each, every one exposing ``configure(parser)``.
+"""What each ``bpa`` sub-command does: one module per command, each exposing ``run(args)``.
 
-:mod:`bpa.app.cli` imports a module only when its command runs, so each may import what it
-needs at the top.
+Their options are in :mod:`bpa.app.options`. :mod:`bpa.app.cli` imports a command's module only
+when that command runs, so each may import what it needs at the top.
 """

@@ -10,33 +10,6 @@ from bpa.app.errors import CommandError
 from bpa.io import check_output_path, read_points, write_points
 from bpa.spacing import mean_spacing
 
-# The averaging package's methods (averaging._config.METHODS, which it does not export); a test
-# keeps the two in step.
-METHODS = ("match", "pairs", "grid")
-
-
-def configure(p) -> None:
-    """The description, options and runner of ``bpa average`` on its sub-parser ``p``."""
-    p.description = (
-        "Average two (or more) cameras' clouds, given in one world frame, into the reduced cloud "
-        "P' (Koyuncu & Kullu, Section 5). Writes a PLY whose vertices carry count_0, count_1, ...: "
-        "how many points of each input cloud each output averages. Prints d(P_i), d(P), the region "
-        "size s, d(P') and the suggested ball radius.")
-    p.add_argument("clouds", nargs="+", metavar="CLOUD", help="input clouds (.ply, .xyz, ...), one per camera")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="averaged cloud to write (.ply)")
-    p.add_argument("--region-size", type=float, default=None, metavar="S",
-                   help="region size s (default: the smallest d(P_i))")
-    p.add_argument("--method", choices=METHODS, default=METHODS[0],
-                   help="match (default): greedy one-point-per-cloud matching within s*sqrt(3); "
-                        "pairs: mutual nearest neighbours within s; grid: the paper's fixed grid")
-    p.add_argument("--match-radius", type=float, default=None, metavar="R",
-                   help="largest distance between averaged points (match, pairs)")
-    p.add_argument("--c", type=float, default=2.5, metavar="C",
-                   help="ball radius constant for the suggested radius r = c*d(P') (default 2.5, the paper's best)")
-    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
-    p.set_defaults(func=run)
-
-
 def run(args) -> int:
     """Run ``bpa average`` with the parsed ``args``; returns the exit status."""
     if not str(args.output).lower().endswith(".ply"):

@@ -10,26 +10,6 @@ from bpa.app.benchmarking import (CASES, IMPLEMENTATIONS, compile_times, format_
 from bpa.io import check_output_path
 
 
-def configure(p) -> None:
-    """The description, options and runner of ``bpa bench`` on its sub-parser ``p``."""
-    p.description = ("Runs each implementation in a fresh process on the same cloud and prints "
-                     "time, microseconds per point, peak memory, faces, boundary edges, "
-                     "non-manifold edges and empty-ball violations (sampled).")
-    p.add_argument("--sizes", default="100000,1000000", help="comma-separated point counts")
-    p.add_argument("--cases", default="bunny,five-scans",
-                   help="comma-separated cases: bunny, bunny-3radii, five-scans, two-cameras")
-    p.add_argument("--impl", default="bpa,open3d,meshlab", help="comma-separated implementations")
-    p.add_argument("--workers", default="1,0", help="thread counts for bpa (0: all cores)")
-    p.add_argument("--meshlab-max", type=int, default=200_000,
-                   help="skip MeshLab above this many points (it is superlinear)")
-    p.add_argument("--timeout", type=float, default=600.0, help="seconds per run before giving up")
-    p.add_argument("--no-compile-time", action="store_true",
-                   help="skip measuring the first-call compile time (about a minute)")
-    p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
-    p.add_argument("--force", action="store_true", help="overwrite the JSON file")
-    p.set_defaults(func=run)
-
-
 def run(args) -> int:
     """Run ``bpa bench`` with the parsed ``args``; returns the exit status."""
     sizes = [int(s) for s in args.sizes.split(",") if s]

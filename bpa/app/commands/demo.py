@@ -4,39 +4,7 @@ from __future__ import annotations
 import sys
 
 from bpa.app.errors import CommandError
-from bpa.app.pipeline import DEFAULT_STEPS, scan_to_mesh
-
-
-def configure(p) -> None:
-    """The description, options and runner of ``bpa demo`` on its sub-parser ``p``."""
-    p.description = (
-        "Scan an object on the virtual two-camera rig (the built-in pencil holder by default), "
-        "average the two cameras' clouds (Koyuncu & Kullu, Section 5), run Ball-Pivoting with the "
-        "paper's radius r = c*d(P'), d(P') = 2*min d(P_i), and measure the mesh against the true "
-        "surface. Writes to DIR: camera1.ply, camera2.ply, averaged.ply, mesh.ply, report.json, "
-        "preview.png (and the scan's scan.json and frames/). A mesh that already stands on the "
-        "platform (lowest point at y = 0, centred on the axis, 10..200 mm) is scanned where it is; "
-        "any other is moved there, and scaled to 100 mm when its size is outside 10..200 (units "
-        "unknown) unless --scale is given.")
-    p.add_argument("--mesh", metavar="FILE",
-                   help="object to scan: a mesh file, or a bundled sample (bunny, spot, fandisk); "
-                        "default the built-in pencil holder")
-    p.add_argument("--steps", "-n", type=int, default=DEFAULT_STEPS, metavar="N",
-                   help=f"platform steps per turn (default {DEFAULT_STEPS}: about a minute of scanning)")
-    p.add_argument("--out", "-o", default="demo", metavar="DIR", help="output folder (default ./demo)")
-    p.add_argument("--force", action="store_true", help="overwrite a demo already in DIR")
-    p.add_argument("--scale", type=float, default=None, metavar="S",
-                   help="scale the mesh by S (e.g. 1000 for metres) instead of the automatic unit rule")
-    p.add_argument("--c", type=float, default=2.5, metavar="C",
-                   help="ball radius constant in r = c*d(P') (default 2.5, the paper's best)")
-    p.add_argument("--measured-d", action="store_true",
-                   help="take d(P') measured on the averaged cloud instead of the paper's 2*min d(P_i)")
-    p.add_argument("--width", type=int, default=1280, help="image width in pixels (default 1280)")
-    p.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise and sampling seed (default 0)")
-    p.add_argument("--no-preview", action="store_true", help="do not render preview.png")
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress display")
-    p.set_defaults(func=run)
+from bpa.app.pipeline import scan_to_mesh
 
 
 def run(args) -> int:

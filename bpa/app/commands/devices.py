@@ -8,16 +8,6 @@ from bpa.app.errors import CommandError
 from hardware.devices import list_cameras, list_serial_ports
 
 
-def configure(p) -> None:
-    """The description, options and runner of ``bpa devices`` on its sub-parser ``p``."""
-    p.description = ("List serial ports (pyserial) and the OpenCV camera indices that deliver "
-                     "frames (needs the 'camera' extra).")
-    p.add_argument("--max-cameras", type=int, default=8, metavar="N",
-                   help="probe camera indices 0..N-1 (default 8; 0 skips cameras)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.set_defaults(func=run)
-
-
 def run(args) -> int:
     """Run ``bpa devices`` with the parsed ``args``; returns the exit status."""
     if args.max_cameras < 0:

@@ -9,44 +9,9 @@ from pathlib import Path
 from bpa.app.errors import CommandError
 from bpa.app.experiment import (best_of_set_a, radius_experiment, render_grid, results_page,
                                 results_table, save_grid)
-from bpa.app.pipeline import DEFAULT_STEPS, read_scan_clouds, say, virtual_scan
+from bpa.app.pipeline import read_scan_clouds, say, virtual_scan
 from bpa.io import check_output_path, json_safe
 from hardware import place_object
-
-
-def configure(p) -> None:
-    """The description, options and runner of ``bpa experiment`` on its sub-parser ``p``."""
-    p.description = (
-        "Scan the pencil holder on the virtual rig (or reuse a scan with --scan), then run "
-        "Ball-Pivoting for the paper's sets (a) r = c*d(P') on the averaged cloud and "
-        "(b) r = c*d(P) on the plain union, c = 1, 1.5, ..., 4 (Koyuncu & Kullu, "
-        "Section 6, Table 1, Figures 11 and 12). Measures faces, covered area and the "
-        "distance to the true surface of every mesh, and writes a results page "
-        "(default docs/experiment.md) with a picture grid beside it, and DIR/results.json.")
-    p.add_argument("--steps", "-n", type=int, default=DEFAULT_STEPS, metavar="N",
-                   help=f"platform steps per turn (default {DEFAULT_STEPS})")
-    p.add_argument("--out", "-o", default="experiment", metavar="DIR",
-                   help="folder for the scan and results.json (default ./experiment)")
-    p.add_argument("--scan", metavar="DIR",
-                   help="reuse the finished scan in DIR (camera1.ply, camera2.ply, e.g. a `bpa demo` "
-                        "folder) instead of scanning")
-    p.add_argument("--mesh", metavar="FILE",
-                   help="the object (a mesh file or bundled sample; default the pencil holder, the "
-                        "paper's object); with --scan, the object that scan was taken of")
-    p.add_argument("--page", default="docs/experiment.md", metavar="MD",
-                   help="results page to write (default docs/experiment.md); the grid goes next to "
-                        "it as <name>-grid.png")
-    p.add_argument("--measured-d", action="store_true",
-                   help="set (a) with d(P') measured on P' instead of the paper's 2*min d(P_i)")
-    p.add_argument("--width", type=int, default=1280, help="image width in pixels (default 1280)")
-    p.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise and sampling seed (default 0)")
-    p.add_argument("--samples", type=int, default=10_000, metavar="K",
-                   help="surface samples per direction for the distances (default 10000)")
-    p.add_argument("--force", action="store_true",
-                   help="overwrite the page, the grid, results.json and a scan in DIR")
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress display")
-    p.set_defaults(func=run)
 
 
 def run(args) -> int:

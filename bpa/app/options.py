@@ -1,0 +1,241 @@
+"""The options of every ``bpa`` sub-command, and nothing else.
+
+Only :mod:`argparse` is imported here, so that ``bpa --help`` and ``bpa COMMAND --help`` answer
+at once: a command's module (:mod:`bpa.app.commands`), which loads NumPy, Numba and the floors it
+needs, is imported by the CLI only when that command runs. Each ``_name(p)`` below adds the
+description and options of one command to its sub-parser ``p``.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+
+from bpa.app._config import DEFAULT_STEPS
+
+__all__ = ["AVERAGING_METHODS", "COMMANDS", "add_commands"]
+
+# The averaging package's methods (averaging._config.METHODS, which it does not export); a test
+# keeps the two in step.
+AVERAGING_METHODS = ("match", "pairs", "grid")
+
+
+def _demo(p) -> None:
+    """The description, options and runner of ``bpa demo`` on its sub-parser ``p``."""
+    p.description = (
+        "Scan an object on the virtual two-camera rig (the built-in pencil holder by default), "
+        "average the two cameras' clouds (Koyuncu & Kullu, Section 5), run Ball-Pivoting with the "
+        "paper's radius r = c*d(P'), d(P') = 2*min d(P_i), and measure the mesh against the true "
+        "surface. Writes to DIR: camera1.ply, camera2.ply, averaged.ply, mesh.ply, report.json, "
+        "preview.png (and the scan's scan.json and frames/). A mesh that already stands on the "
+        "platform (lowest point at y = 0, centred on the axis, 10..200 mm) is scanned where it is; "
+        "any other is moved there, and scaled to 100 mm when its size is outside 10..200 (units "
+        "unknown) unless --scale is given.")
+    p.add_argument("--mesh", metavar="FILE",
+                   help="object to scan: a mesh file, or a bundled sample (bunny, spot, fandisk); "
+                        "default the built-in pencil holder")
+    p.add_argument("--steps", "-n", type=int, default=DEFAULT_STEPS, metavar="N",
+                   help=f"platform steps per turn (default {DEFAULT_STEPS}: about a minute of scanning)")
+    p.add_argument("--out", "-o", default="demo", metavar="DIR", help="output folder (default ./demo)")
+    p.add_argument("--force", action="store_true", help="overwrite a demo already in DIR")
+    p.add_argument("--scale", type=float, default=None, metavar="S",
+                   help="scale the mesh by S (e.g. 1000 for metres) instead of the automatic unit rule")
+    p.add_argument("--c", type=float, default=2.5, metavar="C",
+                   help="ball radius constant in r = c*d(P') (default 2.5, the paper's best)")
+    p.add_argument("--measured-d", action="store_true",
+                   help="take d(P') measured on the averaged cloud instead of the paper's 2*min d(P_i)")
+    p.add_argument("--width", type=int, default=1280, help="image width in pixels (default 1280)")
+    p.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise and sampling seed (default 0)")
+    p.add_argument("--no-preview", action="store_true", help="do not render preview.png")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+
+
+def _scan(p) -> None:
+    """The description, options and runner of ``bpa scan`` on its sub-parser ``p``."""
+    p.description = (
+        "Turn the platform through a full turn in --steps steps; at each step every camera takes "
+        "a laser-off and a laser-on frame, the stripe is profiled and triangulated, and the step "
+        "is written to DIR/frames/. At the end DIR/camera1.ply, DIR/camera2.ply ... hold one "
+        "cloud per camera (normals and per-point camera, frame, row, col). Without --port the "
+        "virtual rig renders the built-in pencil holder (or --mesh FILE, placed on the platform "
+        "by the same rule as in `bpa demo`).")
+    p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--steps", "-n", type=int, default=400, metavar="N",
+                   help="platform steps per turn (default 400)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted scan in DIR")
+    p.add_argument("--force", action="store_true", help="overwrite a scan already in DIR")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    v = p.add_argument_group("virtual rig")
+    v.add_argument("--mesh", metavar="FILE",
+                   help="object to scan: a mesh file trimesh reads, or a bundled sample (bunny, spot, "
+                        "fandisk)")
+    v.add_argument("--object", choices=["pencil-holder", "sphere"], default="pencil-holder",
+                   help="built-in object when no --mesh is given (default pencil-holder)")
+    v.add_argument("--mesh-scale", type=float, default=None, metavar="S",
+                   help="scale factor for --mesh (e.g. 1000 for a mesh in metres); default the "
+                        "automatic unit rule of `bpa demo` (10..200 mm as it is, else scaled to 100 mm)")
+    v.add_argument("--width", type=int, default=1280, help="image width in pixels (default 1280)")
+    v.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
+    v.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
+    r = p.add_argument_group("real rig")
+    r.add_argument("--port", metavar="P", help="serial port of the turntable/laser board")
+    r.add_argument("--firmware", choices=["horus", "fabscan"], default="horus",
+                   help="board firmware (default horus)")
+    r.add_argument("--camera", type=int, action="append", metavar="I",
+                   help="OpenCV camera index; repeat for each camera, in calibration order")
+    r.add_argument("--calibration", metavar="JSON",
+                   help="rig calibration (cameras, planes, turntable), e.g. a previous scan.json")
+
+
+def _average(p) -> None:
+    """The description, options and runner of ``bpa average`` on its sub-parser ``p``."""
+    p.description = (
+        "Average two (or more) cameras' clouds, given in one world frame, into the reduced cloud "
+        "P' (Koyuncu & Kullu, Section 5). Writes a PLY whose vertices carry count_0, count_1, ...: "
+        "how many points of each input cloud each output averages. Prints d(P_i), d(P), the region "
+        "size s, d(P') and the suggested ball radius.")
+    p.add_argument("clouds", nargs="+", metavar="CLOUD", help="input clouds (.ply, .xyz, ...), one per camera")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="averaged cloud to write (.ply)")
+    p.add_argument("--region-size", type=float, default=None, metavar="S",
+                   help="region size s (default: the smallest d(P_i))")
+    p.add_argument("--method", choices=AVERAGING_METHODS, default=AVERAGING_METHODS[0],
+                   help="match (default): greedy one-point-per-cloud matching within s*sqrt(3); "
+                        "pairs: mutual nearest neighbours within s; grid: the paper's fixed grid")
+    p.add_argument("--match-radius", type=float, default=None, metavar="R",
+                   help="largest distance between averaged points (match, pairs)")
+    p.add_argument("--c", type=float, default=2.5, metavar="C",
+                   help="ball radius constant for the suggested radius r = c*d(P') (default 2.5, the paper's best)")
+    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+
+
+def _reconstruct(p) -> None:
+    """The description, options and runner of ``bpa reconstruct`` on its sub-parser ``p``."""
+    p.description = ("Reconstruct a mesh from a point cloud with the Ball-Pivoting Algorithm. "
+                     "Input: PLY (with or without normals), XYZ text (3 or 6 columns) or the "
+                     "vertices of a mesh file. Output: PLY, OBJ, STL or OFF by suffix.")
+    p.add_argument("input", nargs="?", help="point file; omit it and pass --sample to use a built-in cloud")
+    p.add_argument("-o", "--output", required=True, help="mesh file to write (.ply, .obj, .stl, .off)")
+    p.add_argument("--radius", "-r", type=float, action="append", metavar="R",
+                   help="ball radius; repeat for several passes in increasing order "
+                        "(default: r = c * d(P), the paper's rule)")
+    p.add_argument("--radius-factor", "-c", type=float, default=2.5, metavar="C",
+                   help="c in r = c * d(P) when no --radius is given (default 2.5)")
+    p.add_argument("--estimate-normals", action="store_true",
+                   help="ignore normals in the file and estimate them (PCA + MST orientation)")
+    p.add_argument("--sample", choices=["bunny", "spot", "fandisk"],
+                   help="use a built-in cloud sampled from a bundled mesh instead of INPUT")
+    p.add_argument("--sample-points", type=int, default=100_000, metavar="N",
+                   help="points to sample with --sample (default 100000)")
+    p.add_argument("--stats", metavar="JSON", help="also write the reconstruction statistics as JSON")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    p.add_argument("--max-memory", type=_size, metavar="SIZE",
+                   help="memory the reconstruction may use beyond the cloud, e.g. 8G or 500M "
+                        "(default: 80%% of what is available); below what the cloud needs in "
+                        "memory (~500 bytes a point) it is swept in slabs")
+    p.add_argument("--distributed", action="store_true",
+                   help="run on Dask in tiles (bpa.distributed; needs the 'distributed' extra); "
+                        "normals missing from the input are estimated tile by tile")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --distributed: a Dask scheduler to attach to (default: a local cluster)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="with --distributed and no --scheduler: worker processes (default: all cores)")
+
+
+def _experiment(p) -> None:
+    """The description, options and runner of ``bpa experiment`` on its sub-parser ``p``."""
+    p.description = (
+        "Scan the pencil holder on the virtual rig (or reuse a scan with --scan), then run "
+        "Ball-Pivoting for the paper's sets (a) r = c*d(P') on the averaged cloud and "
+        "(b) r = c*d(P) on the plain union, c = 1, 1.5, ..., 4 (Koyuncu & Kullu, "
+        "Section 6, Table 1, Figures 11 and 12). Measures faces, covered area and the "
+        "distance to the true surface of every mesh, and writes a results page "
+        "(default docs/experiment.md) with a picture grid beside it, and DIR/results.json.")
+    p.add_argument("--steps", "-n", type=int, default=DEFAULT_STEPS, metavar="N",
+                   help=f"platform steps per turn (default {DEFAULT_STEPS})")
+    p.add_argument("--out", "-o", default="experiment", metavar="DIR",
+                   help="folder for the scan and results.json (default ./experiment)")
+    p.add_argument("--scan", metavar="DIR",
+                   help="reuse the finished scan in DIR (camera1.ply, camera2.ply, e.g. a `bpa demo` "
+                        "folder) instead of scanning")
+    p.add_argument("--mesh", metavar="FILE",
+                   help="the object (a mesh file or bundled sample; default the pencil holder, the "
+                        "paper's object); with --scan, the object that scan was taken of")
+    p.add_argument("--page", default="docs/experiment.md", metavar="MD",
+                   help="results page to write (default docs/experiment.md); the grid goes next to "
+                        "it as <name>-grid.png")
+    p.add_argument("--measured-d", action="store_true",
+                   help="set (a) with d(P') measured on P' instead of the paper's 2*min d(P_i)")
+    p.add_argument("--width", type=int, default=1280, help="image width in pixels (default 1280)")
+    p.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise and sampling seed (default 0)")
+    p.add_argument("--samples", type=int, default=10_000, metavar="K",
+                   help="surface samples per direction for the distances (default 10000)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite the page, the grid, results.json and a scan in DIR")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+
+
+def _devices(p) -> None:
+    """The description, options and runner of ``bpa devices`` on its sub-parser ``p``."""
+    p.description = ("List serial ports (pyserial) and the OpenCV camera indices that deliver "
+                     "frames (needs the 'camera' extra).")
+    p.add_argument("--max-cameras", type=int, default=8, metavar="N",
+                   help="probe camera indices 0..N-1 (default 8; 0 skips cameras)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+
+def _bench(p) -> None:
+    """The description, options and runner of ``bpa bench`` on its sub-parser ``p``."""
+    p.description = ("Runs each implementation in a fresh process on the same cloud and prints "
+                     "time, microseconds per point, peak memory, faces, boundary edges, "
+                     "non-manifold edges and empty-ball violations (sampled).")
+    p.add_argument("--sizes", default="100000,1000000", help="comma-separated point counts")
+    p.add_argument("--cases", default="bunny,five-scans",
+                   help="comma-separated cases: bunny, bunny-3radii, five-scans, two-cameras")
+    p.add_argument("--impl", default="bpa,open3d,meshlab", help="comma-separated implementations")
+    p.add_argument("--workers", default="1,0", help="thread counts for bpa (0: all cores)")
+    p.add_argument("--meshlab-max", type=int, default=200_000,
+                   help="skip MeshLab above this many points (it is superlinear)")
+    p.add_argument("--timeout", type=float, default=600.0, help="seconds per run before giving up")
+    p.add_argument("--no-compile-time", action="store_true",
+                   help="skip measuring the first-call compile time (about a minute)")
+    p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    p.add_argument("--force", action="store_true", help="overwrite the JSON file")
+
+
+_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+def _size(text: str) -> float:
+    """Bytes from '8G', '500M', '1.5T', '2e9' (binary units, an optional trailing B)."""
+    m = re.fullmatch(r"\s*([0-9.]+(?:[eE][+-]?[0-9]+)?)\s*([KMGT]?)(?:i?B)?\s*", text, re.I)
+    if m is None:
+        raise argparse.ArgumentTypeError(f"not a size: {text!r} (examples: 8G, 500M, 2e9)")
+    value = float(m.group(1)) * _UNITS[m.group(2).upper()]
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return value
+
+
+#: Sub-command name -> (one-line help, the function that adds its options). Order is the order
+#: shown by ``bpa --help``: the main job first, then the stages in the order data flows through
+#: them (scan -> average -> reconstruct), then the tools.
+COMMANDS = {
+    "demo": ("scan an object on the virtual rig and turn it into a mesh, with a report and a picture",
+             _demo),
+    "scan": ("scan an object: virtual rig by default, real rig with --port/--camera", _scan),
+    "average": ("average the cameras' point clouds into one reduced cloud P'", _average),
+    "reconstruct": ("point cloud -> triangle mesh (Ball-Pivoting)", _reconstruct),
+    "experiment": ("the paper's ball-radius experiment: sets (a) and (b), c = 1 ... 4, on one scan",
+                   _experiment),
+    "devices": ("list serial ports and cameras", _devices),
+    "bench": ("benchmark Ball-Pivoting against Open3D and MeshLab on this machine", _bench),
+}
+
+
+def add_commands(parser: argparse.ArgumentParser) -> None:
+    """Add every sub-command, with its options, to the top-level ``bpa`` parser."""
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    for name, (help_line, configure) in COMMANDS.items():
+        configure(sub.add_parser(name, help=help_line))
