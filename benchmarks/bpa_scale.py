@@ -33,7 +33,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     import bpa
-    from bpa.app.benchmarking import _rss_mb
+    from bpa.app.benchmarking import rss_mb
     from bpa import mean_spacing
     from bpa.samples import sample_cloud
 
@@ -43,7 +43,7 @@ def main(argv=None):
     radius = 2.5 * mean_spacing(points)
     bpa.reconstruct(points[:2000], radius * 20, normals=normals[:2000], workers=1)  # compile/load
     time.sleep(args.settle)
-    base = _rss_mb()
+    base = rss_mb()
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     t = time.perf_counter()
     mesh = bpa.reconstruct(points, radius, normals=normals, workers=args.workers,

@@ -155,6 +155,11 @@ def find_cycles(edges: list[Edge]) -> list[list[str]]:
     return out
 
 
+def _is_dunder(name: str) -> bool:
+    """``__version__`` and the like: public by Python's convention, not private."""
+    return name.startswith("__") and name.endswith("__") and len(name) > 4
+
+
 def _is_private_module(module: str) -> bool:
     return any(part.startswith("_") and part != "__main__" for part in module.split(".")[1:])
 
@@ -169,7 +174,7 @@ def layer_violations(edges: list[Edge]) -> list[str]:
         if src != dst:
             if _is_private_module(e.imported):
                 out.append(f"{where}: a private module of {dst}")
-            private = [n for n in e.names if n.startswith("_")]
+            private = [n for n in e.names if n.startswith("_") and not _is_dunder(n)]
             if private:
                 out.append(f"{where}: private names {private} of {dst}")
         if e.local and e.importer not in LAZY_IMPORTERS:
@@ -202,6 +207,7 @@ def test_floors_and_private_names():
          "averaging may not import triangulation"),
         ("hardware.scan_loop", "from bpa._grid import build_grid\n", "a private module of core"),
         ("triangulation.camera", "from bpa.io import _read_ply\n", "private names"),
+        ("hardware.scan_loop", "from bpa import __version__, _grid\n", "private names ['_grid']"),
         ("bpa.io", "def f():\n    import bpa.pivoting\n", "inside a function"),
     ],
 )

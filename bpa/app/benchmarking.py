@@ -124,7 +124,8 @@ def run_inline(impl, case, n, *, workers=None, cloud=None) -> BenchResult:
                        _ball_failures(points, faces, radii))
 
 
-def _rss_mb():
+def rss_mb() -> float:
+    """This process's resident memory now, in MiB (``VmRSS``; NaN where /proc is missing)."""
     with open("/proc/self/status") as fh:
         for line in fh:
             if line.startswith("VmRSS:"):
@@ -141,7 +142,7 @@ def _child(args):
         bpa.reconstruct(points[:500], radii[0] * 10, normals=normals[:500], workers=1)
     else:
         reconstruct_with(impl, points[:500], normals[:500], (radii[0] * 10,), workers)
-    base = _rss_mb()
+    base = rss_mb()
     t = time.perf_counter()
     faces = reconstruct_with(impl, points, normals, radii, workers or None)
     seconds = time.perf_counter() - t
