@@ -167,20 +167,19 @@ def _spread21(v):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _cell_coordinates(points, lo, inv_cell, perm, dims):
-    """Integer cell coordinates (n, 3) int32 in key-axis order, clipped to the grid.
+def _cell_coordinates(points, lo, inv_cell, perm, dims, ijk):
+    """Integer cell coordinates, in key-axis order and clipped to the grid, into ``ijk`` (n, 3).
 
-    int32 (a grid has fewer than 2^31 cells per axis, 2^62 in all): half the memory of int64
-    for the largest temporary of the build.
+    ``ijk`` is int32 when every axis has fewer than 2^31 cells (half the memory of int64 for
+    the largest temporary of the build), int64 otherwise (a long thin cloud: a stray point
+    5e8 away from a patch with ρ = 0.1 is 2.5e9 cells along one axis).
     """
     n = points.shape[0]
-    ijk = np.empty((n, 3), dtype=np.int32)
     for p in range(n):
         for axis in range(3):
             c = perm[axis]
             v = int(math.floor((points[p, c] - lo[c]) * inv_cell))
             ijk[p, axis] = min(max(v, 0), dims[axis] - 1)
-    return ijk
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -326,6 +325,51 @@ def _linear_order(cell_keys):
     return lin.view(np.int64)
 
 
+_INT32_MAX = 2 ** 31 - 1
+
+
+def _slab_cuts(major, dims0, slabs):
+    """First major-axis cell of slabs 1 .. s-1: where the cumulative point count passes
+    w / ``slabs`` of the cloud; (s - 1,) int64, empty slabs dropped.
+
+    A histogram over the major axis when it has at most a few cells per point; otherwise the
+    same cuts by selection (``np.partition``), so that a long thin cloud (2.5e9 cells along
+    one axis) does not allocate a histogram of 20 GB.
+    """
+    if slabs <= 1:
+        return np.zeros(0, dtype=np.int64)
+    n = len(major)
+    targets = n * np.arange(1, slabs) / slabs
+    if dims0 <= 4 * n + 1024:
+        counts = np.cumsum(np.bincount(major, minlength=dims0))
+        cuts = np.searchsorted(counts, targets, side="right").astype(np.int64)
+    else:
+        # the first cell c with count(major <= c) > t is the (floor(t) + 1)-th smallest value
+        kth = np.floor(targets).astype(np.int64)
+        cuts = np.partition(major, kth)[kth].astype(np.int64)
+    cuts = np.unique(cuts)
+    return cuts[(cuts > 0) & (cuts < dims0)]
+
+
+def grid_dims(lo, hi, cell: float) -> np.ndarray:
+    """Cells (3,) int64 along x, y, z of a grid of side ``cell`` over the box ``lo``..``hi``.
+
+    Raises a ValueError naming the extent when the grid cannot be addressed: more than 2^62
+    cells in all (the linear cell key is an int64). Counted in float64 first, so that an
+    extent of more than 2^63 cells along one axis cannot wrap either.
+    """
+    span = (np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)) / cell
+    cells = np.maximum(np.floor(span) + 1.0, 1.0)
+    if not (np.isfinite(cells).all() and float(np.prod(cells)) <= 2.0 ** 62):
+        raise ValueError(
+            f"the cloud spans {cells[0]:.3g} cells along x, {cells[1]:.3g} along y and "
+            f"{cells[2]:.3g} along z (cells of side 2 * radius = {cell:g}; at most 2^62 in "
+            f"all): the radius {cell / 2:g} is too small for an extent of "
+            f"{float(np.max(hi - lo)):g}; use a larger radius, or reconstruct far-apart parts "
+            "separately")
+    return np.maximum(np.floor(span).astype(np.int64) + 1, 1)
+
+
 def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
     """Bucket-sort ``points`` (n, 3) float64 into cubic cells of side ``cell``.
 
@@ -344,20 +388,11 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
     if perm is None:
         perm = np.argsort(-(hi - lo), kind="stable")
     perm = np.asarray(perm, dtype=np.int64)
-    dims_xyz = np.maximum(np.floor((hi - lo) / cell).astype(np.int64) + 1, 1)
-    dims = dims_xyz[perm]
-    if float(dims[0]) * float(dims[1]) * float(dims[2]) > 2.0 ** 62:
-        raise ValueError(
-            f"radius {cell / 2:g} is too small for a cloud of extent {np.ptp(points, axis=0).max():g}: "
-            "the grid would need more than 2^62 cells")
-    ijk = _cell_coordinates(points, lo, 1.0 / cell, perm, dims)
-    cuts = np.zeros(0, dtype=np.int64)
-    if slabs > 1:
-        # cut the major axis where the cumulative point count passes w / slabs of the cloud
-        counts = np.cumsum(np.bincount(ijk[:, 0], minlength=int(dims[0])))
-        cuts = np.unique(np.searchsorted(counts, len(points) * np.arange(1, slabs) / slabs,
-                                         side="right").astype(np.int64))
-        cuts = cuts[(cuts > 0) & (cuts < dims[0])]
+    dims = grid_dims(lo, hi, cell)[perm]
+    wide = int(dims.max()) > _INT32_MAX
+    ijk = np.empty((len(points), 3), dtype=np.int64 if wide else np.int32)
+    _cell_coordinates(points, lo, 1.0 / cell, perm, dims, ijk)
+    cuts = _slab_cuts(ijk[:, 0], int(dims[0]), slabs)
     # Memory order: slab, then Morton code, then input index (a stable sort). The index rides
     # in the low bits of the key when everything fits in 64 bits, so one linear radix sort
     # gives the permutation; otherwise a comparison sort does.
