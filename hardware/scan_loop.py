@@ -17,6 +17,7 @@ import json
 import math
 import os
 import time
+import zipfile
 from dataclasses import asdict, dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -151,7 +152,7 @@ def _load_frame(path: Path, n_cameras: int):
                                           np.full(n, c, np.int64), np.full(n, k, np.int64),
                                           np.asarray(z[f"c{c}_row"], np.int64),
                                           np.asarray(z[f"c{c}_col"], np.float64)))
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"frame file {str(path)!r} is damaged ({exc}); delete it and resume to "
                          f"scan that step again") from exc
     return k, angle, parts

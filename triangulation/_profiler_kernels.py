@@ -579,10 +579,45 @@ def _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, 
 
 
 @nb.njit(**NUMBA_FLAGS)
+def _bridge_missing(p, n, miss, n_miss):
+    """Replace the missing samples p[miss[:n_miss]] (sorted, fewer than n) by the straight line
+    between the nearest present samples on either side (the nearest one at the ends)."""
+    i = 0
+    while i < n_miss:
+        a = miss[i]
+        b = a
+        while i + 1 < n_miss and miss[i + 1] == b + 1:
+            i += 1
+            b += 1
+        left = a - 1
+        right = b + 1
+        for j in range(a, b + 1):
+            if left < 0:
+                p[j] = p[right]
+            elif right >= n:
+                p[j] = p[left]
+            else:
+                p[j] = p[left] + (p[right] - p[left]) * (j - left) / (right - left)
+        i += 1
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _reach(wid, window):
+    """Pixels either side of a stripe of width ``wid`` that its measurement may read: the fit
+    window (``window``, or FIT_SLOPE_WINDOW widths) and the three baseline pixels beyond it."""
+    hw = window if window > 0 else int(math.ceil(max(3.0, FIT_SLOPE_WINDOW) * max(wid, 0.5)))
+    return hw + 4.0
+
+
+@nb.njit(**NUMBA_FLAGS)
 def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, min_peak,
-                  noise_k, rel_k, min_width, max_width, window, steger_sigma, flat,
+                  noise_k, rel_k, min_width, max_width, window, steger_sigma, flat, check_finite,
                   found, centre, width, peak, quality):
     """Profile rows r0..r1-1 over columns c0..c1-1; outputs are indexed by row - r0.
+
+    With ``check_finite`` (float images) a non-finite sample is missing: it is bridged by
+    :func:`_bridge_missing` before the line is measured, and the line is dropped when a missing
+    sample lies within the reach of the stripe's measurement (:func:`_reach`).
 
     Serial on purpose: on a shared 2-core machine a prange over rows measured 5-7x slower than
     this loop (thread wake-up dominates a ~1 µs row).
@@ -595,6 +630,7 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
     bmax = np.empty(max(n, 1) // _BLOCK + 2)
     work = np.empty((16, 5))
     ewk = np.empty((2, max(n, 1)))
+    miss = np.empty(max(n, 1) if check_finite else 1, dtype=np.int64)
     check_sat = sat_level < np.inf
     mono = n_ch == 1 and not has_bg
     for rr in range(r1 - r0):
@@ -620,8 +656,29 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
                         v += weights[ch] * raw
                 p[j] = v
                 sat[j] = s_
+        if check_finite:
+            n_miss = 0
+            for j in range(n):
+                if not math.isfinite(p[j]):
+                    miss[n_miss] = j
+                    n_miss += 1
+                    sat[j] = False
+            if n_miss > 0:
+                if n_miss == n:
+                    continue
+                _bridge_missing(p, n, miss, n_miss)
+        else:
+            n_miss = 0
         if _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, min_width, max_width,
                          window, steger_sigma, flat, res):
+            if n_miss > 0:
+                reach = _reach(res[1], window)
+                hit = False
+                for i in range(n_miss):
+                    if abs(miss[i] - res[0]) <= reach:
+                        hit = True
+                if hit:
+                    continue
             found[rr] = True
             centre[rr] = res[0] + c0
             width[rr] = res[1]

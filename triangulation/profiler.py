@@ -185,7 +185,8 @@ def find_laser_line(image, *, background=None, method="fit", roi=None, axis="row
     quality = np.empty(k)
     _k._profile_rows(img, bg, background is not None, weights, float(sat_level), r0, r1, c0, c1,
                      METHODS[method], min_peak, noise_threshold, relative_threshold, min_width,
-                     max_width, window, sg, flat, found, centre, width, peak, quality)
+                     max_width, window, sg, flat, img.dtype.kind == "f", found, centre, width, peak,
+                     quality)
     idx = np.flatnonzero(found)
     return LaserLine((idx + r0).astype(np.int64), centre[idx], width[idx], peak[idx],
                      quality[idx], axis)
