@@ -11,7 +11,10 @@ import serial
 
 from .errors import BoardDisconnectedError, BoardReplyError, BoardTimeoutError, PortError
 
-__all__ = ["SerialLink", "open_serial"]
+__all__ = ["SerialLink", "open_serial", "AFTER_SILENCE_S"]
+
+#: Seconds a board that left a command unanswered gets per command until it answers again.
+AFTER_SILENCE_S = 0.1
 
 try:  # pyserial's POSIX back end lets termios.error escape from reset_input_buffer()
     from termios import error as _TermiosError
@@ -93,6 +96,7 @@ class SerialLink:
         self.timeout = float(timeout)
         self.retries = int(retries)
         self.log: list[tuple[str, str]] = []  # (">"/"<", line), the whole conversation
+        self.unanswered = False  # the last command got no reply (timeout or Ctrl-C)
         try:  # poll in short slices so that the overall deadline is honoured
             self.ser.timeout = min(0.05, self.timeout)
         except Exception:  # noqa: BLE001 - fakes may not allow it
@@ -146,11 +150,17 @@ class SerialLink:
 
     # -- commands -----------------------------------------------------------------------------
     def command(self, cmd: str, *, timeout: float | None = None, expect_lines: int = 0,
-                ok: str = "ok") -> list[str]:
+                ok: str = "ok", retries: int | None = None) -> list[str]:
         """Send ``cmd`` and read until the ``ok`` line.
 
         Returns the lines that came before ``ok`` (a value the board reports); with
         ``expect_lines=n`` and ``ok=""`` the command instead ends after ``n`` lines.
+        ``retries`` overrides the link's (moves pass 0: their timeout is the whole wait).
+
+        A board that left a command unanswered (a timeout, or Ctrl-C while it was waited for)
+        gets one try of at most :data:`AFTER_SILENCE_S` per command until it answers again, so
+        that switching the lasers and the motor off after a fault takes a fraction of a second
+        instead of full timeouts with retries.
 
         Raises
         ------
@@ -161,28 +171,37 @@ class SerialLink:
         BoardDisconnectedError
             The port failed.
         """
-        attempts = self.retries + 1
-        for attempt in range(attempts):
-            self.discard_input()
-            self.log.append((">", cmd))
-            self.write_raw(cmd.encode("ascii") + self.eol)
-            lines: list[str] = []
-            while True:
-                line = self.read_line(timeout)
-                if line is None:
-                    break
-                low = line.lower()
-                if low.startswith("error") or low.startswith("alarm"):
-                    raise BoardReplyError(f"{self.name} rejected {cmd!r} with {line!r}: check the "
-                                          f"command is supported by this firmware version")
-                if ok and low == ok:
-                    return lines
-                lines.append(line)
-                if not ok and len(lines) >= expect_lines:
-                    return lines
-        raise BoardTimeoutError(f"{self.name} did not answer {cmd!r} within {timeout or self.timeout:g} s "
-                                f"({attempts} attempts): {_CHECK_LINK}, and that the baud rate "
-                                f"matches the firmware")
+        attempts = (self.retries if retries is None else int(retries)) + 1
+        wait = self.timeout if timeout is None else float(timeout)
+        if self.unanswered:
+            attempts, wait = 1, min(wait, AFTER_SILENCE_S)
+        try:
+            for _attempt in range(attempts):
+                self.discard_input()
+                self.log.append((">", cmd))
+                self.write_raw(cmd.encode("ascii") + self.eol)
+                lines: list[str] = []
+                while True:
+                    line = self.read_line(wait)
+                    if line is None:
+                        break
+                    self.unanswered = False
+                    low = line.lower()
+                    if low.startswith("error") or low.startswith("alarm"):
+                        raise BoardReplyError(f"{self.name} rejected {cmd!r} with {line!r}: check the "
+                                              f"command is supported by this firmware version")
+                    if ok and low == ok:
+                        return lines
+                    lines.append(line)
+                    if not ok and len(lines) >= expect_lines:
+                        return lines
+        except KeyboardInterrupt:
+            self.unanswered = True
+            raise
+        self.unanswered = True
+        raise BoardTimeoutError(f"{self.name} did not answer {cmd!r} within {wait:g} s "
+                                f"({attempts} attempt{'s' if attempts > 1 else ''}): {_CHECK_LINK}, "
+                                f"and that the baud rate matches the firmware")
 
     def close(self) -> None:
         try:
@@ -198,12 +217,22 @@ class SerialBoard:
     ``self.enabled``, and defines :meth:`_laser_command` (the firmware's codes for a laser).
     """
 
-    def command(self, cmd: str, *, timeout: float | None = None) -> list[str]:
+    def command(self, cmd: str, *, timeout: float | None = None, retries: int | None = None) -> list[str]:
         """Send one raw command and return the lines before its ``ok``."""
-        return self.link.command(cmd, timeout=timeout)
+        return self.link.command(cmd, timeout=timeout, retries=retries)
 
     def close(self) -> None:
-        """Lasers off, motor off (best effort), then close the port."""
+        """Lasers off, motor off (best effort), then close the port.
+
+        A board that left a command unanswered (see :meth:`SerialLink.command`) is sent every
+        laser-off and the motor-off without waiting for replies (see :meth:`laser_off`).
+        """
+        if self.link.unanswered:
+            for i in range(len(self.laser_state)):
+                self.laser_off(i)
+            self.disable()
+            self.link.close()
+            return
         for i, state in enumerate(self.laser_state):
             if state:
                 try:
@@ -216,6 +245,13 @@ class SerialBoard:
             except Exception:  # noqa: BLE001
                 pass
         self.link.close()
+
+    def _send_unchecked(self, cmd: str) -> None:
+        try:
+            self.link.log.append((">", cmd))
+            self.link.write_raw(cmd.encode("ascii") + self.link.eol)
+        except Exception:  # noqa: BLE001 - closing must not hide the original failure
+            pass
 
     def __enter__(self):
         return self
@@ -232,8 +268,11 @@ class SerialBoard:
         self.enabled = True
 
     def disable(self) -> None:
-        """Turntable motor off (``M18``)."""
-        self.command("M18")
+        """Turntable motor off (``M18``); unchecked on a board that left a command unanswered."""
+        if self.link.unanswered:
+            self._send_unchecked("M18")
+        else:
+            self.command("M18")
         self.enabled = False
 
     def _check_laser(self, index: int) -> int:
@@ -250,6 +289,11 @@ class SerialBoard:
         self.laser_state[i] = True
 
     def laser_off(self, index: int = 0) -> None:
+        """Laser ``index`` off. On a board that left a command unanswered (a fault, Ctrl-C) the
+        command is sent without waiting for its reply, so that the way out of a fault is prompt."""
         i = self._check_laser(index)
-        self.command(self._laser_command(i, False))
+        if self.link.unanswered:
+            self._send_unchecked(self._laser_command(i, False))
+        else:
+            self.command(self._laser_command(i, False))
         self.laser_state[i] = False

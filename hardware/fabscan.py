@@ -39,7 +39,7 @@ class FabScanBoard(SerialBoard):
     timeout : float
         Seconds to wait for one reply line.
     move_timeout : float
-        Seconds to wait for the ``ok`` of a blocking move.
+        Seconds to wait for the ``ok`` of a blocking move: the whole wait, not re-sent.
     retries : int
     steps_per_revolution : int
         Micro-steps per platform revolution (3200 = 200 full steps × 16).
@@ -119,11 +119,8 @@ class FabScanBoard(SerialBoard):
         delta = target - self._steps
         if delta == 0:
             return
-        retries, self.link.retries = self.link.retries, 0
-        try:
-            self.command(f"G02 T{self.direction * delta} F{self.feed:g}", timeout=self.move_timeout)
-        finally:
-            self.link.retries = retries
+        self.command(f"G02 T{self.direction * delta} F{self.feed:g}", timeout=self.move_timeout,
+                     retries=0)
         self._steps = target
 
     def reset_origin(self) -> None:

@@ -64,7 +64,7 @@ class HorusBoard(SerialBoard):
     timeout : float
         Seconds to wait for one reply line.
     move_timeout : float
-        Seconds to wait for a move to finish (``G4P0``).
+        Seconds to wait for a move to finish (``G4P0``): the whole wait, not re-sent.
     retries : int
         Extra attempts for a command that got no answer at all.
     n_lasers : int
@@ -176,7 +176,7 @@ class HorusBoard(SerialBoard):
         self.command(f"G1X{self.direction * angle_deg:.4f}")
         self._angle = angle_deg
         if wait:
-            self.command("G4P0", timeout=self.move_timeout)
+            self.command("G4P0", timeout=self.move_timeout, retries=0)  # the whole wait
 
     @property
     def angle_deg(self) -> float:

@@ -136,8 +136,12 @@ def test_a_board_silent_during_a_move_is_reported_after_the_move_timeout(firmwar
         raised = time.monotonic() - t0
         board.close()
         closed = time.monotonic() - t0
+        time.sleep(0.05)
+        sent = list(emu.received)
     assert 0.9 < raised < 1.3
-    assert closed < 1.6   # the laser-off and motor-off of a board known to be silent are one try each
+    assert closed - raised < 0.2   # laser-off and motor-off are sent, not waited for
+    assert sent[-3:] == (["M70T1", "M70T2", "M18"] if firmware == "horus" else ["G02 T800 F1000", "M22", "M18"])
+    assert board.laser_state == [False] * len(board.laser_state) and not board.enabled
 
 
 _CTRL_C = textwrap.dedent("""
