@@ -12,6 +12,10 @@ Fault modes (``fault=``), each after ``fault_after`` commands (0 = from the star
 ``"wrong_banner"``  the handshake answer is another firmware's (GRBL's / a version line)
 ``"disconnect"``    the board goes away: the master side is closed, as when a USB cable is pulled
 
+:attr:`platform_deg` is where the platform physically stands: a reset, ``G50`` or ``G92`` changes
+the firmware's coordinates, never the platform; start an emulator with ``platform_deg=`` to stand
+for a board reconnected to a platform left at that angle.
+
 Moves take ``distance / speed / time_scale`` seconds of real time, so tests stay fast while the
 order of events (a move ``ok`` before it has finished, ``G4P0`` waiting for it) is the board's.
 
@@ -194,18 +198,20 @@ _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)"
 class HorusEmulator(FirmwareEmulator):
     """The Horus 0.2 firmware (GRBL 0.9 derivative) of a BQ Ciclop board.
 
-    State: :attr:`angle` (deg, where the platform will be once moves finish), :attr:`speed`,
+    State: :attr:`angle` (deg, firmware coordinates of where the platform will be once moves
+    finish), :attr:`platform_deg` (the same place in the platform's own frame), :attr:`speed`,
     :attr:`acceleration`, :attr:`lasers` (1-based index -> on), :attr:`motor_enabled`.
     """
 
     banner = "Horus 0.2 ['$' for help]"
     wrong_banner = "Grbl 0.9j ['$' for help]"
 
-    def __init__(self, *, n_lasers: int = 2, **kwargs):
+    def __init__(self, *, n_lasers: int = 2, platform_deg: float = 0.0, **kwargs):
         super().__init__(**kwargs)
         self.n_lasers = int(n_lasers)
         self.lasers = {i: False for i in range(1, self.n_lasers + 1)}
         self.angle = 0.0
+        self.platform_deg = float(platform_deg)
         self.speed = 200.0
         self.acceleration = 200.0
         self.busy_until = 0.0
@@ -245,6 +251,10 @@ class HorusEmulator(FirmwareEmulator):
         if cmd == "G50":
             self.angle = 0.0
             return ["ok"]
+        m = re.fullmatch(r"G92X(" + _NUM + ")", cmd)
+        if m:
+            self.angle = float(m.group(1))
+            return ["ok"]
         m = re.fullmatch(r"G4P(" + _NUM + ")", cmd)
         if m:
             wait = max(self.busy_until - time.monotonic(), 0.0) + float(m.group(1)) / self.time_scale
@@ -273,6 +283,7 @@ class HorusEmulator(FirmwareEmulator):
                 if self.motor_enabled:  # a disabled motor does not turn the platform
                     start = max(self.busy_until, time.monotonic())
                     self.busy_until = start + abs(target - self.angle) / self.speed / self.time_scale
+                    self.platform_deg += target - self.angle
                     self.angle = target
             return ["ok"]
         return [self.error_text("Unsupported statement")]
@@ -281,17 +292,26 @@ class HorusEmulator(FirmwareEmulator):
 class FabScanEmulator(FirmwareEmulator):
     """The FabScanPi Arduino firmware.
 
-    State: :attr:`steps` (absolute micro-steps), :attr:`lasers` (0-based index -> on),
+    State: :attr:`steps` (micro-steps since power-on), :attr:`platform_deg` (where the platform
+    stands, ``steps_per_revolution`` micro-steps a turn), :attr:`lasers` (0-based index -> on),
     :attr:`motor_enabled`.
     """
 
     version = "FabScanPi v.20240101"
     wrong_version = "Grbl 1.1h ['$' for help]"
 
-    def __init__(self, *, n_lasers: int = 2, **kwargs):
+    def __init__(self, *, n_lasers: int = 2, platform_deg: float = 0.0,
+                 steps_per_revolution: int = 3200, **kwargs):
         super().__init__(**kwargs)
         self.lasers = {i: False for i in range(int(n_lasers))}
         self.steps = 0
+        self.steps_per_revolution = int(steps_per_revolution)
+        self.platform_steps = int(round(float(platform_deg) * self.steps_per_revolution / 360.0))
+
+    @property
+    def platform_deg(self) -> float:
+        """Where the platform stands (deg), from the micro-steps it has turned since step 0."""
+        return self.platform_steps * 360.0 / self.steps_per_revolution
 
     def is_handshake(self, line):
         return line.strip().upper() == "M200"
@@ -329,5 +349,6 @@ class FabScanEmulator(FirmwareEmulator):
                 if self._stop.wait(abs(steps) / feed / self.time_scale):
                     return []
                 self.steps += steps
+                self.platform_steps += steps
             return ["ok"]
         return [self.error_text("unknown command")]

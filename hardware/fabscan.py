@@ -123,6 +123,17 @@ class FabScanBoard(SerialBoard):
                      retries=0)
         self._steps = target
 
+    def set_angle(self, angle_deg: float) -> None:
+        """Declare that the platform stands at ``angle_deg`` now (no motion; nearest micro-step).
+
+        The firmware counts from where it was powered on; a resumed scan tells the driver where
+        the scan left the platform.
+        """
+        angle_deg = float(angle_deg)
+        if not math.isfinite(angle_deg):
+            raise ValueError(f"angle_deg must be finite, got {angle_deg}")
+        self._steps = int(round(angle_deg * self.steps_per_revolution / 360.0))
+
     def reset_origin(self) -> None:
         """Make the current position angle 0 (driver side; the firmware has no absolute frame)."""
         self._steps = 0

@@ -8,6 +8,7 @@ Protocol (115200 baud, lines end in ``\\n``, replies ``ok`` or ``error:...``):
 ``$120=<deg/s²>``         turntable acceleration
 ``M17`` / ``M18``         motor enable / disable
 ``G50``                   current position becomes 0
+``G92X<deg>``             current position becomes ``deg`` (no motion)
 ``G1X<deg>``              absolute move (``ok`` once the move is queued)
 ``G4P0``                  dwell 0: ``ok`` only once every queued move has finished
 ``M71T<n>`` / ``M70T<n>`` laser n on / off, 1-based
@@ -114,6 +115,7 @@ class HorusBoard(SerialBoard):
         self.direction = int(direction)
         self.laser_state = [False] * int(n_lasers)
         self._angle = 0.0
+        self.move_started = True
         self.enabled = False
         self.banner = None
         ser = open_serial(port, baudrate=baudrate, timeout=timeout, serial_factory=serial_factory)
@@ -168,12 +170,31 @@ class HorusBoard(SerialBoard):
         self.command("G50")
         self._angle = 0.0
 
-    def move_to(self, angle_deg: float, *, wait: bool = True) -> None:
-        """Absolute move to ``angle_deg``; with ``wait`` return once the move has finished."""
+    def set_angle(self, angle_deg: float) -> None:
+        """Declare that the platform stands at ``angle_deg`` now, without moving (``G92X``).
+
+        The reset of the handshake makes wherever the platform stands 0; a resumed scan tells
+        the board where the scan left it.
+        """
         angle_deg = float(angle_deg)
         if not math.isfinite(angle_deg):
             raise ValueError(f"angle_deg must be finite, got {angle_deg}")
+        self.command(f"G92X{self.direction * angle_deg:.4f}")
+        self._angle = angle_deg
+
+    def move_to(self, angle_deg: float, *, wait: bool = True) -> None:
+        """Absolute move to ``angle_deg``; with ``wait`` return once the move has finished.
+
+        :attr:`move_started` is false until the board has acknowledged the move (``G1X``): a
+        move that failed before that is taken as not executed, one that failed after it (in the
+        ``G4P0`` wait) as going on to ``angle_deg`` (a resumed scan relies on it).
+        """
+        angle_deg = float(angle_deg)
+        if not math.isfinite(angle_deg):
+            raise ValueError(f"angle_deg must be finite, got {angle_deg}")
+        self.move_started = False
         self.command(f"G1X{self.direction * angle_deg:.4f}")
+        self.move_started = True   # queued: the board turns there even if nobody waits
         self._angle = angle_deg
         if wait:
             self.command("G4P0", timeout=self.move_timeout, retries=0)  # the whole wait

@@ -52,7 +52,11 @@ class Laser(Protocol):
 
 @runtime_checkable
 class Turntable(Protocol):
-    """A rotating platform, positioned in degrees (absolute, about its axis, right-handed)."""
+    """A rotating platform, positioned in degrees (absolute, about its axis, right-handed).
+
+    Optional: ``set_angle(angle_deg)`` declares where the platform stands without moving it (a
+    resumed scan needs it when the driver's count started again at 0).
+    """
 
     def enable(self) -> None: ...
 

@@ -3,11 +3,20 @@
 Layout of the output folder ``out``::
 
     out/scan.json              sidecar: settings, calibration, angles, library version, state
+    out/platform.json          where the platform stands: written before and after every move
     out/frames/step_0000.npz   one file per step, written atomically as soon as the step is done
     out/camera1.ply, ...       one cloud per camera (normals + provenance), written at the end
 
 An interrupted scan loses at most the step in progress: ``resume=True`` (``bpa scan --resume``)
-checks that the settings match and continues with the missing steps. A folder that holds a
+continues with the missing steps once it has proved that it continues the same scan: the same
+steps, laser, start angle, cameras, calibration, profiler options, kind of rig and object (the
+virtual rig's mesh, by :func:`hardware.virtual.object_fingerprint`; compared where both rigs
+name one), and the platform where the scan left it. ``platform.json`` records the platform's
+angle after every finished move and the target before every move starts; a resume tells the
+turntable that it stands at the recorded angle (``set_angle``: a reconnected board counts from
+0 again). After a move that did not finish (a board fault or a kill mid-move) where the platform
+stands is unknown and a resume is refused unless the caller says where it stands
+(``platform_deg``). A folder that holds a
 finished scan is refused unless ``force=True``; nothing is deleted before that check.
 """
 from __future__ import annotations
@@ -35,6 +44,7 @@ __all__ = ["scan", "load_scan", "ScanResult", "ScanTimings", "FORMAT"]
 
 FORMAT = "bpa-scan/1"
 _SIDECAR = "scan.json"
+_PLATFORM = "platform.json"
 _FRAMES = "frames"
 
 
@@ -161,11 +171,12 @@ def _load_frame(path: Path, n_cameras: int):
 def _settings(rig, steps, laser, start_deg, profiler_options) -> dict:
     return {"steps": steps, "laser": laser, "start_deg": float(start_deg),
             "n_cameras": len(rig.cameras), "profiler": dict(profiler_options),
-            "calibration": rig.calibration.to_dict(), "rig": rig.name}
+            "calibration": rig.calibration.to_dict(), "rig": rig.name,
+            "object": (rig.info or {}).get("object")}
 
 
 def _our_files(out: Path, n_cameras: int):
-    files = [out / _SIDECAR] + [out / f"camera{c + 1}.ply" for c in range(n_cameras)]
+    files = [out / _SIDECAR, out / _PLATFORM] + [out / f"camera{c + 1}.ply" for c in range(n_cameras)]
     frames = sorted((out / _FRAMES).glob("step_*.npz")) if (out / _FRAMES).is_dir() else []
     return [f for f in files if f.exists()], frames
 
@@ -178,6 +189,10 @@ def _same_setting(key: str, before, now) -> bool:
     :meth:`RigCalibration.from_dict`, which has no units) can be resumed.
     """
     now = json.loads(json.dumps(now))
+    if key == "rig":   # the kind of rig ("virtual", "horus", ...): a board may come back on another port
+        return str(before).split(":", 1)[0] == str(now).split(":", 1)[0]
+    if key == "object" and (before is None or now is None):
+        return True    # a rig that cannot name its object (real rigs)
     if key == "calibration" and before != now:
         try:
             before = json.loads(json.dumps(RigCalibration.from_dict(before).to_dict()))
@@ -216,7 +231,8 @@ def _prepare_out(out: Path, settings: dict, resume: bool, force: bool) -> dict |
                 raise ValueError(f"out {str(out)!r} has scan files but no {_SIDECAR}: cannot resume; "
                                  f"pass force=True (--force) to start over")
             return None
-        for key in ("steps", "laser", "start_deg", "n_cameras", "calibration", "profiler"):
+        for key in ("steps", "laser", "start_deg", "n_cameras", "calibration", "profiler", "rig",
+                    "object"):
             if not _same_setting(key, previous.get("settings", {}).get(key), settings[key]):
                 raise ValueError(f"cannot resume the scan in {str(out)!r}: its {key!r} differs from "
                                  f"this call's; use the same settings, or force=True (--force) to "
@@ -230,7 +246,8 @@ def _prepare_out(out: Path, settings: dict, resume: bool, force: bool) -> dict |
 
 def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
          progress: bool = True, laser: int = 0, start_deg: float = 0.0,
-         profiler_options: dict | None = None, normals_k: int = 16) -> ScanResult:
+         profiler_options: dict | None = None, normals_k: int = 16,
+         platform_deg: float | None = None) -> ScanResult:
     """Scan the object on ``rig``'s turntable through a full turn of ``steps`` equal steps.
 
     For every step the platform moves to ``start_deg + 360 k / steps``; then, with the laser
@@ -263,6 +280,9 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
         Extra keyword arguments of :func:`triangulation.find_laser_line` (``method``, ``roi`` ...).
     normals_k : int
         Neighbourhood of the PCA normals written to the PLY files.
+    platform_deg : float, optional
+        With ``resume``: where the platform stands now, in the scan's angles, when the scan
+        could not record it (a move that did not finish). Otherwise the recorded angle is used.
 
     Returns
     -------
@@ -273,7 +293,8 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     TypeError
         ``rig`` is not a Rig, ``steps`` not an integer.
     ValueError
-        ``steps <= 0``, a bad ``laser`` index, settings that differ from the scan to resume.
+        ``steps <= 0``, a bad ``laser`` index, settings, rig or object that differ from the scan
+        to resume, a platform whose position the scan to resume could not record.
     ScanExistsError
         ``out`` holds a finished scan (or an unfinished one without ``resume``) and ``force``
         is false. It is both a ``FileExistsError`` and a ``ValueError``.
@@ -299,7 +320,13 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     profiler_options = dict(profiler_options or {})
     out = Path(out)
     settings = _settings(rig, steps, int(laser), start_deg, profiler_options)
+    if platform_deg is not None:
+        platform_deg = float(platform_deg)
+        if not resume or not math.isfinite(platform_deg):
+            raise ValueError(f"platform_deg must be a finite angle, given with resume=True, got "
+                             f"{platform_deg} (resume={resume})")
     previous = _prepare_out(out, settings, resume, force)
+    at_deg = _place_platform(out, rig.turntable, previous, platform_deg)
     (out / _FRAMES).mkdir(parents=True, exist_ok=True)
 
     sidecar = out / _SIDECAR
@@ -311,7 +338,7 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     t_start = time.perf_counter()
     scene = getattr(rig, "scene", None)
     render0 = asdict(scene.times) if scene is not None else {}
-    loop = _Loop(rig, int(laser), steps, start_deg, profiler_options, out, timings)
+    loop = _Loop(rig, int(laser), steps, start_deg, profiler_options, out, timings, at_deg)
     loop.run(todo, done, progress)
 
     t0 = time.perf_counter()
@@ -356,6 +383,49 @@ def _start_sidecar(sidecar: Path, previous: dict | None, settings: dict, rig, st
     return meta
 
 
+def _place_platform(out: Path, turntable, previous: dict | None, platform_deg) -> float:
+    """The platform's angle before this call's first move; on resume the turntable is told it.
+
+    Raises ValueError when a resume cannot know where the platform stands (see the module's
+    docstring) or cannot tell the turntable.
+    """
+    if previous is None:
+        return float(turntable.angle_deg)
+    at = platform_deg
+    if at is None:
+        record = None
+        if (out / _PLATFORM).exists():
+            try:
+                record = json.loads((out / _PLATFORM).read_text())
+                at = float(record["angle_deg"])
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                raise ValueError(f"cannot resume the scan in {str(out)!r}: {_PLATFORM} is damaged "
+                                 f"({exc}); turn the platform to a known angle and pass it as "
+                                 f"platform_deg, or force=True (--force) to start over") from exc
+        elif any((out / _FRAMES).glob("step_*.npz")):
+            raise ValueError(f"cannot resume the scan in {str(out)!r}: it records no platform "
+                             f"position ({_PLATFORM} is missing); pass where the platform stands as "
+                             f"platform_deg, or force=True (--force) to start over")
+        else:
+            return float(turntable.angle_deg)   # stopped before its first move
+        moving_to = record.get("moving_to")
+        if moving_to is not None and getattr(turntable, "simulated", False):
+            at = float(moving_to)
+        elif moving_to is not None:
+            raise ValueError(f"cannot resume the scan in {str(out)!r}: a move from {at:g}° to "
+                             f"{float(moving_to):g}° did not finish, so where the platform stands is "
+                             f"unknown; turn it to one of these angles and pass that as "
+                             f"platform_deg, or force=True (--force) to start over")
+    set_angle = getattr(turntable, "set_angle", None)
+    if set_angle is not None:
+        set_angle(at)
+    elif not math.isclose(float(turntable.angle_deg), at, rel_tol=0.0, abs_tol=1e-9):
+        raise ValueError(f"cannot resume the scan in {str(out)!r}: the platform stands at {at:g}° "
+                         f"but the turntable reports {float(turntable.angle_deg):g}° and has no "
+                         f"set_angle() to be told")
+    return float(at)
+
+
 def _frames_on_disk(out: Path, n_cameras: int, steps: int) -> dict:
     """Step -> (angle_deg, parts) of every frame file already in ``out/frames`` (on resume)."""
     done = {}
@@ -385,10 +455,33 @@ class _Loop:
     """
 
     def __init__(self, rig, laser: int, steps: int, start_deg: float, profiler_options: dict,
-                 out: Path, timings: ScanTimings):
+                 out: Path, timings: ScanTimings, at_deg: float):
         self.rig, self.laser, self.steps, self.start_deg = rig, laser, steps, start_deg
         self.profiler_options, self.out, self.timings = profiler_options, out, timings
         self.plane = rig.calibration.planes[laser]
+        self.at_deg = float(at_deg)   # where the platform stands (the last finished move)
+
+    def _move(self, target: float) -> float:
+        """Move the platform to ``target``; ``platform.json`` says where it is at every moment.
+
+        After a failed move, a turntable that says whether its board took the move
+        (``move_started``) is recorded where that puts it: at ``target`` when the board
+        acknowledged it (it turns there even if nobody waits), where it was when not. Without
+        ``move_started`` the move stays recorded as unfinished.
+        """
+        turntable, path = self.rig.turntable, self.out / _PLATFORM
+        if target != self.at_deg:
+            _write_json(path, {"angle_deg": self.at_deg, "moving_to": target})
+        try:
+            turntable.move_to(target)
+        except BaseException:
+            started = getattr(turntable, "move_started", None)
+            if target != self.at_deg and started is not None:
+                _write_json(path, {"angle_deg": target if started else self.at_deg, "moving_to": None})
+            raise
+        self.at_deg = float(turntable.angle_deg)
+        _write_json(path, {"angle_deg": self.at_deg, "moving_to": None})
+        return self.at_deg
 
     def run(self, todo: list, done: dict, progress: bool) -> None:
         """Scan the steps ``todo``, adding each to ``done``; every laser is off afterwards."""
@@ -441,8 +534,7 @@ class _Loop:
         cal = rig.calibration
         target = self.start_deg + 360.0 * k / self.steps
         t0 = time.perf_counter()
-        rig.turntable.move_to(target)
-        angle_deg = float(rig.turntable.angle_deg)
+        angle_deg = self._move(target)
         self._flush()
         timings.motion_s += time.perf_counter() - t0
         off = self._capture_all()

@@ -27,6 +27,7 @@ as dark, non-reflecting felt: the stripe is seen on the object only.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import asdict, dataclass, replace
@@ -44,7 +45,7 @@ from .objects import pencil_holder
 from .protocols import Rig, RigCalibration
 
 __all__ = ["RigGeometry", "RenderSettings", "VirtualScene", "VirtualCamera", "VirtualLaser",
-           "VirtualTurntable", "VirtualRig", "virtual_rig"]
+           "VirtualTurntable", "VirtualRig", "virtual_rig", "object_fingerprint"]
 
 
 @dataclass(frozen=True)
@@ -413,7 +414,12 @@ class VirtualScene:
 
 
 class VirtualTurntable:
-    """The virtual platform (a :class:`hardware.protocols.Turntable`), in degrees."""
+    """The virtual platform (a :class:`hardware.protocols.Turntable`), in degrees.
+
+    ``simulated``: it stands wherever it is told, so a resumed scan never has to prove where.
+    """
+
+    simulated = True
 
     def __init__(self):
         self._angle = 0.0
@@ -432,6 +438,13 @@ class VirtualTurntable:
             raise ValueError(f"angle_deg must be finite, got {angle_deg}")
         self._angle = angle_deg
         self.moves += 1
+
+    def set_angle(self, angle_deg: float) -> None:
+        """Declare where the platform stands (no motion), as a resumed scan does."""
+        angle_deg = float(angle_deg)
+        if not math.isfinite(angle_deg):
+            raise ValueError(f"angle_deg must be finite, got {angle_deg}")
+        self._angle = angle_deg
 
     @property
     def angle_deg(self) -> float:
@@ -481,6 +494,14 @@ class VirtualRig(Rig):
     mesh: object = None
 
 
+def object_fingerprint(mesh) -> str:
+    """SHA-256 of a mesh's vertices (float64) and faces (int64): which object a scan is of."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
 def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
                 settings: RenderSettings | None = None, width: int | None = None,
                 height: int | None = None, seed: int | None = None) -> VirtualRig:
@@ -523,7 +544,7 @@ def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
     cameras = [VirtualCamera(scene, i, turntable, lasers) for i in range(len(scene.cameras))]
     rig = VirtualRig(cameras, lasers, turntable, scene.calibration, name="virtual",
                      info={"geometry": asdict(geometry), "settings": asdict(settings),
-                           "faces": int(scene.faces.shape[0])})
+                           "faces": int(scene.faces.shape[0]), "object": object_fingerprint(mesh)})
     rig.scene = scene
     rig.mesh = mesh
     return rig

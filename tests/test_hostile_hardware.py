@@ -181,3 +181,132 @@ def test_ctrl_c_on_a_silent_board_acts_at_once(tmp_path, emu, mod, board, after)
     assert proc.returncode == 0, proc.stderr
     latency = float(proc.stdout.split("LATENCY")[1])
     assert latency < 0.5, proc.stdout
+
+
+# ------------------------------------------------------------------------------ resume
+class _Platform:
+    """What the cameras see: the platform where the emulated board has physically turned it."""
+
+    def __init__(self, emu):
+        self.emu = emu
+
+    @property
+    def angle_deg(self):
+        return self.emu.platform_deg
+
+
+def _board_rig(virtual, board, emu):
+    from hardware.virtual import VirtualCamera
+
+    cams = [VirtualCamera(virtual.scene, i, _Platform(emu), board.lasers[:1]) for i in range(2)]
+    return Rig(cams, board.lasers[:1], board, virtual.calibration, name=board.firmware,
+               info={"object": virtual.info["object"]})
+
+
+_FIRMWARES = {   # the fault: the board goes away while step 3 is captured, after its move
+    "fabscan": dict(emu="FabScanEmulator", board="FabScanBoard", after=2 + 2 + 3 + 3 + 1),
+    "horus": dict(emu="HorusEmulator", board="HorusBoard", after=2 + 2 + 4 * 3 + 2),
+}
+
+
+@POSIX
+@pytest.mark.parametrize("firmware", sorted(_FIRMWARES))
+def test_resume_continues_from_where_the_platform_stands(tmp_path, firmware):
+    """A reconnected board counts from 0 again; the resumed scan tells it the platform is at 180°."""
+    import hardware.emulators as emulators
+    import hardware.fabscan
+    import hardware.horus
+    from hardware.errors import BoardDisconnectedError
+
+    spec = _FIRMWARES[firmware]
+    make_emu = getattr(emulators, spec["emu"])
+    make_board = getattr(getattr(hardware, firmware), spec["board"])
+    kw = dict(timeout=0.3, retries=1, move_timeout=2.0)
+    virtual = _rig()
+    with make_emu(time_scale=1e4) as emu, make_board(emu.port, **kw) as board:
+        full = scan(_board_rig(virtual, board, emu), steps=6, out=tmp_path / "full", progress=False)
+    out = tmp_path / "cut"
+    with make_emu(fault="disconnect", fault_after=spec["after"], time_scale=1e4) as emu:
+        board = make_board(emu.port, **kw)
+        with pytest.raises(BoardDisconnectedError, match="disconnected or reset"):
+            scan(_board_rig(virtual, board, emu), steps=6, out=out, progress=False)
+        board.close()
+        assert emu.platform_deg == pytest.approx(180.0, abs=0.1)
+    assert len(list((out / "frames").glob("*.npz"))) == 3
+    with make_emu(platform_deg=180.0, time_scale=1e4) as emu, make_board(emu.port, **kw) as board:
+        assert board.angle_deg == 0.0                       # the driver starts from 0 again
+        resumed = scan(_board_rig(virtual, board, emu), steps=6, out=out, resume=True, progress=False)
+        assert emu.platform_deg == pytest.approx(300.0, abs=0.1)   # not 120° further (micro-steps)
+    assert resumed.steps_scanned == 3
+    assert resumed.angles_deg.tolist() == pytest.approx([0, 60, 120, 180, 240, 300], abs=0.1)
+    for a, b in zip(full.clouds, resumed.clouds):
+        assert np.array_equal(a.points, b.points) and np.array_equal(a.frame, b.frame)
+
+
+class _StallingTable:
+    """A turntable whose motor stalls on the ``n``-th move (the platform stops part-way)."""
+
+    def __init__(self, n=None):
+        from hardware.virtual import VirtualTurntable
+
+        self.table, self.n = VirtualTurntable(), n
+
+    enable = property(lambda self: self.table.enable)
+    disable = property(lambda self: self.table.disable)
+    set_angle = property(lambda self: self.table.set_angle)
+    angle_deg = property(lambda self: self.table.angle_deg)
+
+    def move_to(self, angle_deg):
+        if self.n is not None:
+            self.n -= 1
+            if self.n < 0:
+                self.table.move_to(0.5 * (self.table.angle_deg + angle_deg))
+                raise OSError("motor stalled")
+        self.table.move_to(angle_deg)
+
+
+def _table_rig(table):
+    from hardware.virtual import VirtualCamera
+
+    virtual = _rig()
+    cams = [VirtualCamera(virtual.scene, i, table, virtual.lasers) for i in range(2)]
+    return Rig(cams, virtual.lasers, table, virtual.calibration, name="stalling", info=virtual.info)
+
+
+def test_resume_after_a_move_that_did_not_finish_needs_the_platform_angle(tmp_path):
+    full = scan(_table_rig(_StallingTable()), steps=6, out=tmp_path / "full", progress=False)
+    out = tmp_path / "cut"
+    with pytest.raises(OSError, match="motor stalled"):
+        scan(_table_rig(_StallingTable(3)), steps=6, out=out, progress=False)
+    with pytest.raises(ValueError, match=r"move from 120° to 180° did not finish.*platform_deg"):
+        scan(_table_rig(_StallingTable()), steps=6, out=out, resume=True, progress=False)
+    with pytest.raises(ValueError, match="platform_deg must be a finite angle"):
+        scan(_table_rig(_StallingTable()), steps=6, out=out, resume=True, progress=False,
+             platform_deg=float("nan"))
+    table = _StallingTable()
+    table.table.move_to(120.0)        # the user turned it back to a mark
+    resumed = scan(_table_rig(table), steps=6, out=out, resume=True, progress=False,
+                   platform_deg=120.0)
+    assert resumed.steps_scanned == 3
+    for a, b in zip(full.clouds, resumed.clouds):
+        assert np.array_equal(a.points, b.points)
+
+
+def test_resume_with_another_object_is_refused(tmp_path):
+    from hardware.objects import sphere
+
+    out = tmp_path / "cut"
+    _cut_scan(out)
+    other = virtual_rig(mesh=sphere(), width=160, height=120)
+    with pytest.raises(ValueError, match="'object' differs"):
+        scan(other, steps=4, out=out, resume=True, progress=False)
+    meta = json.loads((out / "scan.json").read_text())
+    meta["settings"]["rig"] = "horus:/dev/ttyUSB0"
+    (out / "scan.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="'rig' differs"):
+        scan(_rig(), steps=4, out=out, resume=True, progress=False)
+
+
+def test_a_new_scan_takes_no_platform_angle(tmp_path):
+    with pytest.raises(ValueError, match=r"platform_deg.*given with resume=True"):
+        scan(_rig(), steps=4, out=tmp_path / "new", progress=False, platform_deg=10.0)
