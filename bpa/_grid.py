@@ -100,6 +100,79 @@ def lookup_cell(key, table_keys, table_cells):
         slot = (slot + np.uint64(1)) & mask
 
 
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _row_hash(x, y, z):
+    # + 0.0 turns -0.0 into 0.0: rows that compare equal hash equal
+    h = _mix(np.float64(x + 0.0).view(np.uint64))
+    h = _mix(h ^ np.float64(y + 0.0).view(np.uint64))
+    return _mix(h ^ np.float64(z + 0.0).view(np.uint64))
+
+
+@nb.njit(**NUMBA_OPTS)
+def _first_occurrences(points, table, first):
+    """``first[p]``: the lowest index of a row equal to ``points[p]`` (``p`` itself for a row
+    seen for the first time), in one pass over an open-addressing table of row indices
+    (``table``, a power of two > n long, filled with -1). Returns the number of rows that
+    repeat an earlier one."""
+    mask = np.uint64(table.shape[0] - 1)
+    repeats = 0
+    for p in range(points.shape[0]):
+        x, y, z = points[p, 0], points[p, 1], points[p, 2]
+        slot = _row_hash(x, y, z) & mask
+        while True:
+            q = table[slot]
+            if q < 0:
+                table[slot] = p
+                first[p] = p
+                break
+            if points[q, 0] == x and points[q, 1] == y and points[q, 2] == z:
+                first[p] = q
+                repeats += 1
+                break
+            slot = (slot + np.uint64(1)) & mask
+    return repeats
+
+
+class Distinct(NamedTuple):
+    """The distinct rows of a cloud with exact duplicates (see :func:`distinct_rows`).
+
+    Attributes
+    ----------
+    keep : (u,) int64
+        Ascending indices of the first occurrence of each distinct row.
+    inverse : (n,) int64
+        ``points[keep[inverse[i]]] == points[i]``: the distinct row of each input row.
+    counts : (u,) int64
+        How many input rows each distinct row stands for.
+    """
+
+    keep: np.ndarray
+    inverse: np.ndarray
+    counts: np.ndarray
+
+
+def distinct_rows(points: np.ndarray) -> Distinct | None:
+    """The exact duplicates of ``points`` ((n, 3) float64, finite): None when there are none.
+
+    Rows are duplicates when all three coordinates compare equal (0.0 equals -0.0). One pass
+    over a hash table of 2n to 4n int32 slots (int64 beyond 2^31 rows), O(n) whatever the
+    number of copies of a point, so that the callers can skip everything when the cloud has
+    no duplicate and work on the distinct rows when it has.
+    """
+    n = len(points)
+    size = 1 << max(4, (2 * n).bit_length())
+    table = np.full(size, -1, dtype=np.int32 if n < 2 ** 31 else np.int64)
+    first = np.empty(n, dtype=np.int64)
+    if _first_occurrences(points, table, first) == 0:
+        return None
+    del table
+    is_first = first == np.arange(n)
+    keep = np.flatnonzero(is_first)
+    position = np.cumsum(is_first) - 1
+    inverse = position[first]
+    return Distinct(keep, inverse, np.bincount(inverse, minlength=len(keep)))
+
+
 @nb.njit(**NUMBA_OPTS)
 def _neighbour_lists(cell_keys, lin, cell_ijk, dims):
     """Non-empty cells among the 27 around each cell, as CSR (start, cells).

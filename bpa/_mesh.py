@@ -75,6 +75,9 @@ class ReconstructionStats:
     slabs : int
         Slabs of the out-of-core sweep (``bpa.reconstruct(max_memory=...)``); 0 when the whole
         cloud was reconstructed at once.
+    duplicates : int
+        Input points that repeat an earlier point exactly and were merged into it (left
+        unused by the faces).
     """
 
     radii: tuple = ()
@@ -92,6 +95,7 @@ class ReconstructionStats:
     workers: int = 1
     seam_pivots: int = 0
     slabs: int = 0
+    duplicates: int = 0
 
     def as_dict(self) -> dict:
         return {
@@ -101,7 +105,7 @@ class ReconstructionStats:
             "rejections": dict(self.rejections), "normals_estimated": self.normals_estimated,
             "timings": {k: float(v) for k, v in self.timings.items()}, "reason": self.reason,
             "faces_per_radius": list(self.faces_per_radius), "workers": self.workers,
-            "seam_pivots": self.seam_pivots, "slabs": self.slabs,
+            "seam_pivots": self.seam_pivots, "slabs": self.slabs, "duplicates": self.duplicates,
         }
 
 

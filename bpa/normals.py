@@ -14,6 +14,7 @@ from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
 from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
+from bpa._grid import distinct_rows
 from bpa._validate import as_points
 
 __all__ = ["estimate_normals"]
@@ -164,7 +165,12 @@ def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None,
     Returns
     -------
     normals : (n, 3) float64
-        Unit normals (to rounding: oriented PCA eigenvectors are not divided again).
+        Unit normals (to rounding: oriented PCA eigenvectors are not divided again). Exact
+        duplicates (rows equal in all three coordinates) are fitted once, over the k nearest
+        distinct points, and share that normal (turned toward each copy's own viewer when
+        ``viewpoints`` or ``view_dirs`` are given): copies would otherwise fill a point's
+        neighbourhood with itself, and the cost stays O(n log n) however many copies there
+        are. A cloud without duplicates gets the same normals as the plain fit.
 
     Raises
     ------
@@ -203,10 +209,31 @@ def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None,
         if not np.isfinite(vp).all():
             raise ValueError("viewpoints contain NaN or infinite values")
         toward = _toward_viewpoints(pts, vp)
+    dup = distinct_rows(pts)
+    if dup is None:
+        return _pca_oriented(pts, k, toward)
+    # exact duplicates: one fit per distinct point, shared by its copies (each copy still
+    # turned toward its own viewer); a cKDTree over many copies is quadratic, and copies
+    # would fill the neighbourhoods with one point
+    distinct = pts[dup.keep]
+    if toward is None:
+        return _pca_oriented(distinct, k, None)[dup.inverse]
+    return _orient_toward(_pca_normals_of(distinct, k)[0][dup.inverse], toward)
+
+
+def _pca_normals_of(pts, k):
+    """Unoriented PCA normals of ``pts`` (n, 3) over their ``min(k, n)`` nearest neighbours,
+    and the neighbours (n, k) int64, row i starting with i."""
+    n = len(pts)
     k = int(min(k, n))
     _, neighbours = cKDTree(pts).query(pts, k=k, workers=-1)
     neighbours = np.asarray(neighbours, dtype=np.int64).reshape(n, k)
-    normals = _pca_normals(pts, neighbours)
+    return _pca_normals(pts, neighbours), neighbours
+
+
+def _pca_oriented(pts, k, toward):
+    """PCA normals of ``pts``, turned toward ``toward`` or else oriented along the MST."""
+    normals, neighbours = _pca_normals_of(pts, k)
     if toward is not None:
         return _orient_toward(normals, toward)
     normals = _orient_mst(pts, normals, neighbours)

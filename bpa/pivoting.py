@@ -20,13 +20,13 @@ import numpy as np
 from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
 from bpa._front import grown, new_front, run
-from bpa._grid import build_grid, in_cell_order
+from bpa._grid import build_grid, distinct_rows, in_cell_order
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
 from bpa._validate import as_normals, as_points, as_radii
 from bpa.audit import boundary_edge_count
 from bpa.normals import estimate_normals
-from bpa.spacing import mean_spacing
+from bpa.spacing import distinct_spacing
 
 __all__ = ["reconstruct"]
 
@@ -178,7 +178,14 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     Parameters
     ----------
     points : (n, 3) array_like of float
-        The cloud, n >= 3. Never modified or reordered: faces index it as given.
+        The cloud, n >= 3. Never modified or reordered: faces index it as given. Exact
+        duplicates (rows equal in all three coordinates; 0.0 equals -0.0) are one point: they
+        are merged into their first occurrence before the spacing d(P), the normal estimation
+        and the pivoting, so a cloud stacked on itself gives the mesh of the cloud. Faces
+        index the first occurrence of a duplicated point; its later copies stay unused, and
+        their own given normals (and viewpoints) do not take part. ``stats.duplicates``
+        counts the merged copies. A cloud without duplicates is not touched by this (one
+        hash pass, about 30 ms per million points, finds that there are none).
     radii : float or sequence of float, optional
         Ball radii, positive and strictly increasing, one pass each. ``None`` takes the paper's
         rule r = c·d(P), with d(P) the average minimum (nearest-neighbour) distance and
@@ -218,7 +225,8 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         points on the sphere do not count as inside); every face agrees with its three vertex
         normals (positive dot product); every undirected edge is used by at most two faces, in
         opposite directions (edge-manifold, consistently oriented). ``stats`` says what
-        happened and, for an empty mesh, why.
+        happened and, for an empty mesh, why. ``normals`` has one row per input point: the
+        given normals, or the estimated ones (copies of a point share its fit).
 
     Raises
     ------
@@ -241,26 +249,62 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     t_start = time.perf_counter()
     timings = {}
     arg = _checked(points, radii, normals, radius_factor, workers, max_memory)
-    pts = arg.points
+    dup = distinct_rows(arg.points)
     timings["validate"] = time.perf_counter() - t_start
 
     t = time.perf_counter()
     estimated = arg.normals is None
-    nrm = estimate_normals(pts, viewpoints=viewpoints) if estimated else arg.normals
+    nrm = estimate_normals(arg.points, viewpoints=viewpoints) if estimated else arg.normals
     timings["normals"] = time.perf_counter() - t
+    if dup is None:
+        pts, work_nrm, n_dup = arg.points, nrm, 0
+    else:   # exact duplicates: the distinct points, each where it first occurs
+        pts, work_nrm, n_dup = arg.points[dup.keep], nrm[dup.keep], len(arg.points) - len(dup.keep)
+        arg = arg._replace(workers=min(arg.workers, max(1, len(pts) // _MIN_POINTS_PER_WORKER)))
 
-    radii, rule, spacing = _radii(pts, arg.radii, radius_factor)
-    if radii is None:
-        stats = ReconstructionStats(radius_rule=rule, normals_estimated=estimated,
-                                    reason="all points coincide: d(P) = 0, no ball radius can be chosen",
-                                    timings=timings)
-        return Mesh(arg.caller_points, np.zeros((0, 3), np.int64), nrm, stats, np.zeros(0))
+    reason = _too_few(len(pts), arg.radii)
+    if reason:
+        radii = arg.radii or ()
+        rule = "given" if arg.radii else f"r = {radius_factor:g} * d(P), not applied"
+    else:
+        radii, rule, spacing = _radii(pts, arg.radii, radius_factor)
+        if radii is None:
+            reason = "the points all but coincide: d(P) = 0, no ball radius can be chosen"
+    if reason:
+        stats = ReconstructionStats(radii=tuple(radii or ()), radius_rule=rule,
+                                    normals_estimated=estimated, reason=reason, timings=timings)
+        faces, face_radius = np.zeros((0, 3), np.int64), np.zeros(0)
+    else:
+        faces, face_radius, stats = _reconstruct_distinct(pts, work_nrm, radii, rule, arg,
+                                                          spacing, timings, progress)
+        stats.normals_estimated = estimated
+        if dup is not None:
+            faces = dup.keep[faces]
+    stats.duplicates = n_dup
+    if n_dup and stats.reason:
+        stats.reason += f" ({n_dup} exact duplicate points merged)"
+    stats.timings["total"] = time.perf_counter() - t_start
+    return Mesh(arg.caller_points, faces, nrm, stats, face_radius)
 
+
+def _too_few(n_distinct, radii):
+    """Why ``n_distinct`` distinct points make no triangle, or "" when they may."""
+    if n_distinct == 1:
+        return ("all points coincide: no triangle can be formed" if radii else
+                "all points coincide: d(P) = 0, no ball radius can be chosen")
+    if n_distinct == 2:
+        return "only 2 distinct points: no triangle can be formed"
+    return ""
+
+
+def _reconstruct_distinct(pts, nrm, radii, rule, arg, spacing, timings, progress):
+    """Every radius pass over points without exact duplicates: (faces (m, 3) int64 into
+    ``pts``, face radius (m,), stats), in memory or (beyond the memory budget) in slabs."""
     n = len(pts)
     budget = 0.8 * available_memory() if arg.max_memory is None else float(arg.max_memory)
     if n * IN_MEMORY_BYTES_PER_POINT > budget and n >= 2 * _MIN_SLAB_POINTS:
-        return _reconstruct_in_slabs(arg.caller_points, pts, nrm, radii, rule, estimated,
-                                     budget, arg.threads, timings, t_start, progress)
+        return _reconstruct_in_slabs(pts, nrm, radii, rule, budget, arg.threads, timings,
+                                     progress)
 
     bar, update = _progress_bar(progress, n)
     try:
@@ -276,15 +320,13 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     face_radius = np.repeat(np.asarray(radii, dtype=np.float64), per_radius)
     stats = ReconstructionStats(
         radii=radii, radius_rule=rule, boundary_edge_count=int(K.count_front(f.he, f.sc[K.SC_NHE])),
-        normals_estimated=estimated, timings=timings,
-        faces_per_radius=tuple(int(x) for x in per_radius),
+        timings=timings, faces_per_radius=tuple(int(x) for x in per_radius),
         workers=used_workers, seam_pivots=int(f.counters[K.C_FROZEN]),
         **counter_fields(f.counters),
     )
     if nf == 0:
         stats.reason = _why_empty(pts, radii, spacing)
-    stats.timings["total"] = time.perf_counter() - t_start
-    return Mesh(arg.caller_points, faces, nrm, stats, face_radius)
+    return faces, face_radius, stats
 
 
 class _Checked(NamedTuple):
@@ -328,7 +370,7 @@ def _radii(pts, radii, radius_factor):
     """
     if radii is not None:
         return tuple(radii), "given", None
-    spacing = mean_spacing(pts)
+    spacing = distinct_spacing(pts)
     rule = f"r = {radius_factor:g} * d(P), d(P) = {spacing:.6g} (mean nearest-neighbour distance)"
     if spacing <= 0:
         return None, rule, spacing
@@ -372,7 +414,7 @@ def _in_memory(pts, nrm, radii, workers, update, timings):
 
 def _why_empty(pts, radii, spacing):
     """``stats.reason`` of an empty in-memory result; ``spacing`` is d(P) if known."""
-    spacing = mean_spacing(pts) if spacing is None else spacing
+    spacing = distinct_spacing(pts) if spacing is None else spacing
     if spacing <= 0:
         return "all points coincide: no triangle can be formed"
     if max(radii) < 0.5 * spacing:
@@ -383,8 +425,7 @@ def _why_empty(pts, radii, spacing):
             "disagree with every candidate triangle, or the radius is too small")
 
 
-def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budget, threads,
-                          timings, t_start, progress):
+def _reconstruct_in_slabs(pts, nrm, radii, rule, budget, threads, timings, progress):
     """The out-of-core sweep (:mod:`bpa._sweep`), with slabs sized to the memory budget."""
     n = len(pts)
     spare = budget - n * SWEEP_BYTES_PER_POINT
@@ -401,15 +442,13 @@ def _reconstruct_in_slabs(caller_points, pts, nrm, radii, rule, estimated, budge
     timings["sweep"] = time.perf_counter() - t
     stats = ReconstructionStats(
         radii=radii, radius_rule=rule, boundary_edge_count=boundary_edge_count(faces, n),
-        normals_estimated=estimated, timings=timings,
-        faces_per_radius=tuple(int((face_radius == r).sum()) for r in radii),
+        timings=timings, faces_per_radius=tuple(int((face_radius == r).sum()) for r in radii),
         workers=min(threads, slabs), seam_pivots=frozen, slabs=slabs, **counter_fields(c),
     )
     if len(faces) == 0:
         stats.reason = (f"no seed triangle found in any of the {slabs} slabs with radii "
                         f"{[round(r, 9) for r in radii]}")
-    stats.timings["total"] = time.perf_counter() - t_start
-    return Mesh(caller_points, faces, nrm, stats, face_radius)
+    return faces, face_radius, stats
 
 
 def _progress_bar(enabled, n):

@@ -11,6 +11,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from bpa._grid import distinct_rows
 from bpa._validate import as_points
 
 __all__ = ["mean_spacing", "nearest_neighbour_distances", "spatial_tree"]
@@ -46,6 +47,24 @@ def _nn_distances(points: np.ndarray, tree: cKDTree | None, *, input_order: bool
     return out
 
 
+def _distinct_nn(points: np.ndarray, dup):
+    """Nearest-neighbour distances of the rows that occur once, for a cloud with duplicates
+    ``dup`` (:func:`bpa._grid.distinct_rows`): (singles, distances), both (s,).
+
+    A duplicated row is at distance 0 from its copy; a row that occurs once has the same
+    nearest other point among the distinct rows as among all rows. So only the distinct rows
+    go into the tree: a cKDTree over many copies of a point degenerates into one leaf that
+    every query scans (quadratic: 100 s for 100,000 copies).
+    """
+    single = np.flatnonzero(dup.counts == 1)
+    if len(dup.keep) < 2 or len(single) == 0:
+        return single, np.zeros(len(single), dtype=np.float64)
+    distinct = points[dup.keep]
+    tree = spatial_tree(distinct)
+    dist = tree.query(distinct[single], k=[2], workers=-1)[0][:, 0]
+    return single, dist
+
+
 def _checked(points, tree) -> np.ndarray:
     pts = as_points(points, "points", min_points=1)
     if tree is not None and (not isinstance(tree, cKDTree) or tree.n != len(pts)):
@@ -68,6 +87,7 @@ def nearest_neighbour_distances(points, *, tree: cKDTree | None = None) -> np.nd
     (n,) float64
         ``out[i] = min over j != i of |points[i] - points[j]|``. A duplicated point has
         distance 0. For a single point (no other point exists) the distance is defined as 0.
+        O(n log n) whatever the duplicates: only the distinct rows are searched.
 
     Raises
     ------
@@ -79,7 +99,13 @@ def nearest_neighbour_distances(points, *, tree: cKDTree | None = None) -> np.nd
     pts = _checked(points, tree)
     if len(pts) == 1:
         return np.zeros(1, dtype=np.float64)
-    return _nn_distances(pts, tree, input_order=True)
+    dup = distinct_rows(pts)
+    if dup is None:
+        return _nn_distances(pts, tree, input_order=True)
+    single, dist = _distinct_nn(pts, dup)
+    out = np.zeros(len(dup.keep), dtype=np.float64)
+    out[single] = dist
+    return out[dup.inverse]
 
 
 def mean_spacing(points, *, tree: cKDTree | None = None) -> float:
@@ -111,6 +137,12 @@ def mean_spacing(points, *, tree: cKDTree | None = None) -> float:
     One cKDTree build and one batched query on all cores (``workers=-1``), issued in the
     tree's leaf order. Cost O(n log n); about 1.5 s per million points on 2 cores.
 
+    Exact duplicates (rows equal in all three coordinates) each contribute 0, and only the
+    distinct rows are searched, so the cost stays O(n log n) however many copies a point has
+    (2,000,000 copies of one point: d = 0.0 in a fraction of a second). ``tree`` is then not
+    used. One hash pass finds them (about 30 ms per million points); a cloud without
+    duplicates is summed exactly as before.
+
     Examples
     --------
     >>> round(mean_spacing([(0, 0, 0), (1, 0, 0), (1, 1, 0), (1, 0, 1), (0, 1, 1)]), 4)
@@ -119,4 +151,12 @@ def mean_spacing(points, *, tree: cKDTree | None = None) -> float:
     pts = _checked(points, tree)
     if len(pts) == 1:
         return 0.0
-    return math.fsum(_nn_distances(pts, tree, input_order=False)) / len(pts)
+    dup = distinct_rows(pts)
+    if dup is None:
+        return distinct_spacing(pts, tree)
+    return math.fsum(_distinct_nn(pts, dup)[1]) / len(pts)
+
+
+def distinct_spacing(points: np.ndarray, tree: cKDTree | None = None) -> float:
+    """d(P) of checked points ((n, 3) float64, n >= 2) known to hold no exact duplicate."""
+    return math.fsum(_nn_distances(points, tree, input_order=False)) / len(points)
