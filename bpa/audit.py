@@ -3,13 +3,17 @@
 One place for the checks that the pipeline's report, the benchmarks and ``bpa bench`` all use
 (the tests keep their own brute-force references in ``tests/naive.py``): edge counts (boundary,
 non-manifold, misoriented, holes) and the empty-ball guarantee of Ball-Pivoting on a seeded
-sample of faces.
+sample of faces, decided as exact arithmetic on the float64 inputs decides it (a float64 filter
+with a rigorous error bound, rational arithmetic for the cases it cannot settle), so that the
+audit is at least as exact as the algorithm it judges, far from the origin and on slivers too.
 
 Every edge count of the project comes from one walk over the directed edges
 (:func:`_edge_walk`): :func:`boundary_edge_count` for the statistics of a reconstruction,
 :func:`boundary_edges` for :meth:`bpa.Mesh.boundary_edges`, and :func:`edge_report`.
 """
 from __future__ import annotations
+
+from fractions import Fraction
 
 import numba as nb
 import numpy as np
@@ -240,34 +244,225 @@ def edge_report(faces) -> dict:
             "misoriented_edges": int(counts[_MISORIENTED]), "holes": holes}
 
 
+#: A point is inside a face's ball when |p - c|² < r² · (1 - AUDIT_RTOL) exactly (c the exact
+#: centre of the ball through the face's three vertices, on its normal side): points on the
+#: sphere (co-spherical ties, duplicates of a vertex) never count, and the audit is looser than
+#: the pivoting kernel's own predicate (``EMPTY_BALL_RTOL``), so it never flags a face the
+#: algorithm was right to make.
+AUDIT_RTOL = 1e-7
+
+#: A face has no ball of radius r when its circumradius ρ has ρ² > r² · (1 + NO_BALL_RTOL)
+#: exactly; between r² and that bound the ball is the circumsphere itself (h = 0).
+NO_BALL_RTOL = 1e-9
+
+_EPS = np.finfo(np.float64).eps / 2      # unit roundoff
+_TINY = 1e-300                           # covers underflow once a face is scaled to about 1
+_PAIR_CHUNK = 2_000_000                  # (face, candidate point) pairs decided at a time
+
+
+def _gamma(k: int) -> float:
+    """A bound on the relative error of a k-deep expression, doubled to cover its own rounding."""
+    return 2.0 * k * _EPS / (1.0 - k * _EPS)
+
+
+def _cross_abs(a, b):
+    """|a| × |b| in the sense of error bounds: each component as a sum of absolute products."""
+    a, b = np.abs(a), np.abs(b)
+    return np.stack([a[..., 1] * b[..., 2] + a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] + a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] + a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _face_terms(points, faces, radius):
+    """Per face, scaled by a power of two so that |u|, |v|, r <= 1 (exact): the float values and
+    error bounds of N = |u×v|², O (4N·circumcentre), T (no-ball test) and H = 4N(r² - ρ²)."""
+    a = points[faces[:, 0]]
+    u = points[faces[:, 1]] - a
+    v = points[faces[:, 2]] - a
+    big = np.maximum(np.maximum(np.abs(u).max(axis=1), np.abs(v).max(axis=1)), radius)
+    shift = -np.frexp(big)[1]
+    u, v, r = np.ldexp(u, shift[:, None]), np.ldexp(v, shift[:, None]), np.ldexp(radius, shift)
+    n, nbar = np.cross(u, v), _cross_abs(u, v)
+    N, Nbar = _dot(n, n), _dot(nbar, nbar)
+    uu, vv = _dot(u, u), _dot(v, v)
+    d = u - v
+    dd, ddbar = _dot(d, d), _dot(np.abs(u) + np.abs(v), np.abs(u) + np.abs(v))
+    O = vv[:, None] * np.cross(n, u) + uu[:, None] * np.cross(v, n)
+    Obar = vv[:, None] * _cross_abs(nbar, u) + uu[:, None] * _cross_abs(v, nbar)
+    r2 = r * r
+    prod, prodbar = uu * vv * dd, uu * vv * ddbar
+    T = prod - 4.0 * N * (r2 + NO_BALL_RTOL * r2)
+    Tbar = prodbar + 4.0 * Nbar * (r2 + NO_BALL_RTOL * r2)
+    H = 4.0 * N * r2 - prod
+    Hbar = 4.0 * Nbar * r2 + prodbar
+    return dict(shift=shift, n=n, nbar=nbar, N=N, eN=_gamma(12) * Nbar + _TINY, O=O, Obar=Obar,
+                r2=r2, Nbar=Nbar, T=T, eT=_gamma(20) * Tbar + _TINY, H=H, Hbar=Hbar,
+                eH=_gamma(20) * Hbar + _TINY)
+
+
+def _pair_inside(points, faces, ft, fi, pi, decided_face):
+    """For the pairs (face fi, point pi): (inside, decided) in float64 with rigorous bounds."""
+    a = points[faces[fi, 0]]
+    w = np.ldexp(points[pi] - a, ft["shift"][fi, None])
+    ww, wbar = _dot(w, w), np.abs(w)
+    N, Nbar, r2 = ft["N"][fi], ft["Nbar"][fi], ft["r2"][fi]
+    A = N * ww - _dot(w, ft["O"][fi]) + AUDIT_RTOL * r2 * N
+    Abar = Nbar * ww + _dot(wbar, ft["Obar"][fi]) + AUDIT_RTOL * r2 * Nbar
+    D, Dbar = _dot(w, ft["n"][fi]), _dot(wbar, ft["nbar"][fi])
+    H, Hbar = ft["H"][fi], ft["Hbar"][fi]
+    eA, eD = _gamma(24) * Abar + _TINY, _gamma(12) * Dbar + _TINY
+    clip = H < 0                         # circumradius in (r, r·sqrt(1 + NO_BALL_RTOL)]: h = 0
+    Aeff, eAeff = A - 0.25 * H, 2.0 * (eA + 0.25 * ft["eH"][fi])
+    Q = A * A - D * D * H
+    eQ = _gamma(64) * (Abar * Abar + Dbar * Dbar * Hbar) + _TINY
+    a_neg, a_pos = A < -eA, A > eA
+    d_neg, d_pos = D < -eD, D > eD
+    # H >= 0: inside iff A < D·sqrt(H); by the signs of A and D, or else by Q = A² - D²H
+    inside = np.where(clip, Aeff < 0, (a_neg & d_pos) | (a_neg & d_neg & (Q > 0))
+                      | (a_pos & d_pos & (Q < 0)))
+    by_signs = (a_neg & d_pos) | (a_pos & d_neg)
+    # D too small to tell its sign, but |D|·sqrt(H) too small to move A across zero
+    flat = (np.abs(D) <= eD) & (np.abs(A) - eA > 2.0 * eD * np.sqrt(Hbar))
+    inside |= flat & a_neg
+    by_signs |= flat
+    by_q = ((a_neg & d_neg) | (a_pos & d_pos)) & (np.abs(Q) > eQ)
+    decided = np.where(clip, np.abs(Aeff) > eAeff, by_signs | by_q)
+    decided &= decided_face[fi] & np.isfinite(Q) & np.isfinite(Aeff)
+    return inside, decided
+
+
+def _exact_face(a, b, c, r):
+    """Exact (no_ball, terms) of one face from its float64 vertices and radius (Fractions)."""
+    F = Fraction
+    a, b, c = [F(float(x)) for x in a], [F(float(x)) for x in b], [F(float(x)) for x in c]
+    u = [b[i] - a[i] for i in range(3)]
+    v = [c[i] - a[i] for i in range(3)]
+    n = _xcross(u, v)
+    N = _xdot(n, n)
+    if N == 0:
+        return True, None
+    uu, vv = _xdot(u, u), _xdot(v, v)
+    d = [u[i] - v[i] for i in range(3)]
+    prod = uu * vv * _xdot(d, d)
+    r2 = F(float(r)) ** 2
+    if prod > 4 * N * r2 * (1 + F(NO_BALL_RTOL)):
+        return True, None
+    nu, vn = _xcross(n, u), _xcross(v, n)
+    O = [vv * nu[i] + uu * vn[i] for i in range(3)]
+    return False, (a, n, N, O, 4 * N * r2 - prod, r2)
+
+
+def _exact_inside(terms, p) -> bool:
+    """Exactly: is the float64 point ``p`` strictly inside the face's shrunk ball (AUDIT_RTOL)?"""
+    a, n, N, O, H, r2 = terms
+    w = [Fraction(float(p[i])) - a[i] for i in range(3)]
+    A = N * _xdot(w, w) - _xdot(w, O) + Fraction(AUDIT_RTOL) * r2 * N
+    if H < 0:
+        return A - H / 4 < 0
+    D = _xdot(w, n)
+    if A < 0 and D >= 0:
+        return True
+    if A >= 0 and D <= 0:
+        return False
+    Q = A * A - D * D * H
+    return Q > 0 if A < 0 else Q < 0
+
+
+def _xcross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _xdot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _candidates(tree, centres, reach):
+    """Chunks of (face, point) pairs: every point within ``reach`` of each face's first vertex."""
+    counts = np.asarray(tree.query_ball_point(centres, reach, return_length=True), dtype=np.int64)
+    start = 0
+    while start < len(centres):
+        stop = start + 1 + int(np.searchsorted(np.cumsum(counts[start + 1:]), _PAIR_CHUNK))
+        lists = tree.query_ball_point(centres[start:stop], reach[start:stop])
+        lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+        fi = np.repeat(np.arange(start, stop), lens)
+        pi = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists]) if lens.sum() else fi
+        yield fi, pi
+        start = stop
+
+
 def _ball_status(points, faces, radius, tree):
-    """(holds_point, no_ball), both (m,) bool: see :func:`faces_with_nonempty_ball`."""
-    f = faces
-    rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(f),))
-    a, b, c = points[f[:, 0]], points[f[:, 1]], points[f[:, 2]]
-    ab, ac = b - a, c - a
-    n = np.cross(ab, ac)
-    n2 = np.einsum("ij,ij->i", n, n)
-    good = n2 > 0
-    n2 = np.where(good, n2, 1.0)
-    off = (np.cross(n, ab) * np.einsum("ij,ij->i", ac, ac)[:, None]
-           + np.cross(ac, n) * np.einsum("ij,ij->i", ab, ab)[:, None]) / (2 * n2[:, None])
-    h2 = rad * rad - np.einsum("ij,ij->i", off, off)
-    no_ball = ~good | (h2 < -1e-9 * rad * rad)
-    centre = a + off + n / np.sqrt(n2)[:, None] * np.sqrt(np.clip(h2, 0, None))[:, None]
-    inside = tree.query_ball_point(centre, rad * (1 - 1e-7), return_length=True)
-    return (np.asarray(inside) > 0) & ~no_ball, no_ball
+    """(holds_point, no_ball), both (m,) bool: see :func:`faces_with_nonempty_ball`.
+
+    Decided in float64 where a rigorous error bound allows it (scaled local coordinates, so the
+    offset of the cloud from the origin costs nothing), and in exact rational arithmetic on the
+    float64 inputs otherwise: the answer is the exact one for the predicates of
+    ``AUDIT_RTOL`` and ``NO_BALL_RTOL``.
+    """
+    m = len(faces)
+    rad = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=np.float64), (m,)))
+    holds, no_ball = np.zeros(m, dtype=bool), np.zeros(m, dtype=bool)
+    if m == 0:
+        return holds, no_ball
+    if not np.all(np.isfinite(rad) & (rad > 0)):
+        raise ValueError("radius must be finite and > 0")
+    ft = _face_terms(points, faces, rad)
+    finite = np.isfinite(ft["N"]) & np.isfinite(ft["T"]) & np.isfinite(ft["H"]) & np.isfinite(ft["eT"])
+    sure_no_ball = finite & (ft["N"] > ft["eN"]) & (ft["T"] > ft["eT"])
+    decided_face = (finite & (ft["N"] > ft["eN"]) & (ft["T"] < -ft["eT"])
+                    & (np.abs(ft["H"]) > ft["eH"]))
+    no_ball |= sure_no_ball
+    exact = {}                            # face -> exact terms, for the faces float cannot settle
+    for f in np.flatnonzero(~decided_face & ~sure_no_ball):
+        nob, terms = _exact_face(*points[faces[f]], rad[f])
+        no_ball[f] = nob
+        if not nob:
+            exact[int(f)] = terms
+    live = np.flatnonzero(~no_ball)
+    if len(live) == 0:
+        return holds, no_ball
+    a = points[faces[live, 0]]
+    for fi, pi in _candidates(tree, a, 2.0 * rad[live] * (1 + 1e-6)):
+        fi = live[fi]
+        keep = (pi != faces[fi, 0]) & (pi != faces[fi, 1]) & (pi != faces[fi, 2])
+        fi, pi = fi[keep], pi[keep]
+        inside, decided = _pair_inside(points, faces, ft, fi, pi, decided_face)
+        holds[fi[inside & decided]] = True
+        for f, p in zip(fi[~decided].tolist(), pi[~decided].tolist()):
+            if holds[f]:
+                continue
+            if f not in exact:
+                exact[f] = _exact_face(*points[faces[f]], rad[f])[1]
+            holds[f] = _exact_inside(exact[f], points[p])
+    return holds, no_ball
+
+
+def _ball_inputs(points, faces):
+    """``points`` as finite (n, 3) float64 and ``faces`` as (m, 3) int64 indexing them."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {pts.shape}")
+    if not np.isfinite(pts).all():
+        raise ValueError("points must be finite (no NaN or inf)")
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) and (f.min() < 0 or f.max() >= len(pts)):
+        raise ValueError(f"faces hold vertex index {int(f.min() if f.min() < 0 else f.max())}, "
+                         f"not in 0..{len(pts) - 1}")
+    return pts, f
 
 
 def faces_with_nonempty_ball(points, faces, radius, tree=None):
-    """Which faces have no empty ball of ``radius`` on their normal side.
+    """Which faces have no empty ball of ``radius`` on their normal side, decided exactly.
 
     Parameters
     ----------
     points : (n, 3) float64
     faces : (m, 3) int64
     radius : float or (m,) float64
-        The ball radius, one for all faces or one per face.
+        The ball radius, one for all faces or one per face (finite, > 0).
     tree : scipy.spatial.cKDTree, optional
         A tree over ``points``, to reuse between calls.
 
@@ -275,11 +470,25 @@ def faces_with_nonempty_ball(points, faces, radius, tree=None):
     -------
     bad : (m,) bool
         True where the ball through the face's three vertices, on the side of its normal, holds
-        another point (1e-7 relative slack), or where no such ball exists (circumradius larger
-        than the radius, or a degenerate face).
+        another point p, |p - c|² < r²(1 - ``AUDIT_RTOL``), or where no such ball exists (a
+        degenerate face, or circumradius ρ with ρ² > r²(1 + ``NO_BALL_RTOL``); up to that bound
+        the ball is the circumsphere). Points on the sphere (co-spherical ties, copies of a
+        vertex) never count.
+
+    Notes
+    -----
+    The answer is that of exact arithmetic on the float64 inputs, wherever the cloud lies and
+    however thin the face: each face is decided in local coordinates scaled by a power of two,
+    with a rigorous bound on the rounding error, and the cases the bound cannot settle are
+    decided in rational arithmetic (``fractions.Fraction``). About 4 µs per face and candidate
+    point (the points within 2r of the face's first vertex).
+
+    Raises
+    ------
+    ValueError
+        Points not finite or not (n, 3), a face index outside them, a radius not finite and > 0.
     """
-    points = np.asarray(points, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    points, f = _ball_inputs(points, faces)
     holds, no_ball = _ball_status(points, f, radius, cKDTree(points) if tree is None else tree)
     return holds | no_ball
 
@@ -307,12 +516,17 @@ def empty_ball_check(points, faces, radii, *, sample: int = 5000, seed: int = 0,
         ``checked`` faces; ``violations``: faces whose ball holds another input point (with
         candidate radii: a ball exists for some radius, but none is empty); ``no_ball``: faces
         whose circumradius exceeds every radius (or degenerate faces), which no ball of that
-        radius can touch.
+        radius can touch. Each face is decided exactly, as :func:`faces_with_nonempty_ball`
+        decides it.
+
+    Raises
+    ------
+    ValueError
+        As :func:`faces_with_nonempty_ball`.
     """
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    pts, f = _ball_inputs(points, faces)
     if len(f) == 0:
         return {"checked": 0, "violations": 0, "no_ball": 0}
-    pts = np.asarray(points, dtype=np.float64)
     pick = np.random.default_rng(seed).choice(len(f), size=min(int(sample), len(f)), replace=False)
     tree = cKDTree(pts) if tree is None else tree
     if isinstance(radii, (tuple, list)):

@@ -190,3 +190,120 @@ def test_reconstruct_of_coincident_points_reports_without_timings(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "Traceback" not in res.stderr and "20 points -> 0 faces" in res.stderr
     assert out.exists() and "radii" in json.loads(stats.read_text())
+
+
+# --- bpa.audit: as exact as the algorithm it judges ----------------------------------------
+
+def _exact_bad_faces(points, faces, radius, which, rtol=1e-7, no_ball_rtol=1e-9):
+    """Faces among ``which`` without an empty ball, at 100 digits (mpmath): an independent check.
+
+    The ball of ``radius`` through the face, on its normal side (the circumsphere where the
+    circumradius lies in (r, r·sqrt(1 + no_ball_rtol)]), holds another input point when
+    |p - c|² < r²(1 - rtol); a face has no ball when degenerate or when ρ² > r²(1 + no_ball_rtol).
+    """
+    mpmath = pytest.importorskip("mpmath")
+    mp = mpmath.mp
+    mp.dps = 100
+    radius = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(faces),))
+    bad = set()
+    for f in which:
+        a, b, c = ([mpmath.mpf(float(x)) for x in points[faces[f, k]]] for k in range(3))
+        r2 = mpmath.mpf(float(radius[f])) ** 2
+        u = [b[i] - a[i] for i in range(3)]
+        v = [c[i] - a[i] for i in range(3)]
+        n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+        nn = sum(x * x for x in n)
+        if nn == 0:
+            bad.add(int(f))
+            continue
+        uu, vv = sum(x * x for x in u), sum(x * x for x in v)
+        nxu = [n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]]
+        vxn = [v[1] * n[2] - v[2] * n[1], v[2] * n[0] - v[0] * n[2], v[0] * n[1] - v[1] * n[0]]
+        o = [(vv * nxu[i] + uu * vxn[i]) / (2 * nn) for i in range(3)]
+        rho2 = sum(x * x for x in o)
+        if rho2 > r2 * (1 + mpmath.mpf(no_ball_rtol)):
+            bad.add(int(f))
+            continue
+        h = mpmath.sqrt(max(r2 - rho2, 0)) / mpmath.sqrt(nn)
+        centre = [a[i] + o[i] + h * n[i] for i in range(3)]
+        near = np.flatnonzero(((points - points[faces[f, 0]]) ** 2).sum(1) <= 9 * float(radius[f]) ** 2)
+        lim = r2 * (1 - mpmath.mpf(rtol))
+        for p in set(near.tolist()) - set(faces[f].tolist()):
+            if sum((mpmath.mpf(float(points[p, i])) - centre[i]) ** 2 for i in range(3)) < lim:
+                bad.add(int(f))
+                break
+    return bad
+
+
+def _audit_agrees_with_exact(points, faces, radius, extra=()):
+    """bpa.audit on every face; checked against the 100-digit reference on the faces it flags,
+    the faces the float brute force flags, ``extra`` and 150 random others."""
+    from bpa.audit import faces_with_nonempty_ball
+    got = set(np.flatnonzero(faces_with_nonempty_ball(points, faces, radius)).tolist())
+    float_flags = set(empty_ball_violations(points, faces, float(np.max(radius))).tolist()) \
+        if np.ndim(radius) == 0 else set()
+    rng = np.random.default_rng(0)
+    which = sorted(got | set(list(float_flags)[:150]) | set(extra)
+                   | set(rng.choice(len(faces), min(150, len(faces)), replace=False).tolist()))
+    exact = _exact_bad_faces(points, faces, radius, which)
+    assert got & set(which) == exact, (sorted(got - exact)[:10], sorted(exact - got)[:10])
+    return got, exact, float_flags
+
+
+def test_audit_raises_no_false_alarm_far_from_the_origin():
+    pts, nrm = fibonacci_sphere(1500)
+    points = pts * 1e-3 + 1e8
+    mesh = bpa.reconstruct(points, normals=nrm)
+    r = mesh.stats.radii[0]
+    _audit_agrees_with_exact(points, mesh.faces, r)
+
+
+def test_audit_finds_a_point_pushed_into_balls_far_from_the_origin():
+    pts, nrm = fibonacci_sphere(1500)
+    mesh = bpa.reconstruct(pts, normals=nrm)
+    points = pts * 1e-3 + 1e8
+    points[0] = (pts[0] * 0.97) * 1e-3 + 1e8
+    r = mesh.stats.radii[0] * 1e-3
+    near = np.linalg.norm(pts[mesh.faces[:, 0]] - pts[0], axis=1) < 3 * mesh.stats.radii[0]
+    got, exact, _ = _audit_agrees_with_exact(points, mesh.faces, r, extra=np.flatnonzero(near))
+    assert len(exact) > 0
+
+
+def test_audit_raises_no_false_alarm_on_slivers():
+    pts, nrm = fibonacci_sphere(2000)
+    rng = np.random.default_rng(1)
+    points = np.vstack([pts, pts[:500] + rng.normal(scale=1e-12, size=(500, 3))])
+    normals = np.vstack([nrm, nrm[:500]])
+    mesh = bpa.reconstruct(points, normals=normals)
+    _audit_agrees_with_exact(points, mesh.faces, mesh.face_radius)
+
+
+def test_audit_decides_ties_and_degenerate_faces_exactly():
+    from bpa.audit import empty_ball_check, faces_with_nonempty_ball
+    # a unit square's corners lie on every ball through three of them: a tie, not a violation;
+    # a copy of a vertex under another index lies on the sphere; a point just inside counts
+    sq = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [1, 0, 0]], dtype=np.float64) + 1e12
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 1, 1], [0, 1, 4]])
+    assert faces_with_nonempty_ball(sq, faces, 1.0).tolist() == [False, False, True, True]
+    assert empty_ball_check(sq, faces[:2], 0.7072, sample=10)["violations"] == 0
+    assert empty_ball_check(sq, faces[:2], 0.7)["no_ball"] == 2
+    inner = np.vstack([sq, [[1e12 + 0.5, 1e12 + 0.5, 1e12 + 1e-4]]])
+    assert faces_with_nonempty_ball(inner, faces[:2], 0.7072).tolist() == [True, True]
+    with pytest.raises(ValueError, match="radius must be finite and > 0"):
+        faces_with_nonempty_ball(sq, faces, 0.0)
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e8, 1e13])
+def test_audit_matches_the_exact_reference_on_random_faces(offset):
+    from bpa.audit import faces_with_nonempty_ball
+    rng = np.random.default_rng(int(offset) % 97)
+    points = rng.random((60, 3)) * max(1e-2, offset * 1e-12) + offset   # thousands of ulps wide
+    faces = np.array([rng.choice(60, 3, replace=False) for _ in range(300)])
+    a, b, c = (points[faces[:, k]] - points[faces[:, 0]] for k in range(3))
+    rho = np.linalg.norm(b, axis=1) * np.linalg.norm(c, axis=1) * np.linalg.norm(b - c, axis=1) \
+        / (2 * np.linalg.norm(np.cross(b, c), axis=1))
+    rho = np.where(np.isfinite(rho) & (rho > 0), rho, 1.0)   # degenerate: no ball of any radius
+    # radii around the circumradius (no ball, the circumsphere itself, small caps) and larger
+    radius = rho * rng.choice([1 - 1e-12, 1 + 1e-12, 1.01, 1.5, 4.0], size=len(faces))
+    got = set(np.flatnonzero(faces_with_nonempty_ball(points, faces, radius)).tolist())
+    assert got == _exact_bad_faces(points, faces, radius, range(len(faces)))
