@@ -480,8 +480,10 @@ def faces_with_nonempty_ball(points, faces, radius, tree=None):
     The answer is that of exact arithmetic on the float64 inputs, wherever the cloud lies and
     however thin the face: each face is decided in local coordinates scaled by a power of two,
     with a rigorous bound on the rounding error, and the cases the bound cannot settle are
-    decided in rational arithmetic (``fractions.Fraction``). About 4 µs per face and candidate
-    point (the points within 2r of the face's first vertex).
+    decided in rational arithmetic (``fractions.Fraction``). It costs about 1 µs per face and
+    candidate point, the candidates being the points within 2r of the face's first vertex (some
+    70 per face at the default radius: 13 s for the 100,000 faces of a 50,000-point sphere, on a
+    loaded machine); sample faces with :func:`empty_ball_check` on large meshes.
 
     Raises
     ------
