@@ -13,6 +13,7 @@ Every edge count of the project comes from one walk over the directed edges
 """
 from __future__ import annotations
 
+import math
 from fractions import Fraction
 
 import numba as nb
@@ -304,35 +305,67 @@ def _face_terms(points, faces, radius):
                 eH=_gamma(20) * Hbar + _TINY)
 
 
-def _pair_inside(points, faces, ft, fi, pi, decided_face):
-    """For the pairs (face fi, point pi): (inside, decided) in float64 with rigorous bounds."""
-    a = points[faces[fi, 0]]
-    w = np.ldexp(points[pi] - a, ft["shift"][fi, None])
-    ww, wbar = _dot(w, w), np.abs(w)
-    N, Nbar, r2 = ft["N"][fi], ft["Nbar"][fi], ft["r2"][fi]
-    A = N * ww - _dot(w, ft["O"][fi]) + AUDIT_RTOL * r2 * N
-    Abar = Nbar * ww + _dot(wbar, ft["Obar"][fi]) + AUDIT_RTOL * r2 * Nbar
-    D, Dbar = _dot(w, ft["n"][fi]), _dot(wbar, ft["nbar"][fi])
-    H, Hbar = ft["H"][fi], ft["Hbar"][fi]
-    eA, eD = _gamma(24) * Abar + _TINY, _gamma(12) * Dbar + _TINY
-    clip = H < 0                         # circumradius in (r, r·sqrt(1 + NO_BALL_RTOL)]: h = 0
-    Aeff, eAeff = A - 0.25 * H, 2.0 * (eA + 0.25 * ft["eH"][fi])
-    Q = A * A - D * D * H
-    eQ = _gamma(64) * (Abar * Abar + Dbar * Dbar * Hbar) + _TINY
-    a_neg, a_pos = A < -eA, A > eA
-    d_neg, d_pos = D < -eD, D > eD
-    # H >= 0: inside iff A < D·sqrt(H); by the signs of A and D, or else by Q = A² - D²H
-    inside = np.where(clip, Aeff < 0, (a_neg & d_pos) | (a_neg & d_neg & (Q > 0))
-                      | (a_pos & d_pos & (Q < 0)))
-    by_signs = (a_neg & d_pos) | (a_pos & d_neg)
-    # D too small to tell its sign, but |D|·sqrt(H) too small to move A across zero
-    flat = (np.abs(D) <= eD) & (np.abs(A) - eA > 2.0 * eD * np.sqrt(Hbar))
-    inside |= flat & a_neg
-    by_signs |= flat
-    by_q = ((a_neg & d_neg) | (a_pos & d_pos)) & (np.abs(Q) > eQ)
-    decided = np.where(clip, np.abs(Aeff) > eAeff, by_signs | by_q)
-    decided &= decided_face[fi] & np.isfinite(Q) & np.isfinite(Aeff)
+@nb.njit(**NUMBA_OPTS)
+def _pair_kernel(points, faces, fi, pi, shift, n, nbar, N, Nbar, O, Obar, r2, H, Hbar, eH,
+                 decided_face, rtol, g12, g24, g64, tiny):
+    """(inside, decided) of each pair (face fi[k], point pi[k]) in float64 with rigorous bounds.
+
+    With w the point relative to the face's first vertex (scaled as the face), the point is
+    inside iff A < D·sqrt(H) (H >= 0), or A - H/4 < 0 (H < 0: the ball is the circumsphere),
+    where A = N|w|² - w·O + rtol·r²·N and D = w·n; each sign is trusted only beyond its bound.
+    """
+    m = fi.shape[0]
+    inside = np.zeros(m, dtype=np.bool_)
+    decided = np.zeros(m, dtype=np.bool_)
+    for k in range(m):
+        f = fi[k]
+        if not decided_face[f]:
+            continue
+        v0 = faces[f, 0]
+        w0 = math.ldexp(points[pi[k], 0] - points[v0, 0], shift[f])
+        w1 = math.ldexp(points[pi[k], 1] - points[v0, 1], shift[f])
+        w2 = math.ldexp(points[pi[k], 2] - points[v0, 2], shift[f])
+        ww = w0 * w0 + w1 * w1 + w2 * w2
+        b0, b1, b2 = abs(w0), abs(w1), abs(w2)
+        A = N[f] * ww - (w0 * O[f, 0] + w1 * O[f, 1] + w2 * O[f, 2]) + rtol * r2[f] * N[f]
+        Abar = Nbar[f] * ww + (b0 * Obar[f, 0] + b1 * Obar[f, 1] + b2 * Obar[f, 2]) \
+            + rtol * r2[f] * Nbar[f]
+        D = w0 * n[f, 0] + w1 * n[f, 1] + w2 * n[f, 2]
+        Dbar = b0 * nbar[f, 0] + b1 * nbar[f, 1] + b2 * nbar[f, 2]
+        eA = g24 * Abar + tiny
+        eD = g12 * Dbar + tiny
+        h = H[f]
+        if h < 0:  # circumradius in (r, r·sqrt(1 + NO_BALL_RTOL)]: h = 0
+            Aeff = A - 0.25 * h
+            if math.isfinite(Aeff) and abs(Aeff) > 2.0 * (eA + 0.25 * eH[f]):
+                inside[k] = Aeff < 0
+                decided[k] = True
+            continue
+        if not (math.isfinite(A) and math.isfinite(D)):
+            continue
+        a_neg, a_pos, d_neg, d_pos = A < -eA, A > eA, D < -eD, D > eD
+        if (a_neg and d_pos) or (a_pos and d_neg):
+            inside[k] = a_neg
+            decided[k] = True
+        elif (a_neg or a_pos) and not (d_neg or d_pos):
+            # D too small to tell its sign: decided when |D|·sqrt(H) cannot move A across zero
+            if abs(A) - eA > 2.0 * eD * math.sqrt(Hbar[f]):
+                inside[k] = a_neg
+                decided[k] = True
+        elif a_neg or a_pos:  # A and D of one sign: compare A² with D²H
+            Q = A * A - D * D * h
+            eQ = g64 * (Abar * Abar + Dbar * Dbar * Hbar[f]) + tiny
+            if math.isfinite(Q) and abs(Q) > eQ:
+                inside[k] = (Q > 0) if a_neg else (Q < 0)
+                decided[k] = True
     return inside, decided
+
+
+def _pair_inside(points, faces, ft, fi, pi, decided_face):
+    """For the pairs (face fi, point pi): (inside, decided), see :func:`_pair_kernel`."""
+    return _pair_kernel(points, faces, fi, pi, ft["shift"].astype(np.int64), ft["n"], ft["nbar"],
+                        ft["N"], ft["Nbar"], ft["O"], ft["Obar"], ft["r2"], ft["H"], ft["Hbar"],
+                        ft["eH"], decided_face, AUDIT_RTOL, _gamma(12), _gamma(24), _gamma(64), _TINY)
 
 
 def _exact_face(a, b, c, r):
@@ -480,10 +513,10 @@ def faces_with_nonempty_ball(points, faces, radius, tree=None):
     The answer is that of exact arithmetic on the float64 inputs, wherever the cloud lies and
     however thin the face: each face is decided in local coordinates scaled by a power of two,
     with a rigorous bound on the rounding error, and the cases the bound cannot settle are
-    decided in rational arithmetic (``fractions.Fraction``). It costs about 1 µs per face and
-    candidate point, the candidates being the points within 2r of the face's first vertex (some
-    70 per face at the default radius: 13 s for the 100,000 faces of a 50,000-point sphere, on a
-    loaded machine); sample faces with :func:`empty_ball_check` on large meshes.
+    decided in rational arithmetic (``fractions.Fraction``). The candidates are the points
+    within 2r of the face's first vertex (some 70 per face at the default radius); finding them
+    takes most of the time: about 50 µs per face (5 s for the 100,000 faces of a 50,000-point
+    sphere), so sample faces with :func:`empty_ball_check` on large meshes.
 
     Raises
     ------
