@@ -20,7 +20,7 @@ import numpy as np
 from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
 from bpa._front import grown, new_front, run
-from bpa._grid import build_grid, distinct_rows, in_cell_order
+from bpa._grid import bounds, build_grid, distinct_rows, grid_dims, in_cell_order
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
 from bpa._validate import as_normals, as_points, as_radii
@@ -359,6 +359,10 @@ def _checked(points, radii, normals, radius_factor, workers, max_memory) -> _Che
         raise ValueError(f"max_memory must be a positive number of bytes, got {max_memory!r}")
     if radii is not None:
         radii = as_radii(radii)
+        # the grid of the smallest ball, as build_grid will lay it: refused now, not after
+        # the normals and the spacing were paid for
+        lo, hi = bounds(pts)
+        grid_dims(lo - radii[0], hi + radii[0], 2.0 * radii[0])
     nrm = as_normals(normals, n) if normals is not None else None
     return _Checked(caller_points, pts, nrm, radii, workers, threads, max_memory)
 

@@ -184,3 +184,16 @@ def test_too_few_distinct_points_say_so():
     assert mesh.stats.reason == "only 2 distinct points: no triangle can be formed (7 exact duplicate points merged)"
     assert bpa.reconstruct(np.ones((10, 3)), 0.5).stats.reason.startswith(
         "all points coincide: no triangle can be formed")
+
+
+def test_an_unaddressable_grid_is_refused_before_the_normals_are_estimated(monkeypatch):
+    import bpa.pivoting
+
+    def no_normals(*args, **kwargs):
+        raise AssertionError("normals estimated before the grid was checked")
+
+    monkeypatch.setattr(bpa.pivoting, "estimate_normals", no_normals)
+    p, _ = fibonacci_sphere(200)
+    far = np.vstack([p, [[1e15, 1e15, 1e15]], [[-1e15, 2e15, -3e15]]])
+    with pytest.raises(ValueError, match=r"the cloud spans 1e\+16 cells along x"):
+        bpa.reconstruct(far, [0.1, 0.2])
