@@ -1,4 +1,7 @@
-"""Validation at the public boundary: every fault is a ``ValueError`` naming its argument.
+"""Validation at the public boundary: every fault is a ``ValueError`` naming its argument, but
+complex and boolean arrays, which NumPy would silently read as real numbers (dropping the
+imaginary part, reading ``True`` as 1.0), get a ``TypeError``. Arrays of strings or objects are
+refused too (a ``ValueError``, as ever), even where every string reads as a number.
 
 The single-machine :func:`averaging.average_clouds` and its Dask twin
 :func:`averaging.distributed.average_clouds` check their arguments here, so that both reject
@@ -13,10 +16,17 @@ from . import _config
 
 def _as_rows(value, name: str) -> np.ndarray:
     """``value`` as a float64 array of shape (n, 3), not yet checked for content."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TypeError(f"{name} must be an (n, 3) array of numbers, got {type(value).__name__}")
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged lists and the like
         raise ValueError(f"{name} must be an (n, 3) array of numbers: {exc}") from None
+    if arr.dtype.kind in "bc":
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.dtype.kind not in "iuf" and arr.size:
+        raise ValueError(f"{name} must be an (n, 3) array of numbers, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64, copy=False)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
     return arr

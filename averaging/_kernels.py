@@ -49,6 +49,27 @@ def _sort_groups(points, order, starts):
             order[j + 1] = cur
 
 
+@nb.njit(**NUMBA_LEAF_FLAGS)
+def _scaled_sum(normals, order, lo, hi):
+    """The sum of the normals of members ``order[lo:hi]``, each divided by the largest component
+    magnitude among them (which keeps their weights), and its length. Used only where the plain
+    sum or its squares overflow (components above ~1.3e154), so that every other group keeps
+    the bits it had."""
+    big = 0.0
+    for i in range(lo, hi):
+        p = order[i]
+        big = max(big, abs(normals[p, 0]), abs(normals[p, 1]), abs(normals[p, 2]))
+    nx = 0.0
+    ny = 0.0
+    nz = 0.0
+    for i in range(lo, hi):
+        p = order[i]
+        nx += normals[p, 0] / big
+        ny += normals[p, 1] / big
+        nz += normals[p, 2] / big
+    return nx, ny, nz, np.sqrt(nx * nx + ny * ny + nz * nz)
+
+
 @nb.njit(**NUMBA_FLAGS)
 def _accumulate(points, normals, has_normals, cloud, n_clouds, order, starts):
     """Mean point, re-normalised mean normal and per-cloud counts of every group.
@@ -86,12 +107,16 @@ def _accumulate(points, normals, has_normals, cloud, n_clouds, order, starts):
         out[g, 2] = sz / m
         if has_normals:
             length = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if not length < np.inf:  # the sum or its squares overflowed: sum scaled members
+                nx, ny, nz, length = _scaled_sum(normals, order, lo, hi)
             if length <= NORMAL_EPS * m:
                 p = order[lo]
                 nx = normals[p, 0]
                 ny = normals[p, 1]
                 nz = normals[p, 2]
                 length = np.sqrt(nx * nx + ny * ny + nz * nz)
+                if not length < np.inf:
+                    nx, ny, nz, length = _scaled_sum(normals, order, lo, lo + 1)
             out_n[g, 0] = nx / length
             out_n[g, 1] = ny / length
             out_n[g, 2] = nz / length

@@ -26,6 +26,8 @@ def nearest_neighbour_distances(points) -> np.ndarray:
 
     Raises
     ------
+    TypeError
+        ``points`` is a complex or boolean array.
     ValueError
         ``points`` is empty, not (n, 3), or holds NaN/inf.
     """
@@ -50,6 +52,8 @@ def average_minimum_distance(points) -> float:
 
     Raises
     ------
+    TypeError
+        ``points`` is a complex or boolean array.
     ValueError
         ``points`` is empty, not (n, 3), or holds NaN/inf.
 

@@ -189,6 +189,8 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
 
     Raises
     ------
+    TypeError
+        As :func:`averaging.average_clouds` (complex or boolean clouds or normals).
     ValueError
         As :func:`averaging.average_clouds` (malformed or non-finite clouds or normals,
         region_size or match_radius <= 0, an unknown method, match_radius with ``"grid"``,

@@ -286,7 +286,8 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
         One cloud per camera (k >= 1), all in the same world frame. Not modified.
     normals : sequence of k (n_i, 3) array_like of float, optional
         Per-point normals for every cloud (or None for no normals). Must be finite, non-zero
-        and match their cloud's length.
+        and match their cloud's length. Any finite length works, up to the largest float:
+        where the squares of a sum would overflow (above ~1.3e154) the members are scaled first.
     region_size : float, optional
         The region size s > 0. Default: the paper's reading s = min_i d(P_i), taken over the
         clouds with d > 0.
@@ -312,6 +313,8 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
 
     Raises
     ------
+    TypeError
+        A cloud or its normals are complex or boolean arrays.
     ValueError
         An empty or malformed cloud, NaN/inf, normals not matching their cloud, region_size or
         match_radius <= 0, an unknown method, or no region_size given when every cloud has

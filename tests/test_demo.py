@@ -9,7 +9,8 @@ import pytest
 from bpa.app.cli import main
 from bpa.io import read_points
 
-_SMALL = ["--steps", "48", "--width", "320", "--height", "240", "-q"]
+# A small scan misses the full-size demo's accuracy target (exit status 3): --warn-only keeps 0.
+_SMALL = ["--steps", "48", "--width", "320", "--height", "240", "-q", "--warn-only"]
 
 
 @pytest.fixture(scope="module")

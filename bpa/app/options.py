@@ -8,6 +8,7 @@ description and options of one command to its sub-parser ``p``.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 
 from bpa.app._config import DEFAULT_STEPS
@@ -29,7 +30,10 @@ def _demo(p) -> None:
         "preview.png (and the scan's scan.json and frames/). A mesh that already stands on the "
         "platform (lowest point at y = 0, centred on the axis, 10..200 mm) is scanned where it is; "
         "any other is moved there, and scaled to 100 mm when its size is outside 10..200 (units "
-        "unknown) unless --scale is given.")
+        "unknown) unless --scale is given. When the mesh misses its acceptance target "
+        "(mesh->truth Hausdorff distance < 1 %% of the object size, edge-manifold, consistently "
+        "oriented) the command says so and exits with status 3 (0 with --warn-only); bad "
+        "arguments exit with status 2.")
     p.add_argument("--mesh", metavar="FILE",
                    help="object to scan: a mesh file, or a bundled sample (bunny, spot, fandisk); "
                         "default the built-in pencil holder")
@@ -47,6 +51,9 @@ def _demo(p) -> None:
     p.add_argument("--height", type=int, default=960, help="image height in pixels (default 960)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise and sampling seed (default 0)")
     p.add_argument("--no-preview", action="store_true", help="do not render preview.png")
+    p.add_argument("--warn-only", action="store_true",
+                   help="exit with status 0 even when the mesh misses its acceptance target "
+                        "(the message is still printed)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress display")
 
 
@@ -197,11 +204,22 @@ def _bench(p) -> None:
     p.add_argument("--workers", default="1,0", help="thread counts for bpa (0: all cores)")
     p.add_argument("--meshlab-max", type=int, default=200_000,
                    help="skip MeshLab above this many points (it is superlinear)")
-    p.add_argument("--timeout", type=float, default=600.0, help="seconds per run before giving up")
+    p.add_argument("--timeout", type=_seconds, default=600.0, help="seconds per run before giving up")
     p.add_argument("--no-compile-time", action="store_true",
                    help="skip measuring the first-call compile time (about a minute)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     p.add_argument("--force", action="store_true", help="overwrite the JSON file")
+
+
+def _seconds(text: str) -> float:
+    """A positive, finite number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive, finite number of seconds, got {text!r}")
+    return value
 
 
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
@@ -234,8 +252,50 @@ COMMANDS = {
 }
 
 
+def _reconstruct_conflicts(args) -> str | None:
+    """Options of ``bpa reconstruct`` that contradict each other, as a message (None: none)."""
+    for flag, value in (("--workers", args.workers), ("--scheduler", args.scheduler)):
+        if value is not None and not args.distributed:
+            return f"{flag} applies to --distributed only; add --distributed or drop {flag}"
+    if args.workers is not None and args.scheduler is not None:
+        return ("--workers starts a local cluster of N processes, --scheduler attaches to a "
+                "running one: give one of them")
+    if args.workers is not None and args.workers < 1:
+        return f"--workers must be >= 1, got {args.workers}"
+    return None
+
+
+def _scan_conflicts(args) -> str | None:
+    """Options of ``bpa scan`` that contradict each other, as a message (None: none)."""
+    if args.resume and args.force:
+        return ("--resume and --force cannot be combined: --resume continues the scan in DIR, "
+                "--force discards it and scans again from the first step")
+    return None
+
+
+#: Sub-command name -> a check of options that are each valid but contradict each other; the
+#: parser reports them as argparse reports any bad option (usage line, exit status 2).
+_CONFLICTS = {"reconstruct": _reconstruct_conflicts, "scan": _scan_conflicts}
+
+
+class _CommandParser(argparse.ArgumentParser):
+    """A sub-command's parser that refuses contradicting options (see ``_CONFLICTS``)."""
+
+    conflicts = None
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        problem = self.conflicts(namespace) if self.conflicts else None
+        if problem:
+            self.error(problem)
+        return namespace, extras
+
+
 def add_commands(parser: argparse.ArgumentParser) -> None:
     """Add every sub-command, with its options, to the top-level ``bpa`` parser."""
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands",
+                                parser_class=_CommandParser)
     for name, (help_line, configure) in COMMANDS.items():
-        configure(sub.add_parser(name, help=help_line))
+        p = sub.add_parser(name, help=help_line)
+        p.conflicts = _CONFLICTS.get(name)
+        configure(p)

@@ -36,7 +36,7 @@ import numpy as np
 from averaging import AveragedCloud, average_clouds, ball_radius
 from bpa import Mesh, reconstruct
 from bpa.app._checks import d_choice, integer, positive_float, positive_int
-from bpa.app._config import DEFAULT_STEPS
+from bpa.app._config import DEFAULT_STEPS, MAX_IMAGE_SIDE, MAX_STEPS
 from bpa.app.preview import save_preview
 from bpa.app.report import mesh_report
 from bpa.io import json_safe, read_points, write_points
@@ -148,8 +148,10 @@ def say(progress: bool, text: str) -> None:
 # steps
 
 def _scan_settings(steps, width, height, seed) -> dict:
-    return {"steps": positive_int("steps", steps), "width": positive_int("width", width, 16),
-            "height": positive_int("height", height, 16), "seed": integer("seed", seed)}
+    return {"steps": positive_int("steps", steps, 1, MAX_STEPS),
+            "width": positive_int("width", width, 16, MAX_IMAGE_SIDE),
+            "height": positive_int("height", height, 16, MAX_IMAGE_SIDE),
+            "seed": integer("seed", seed)}
 
 
 def _virtual_scan(placement: Placement, settings: dict, out, *, progress: bool, force: bool,
@@ -172,11 +174,11 @@ def virtual_scan(mesh=None, *, steps: int = DEFAULT_STEPS, out, width: int = 128
     mesh : None, str, Path, trimesh.Trimesh or hardware.Placement
         What :func:`hardware.place_object` takes, or its result.
     steps : int
-        Platform steps per turn (> 0).
+        Platform steps per turn (1 ... 100000).
     out : str or Path
         Folder for the scan (``camera1.ply``, ``camera2.ply``, ``scan.json``, ``frames/``).
     width, height : int
-        Image size (>= 16).
+        Image size (16 ... 8192).
     seed : int
         Sensor-noise seed.
     scale : float, optional

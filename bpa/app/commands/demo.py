@@ -3,20 +3,22 @@ from __future__ import annotations
 
 import sys
 
+from bpa.app._checks import cli_scan_sizes
 from bpa.app.errors import CommandError
 from bpa.app.pipeline import scan_to_mesh
 
 
+#: Exit status of ``bpa demo`` when the mesh misses its acceptance target (without --warn-only).
+ACCEPTANCE_FAILED = 3
+
+
 def run(args) -> int:
     """Run ``bpa demo`` with the parsed ``args``; returns the exit status."""
-    if args.steps <= 0:
-        raise CommandError(f"--steps must be > 0, got {args.steps}")
     if not args.c > 0:
         raise CommandError(f"--c must be > 0, got {args.c}")
     if args.scale is not None and not args.scale > 0:
         raise CommandError(f"--scale must be > 0, got {args.scale}")
-    if args.width < 16 or args.height < 16:
-        raise CommandError(f"--width and --height must be >= 16, got {args.width}x{args.height}")
+    cli_scan_sizes(args.steps, args.width, args.height)
     res = scan_to_mesh(args.mesh, steps=args.steps, out=args.out, c=args.c,
                        d="measured" if args.measured_d else "estimate", width=args.width,
                        height=args.height, seed=args.seed, scale=args.scale,
@@ -26,6 +28,7 @@ def run(args) -> int:
     if not res.report["mesh"]["acceptance"]["mesh_to_truth"]:
         print("bpa demo: the mesh misses the target (mesh->truth Hausdorff < 1 % of the object size, "
               "edge-manifold, consistently oriented); see report.json", file=sys.stderr)
+        return 0 if args.warn_only else ACCEPTANCE_FAILED
     return 0
 
 

@@ -6,6 +6,7 @@ import os
 import time
 from pathlib import Path
 
+from bpa.app._checks import cli_scan_sizes
 from bpa.app.errors import CommandError
 from bpa.app.experiment import (best_of_set_a, radius_experiment, render_grid, results_page,
                                 results_table, save_grid)
@@ -16,12 +17,9 @@ from hardware import place_object
 
 def run(args) -> int:
     """Run ``bpa experiment`` with the parsed ``args``; returns the exit status."""
-    if args.steps <= 0:
-        raise CommandError(f"--steps must be > 0, got {args.steps}")
+    cli_scan_sizes(args.steps, args.width, args.height)
     if args.samples < 100:
         raise CommandError(f"--samples must be >= 100, got {args.samples}")
-    if args.width < 16 or args.height < 16:
-        raise CommandError(f"--width and --height must be >= 16, got {args.width}x{args.height}")
     page = Path(args.page)
     if page.suffix.lower() != ".md":
         raise CommandError(f"--page {str(page)!r} must be a .md file")

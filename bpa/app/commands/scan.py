@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 
+from bpa.app._checks import cli_scan_sizes
 from bpa.app.errors import CommandError
 from hardware import open_rig, pencil_holder, place_object, scan, sphere, virtual_rig
 
@@ -19,8 +20,7 @@ def _real_rig(args):
 
 def run(args) -> int:
     """Run ``bpa scan`` with the parsed ``args``; returns the exit status."""
-    if args.steps <= 0:
-        raise CommandError(f"--steps must be > 0, got {args.steps}")
+    cli_scan_sizes(args.steps, args.width, args.height)
     if (args.port is None) != (args.camera is None) and args.port is None:
         raise CommandError("--camera needs --port (the board that turns the platform)")
     if args.port:
@@ -30,8 +30,6 @@ def run(args) -> int:
             mesh = place_object(args.mesh, scale=args.mesh_scale).mesh
         else:
             mesh = pencil_holder() if args.object == "pencil-holder" else sphere()
-        if args.width < 16 or args.height < 16:
-            raise CommandError(f"--width and --height must be >= 16, got {args.width}x{args.height}")
         rig = virtual_rig(mesh, width=args.width, height=args.height, seed=args.seed)
     try:
         result = scan(rig, steps=args.steps, out=args.out, resume=args.resume, force=args.force,
