@@ -401,11 +401,11 @@ def _place_platform(out: Path, turntable, previous: dict | None, platform_deg) -
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 raise ValueError(f"cannot resume the scan in {str(out)!r}: {_PLATFORM} is damaged "
                                  f"({exc}); turn the platform to a known angle and pass it as "
-                                 f"platform_deg, or force=True (--force) to start over") from exc
+                                 f"platform_deg (bpa scan --platform-deg), or force=True (--force) to start over") from exc
         elif any((out / _FRAMES).glob("step_*.npz")):
             raise ValueError(f"cannot resume the scan in {str(out)!r}: it records no platform "
                              f"position ({_PLATFORM} is missing); pass where the platform stands as "
-                             f"platform_deg, or force=True (--force) to start over")
+                             f"platform_deg (bpa scan --platform-deg), or force=True (--force) to start over")
         else:
             return float(turntable.angle_deg)   # stopped before its first move
         moving_to = record.get("moving_to")
@@ -415,7 +415,7 @@ def _place_platform(out: Path, turntable, previous: dict | None, platform_deg) -
             raise ValueError(f"cannot resume the scan in {str(out)!r}: a move from {at:g}° to "
                              f"{float(moving_to):g}° did not finish, so where the platform stands is "
                              f"unknown; turn it to one of these angles and pass that as "
-                             f"platform_deg, or force=True (--force) to start over")
+                             f"platform_deg (bpa scan --platform-deg), or force=True (--force) to start over")
     set_angle = getattr(turntable, "set_angle", None)
     if set_angle is not None:
         set_angle(at)

@@ -64,25 +64,23 @@ def test_pipeline_refuses_steps_and_sizes_beyond_the_limits(call, match):
 
 @pytest.mark.parametrize("value", ["-1", "0", "nan", "inf"])
 def test_bench_timeout_must_be_positive(capsys, value):
-    with pytest.raises(SystemExit) as exc:
+    with pytest.raises(SystemExit, match="^2$"):     # argparse's usage exit
         main(["bench", "--timeout", value, "--no-compile-time", "--sizes", "10"])
-    assert exc.value.code == 2
     assert "argument --timeout: must be a positive, finite number of seconds" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("extra", [["--workers", "2"], ["--scheduler", "tcp://127.0.0.1:1"]])
 def test_distributed_options_need_distributed(tmp_path, capsys, extra):
     out = tmp_path / "m.ply"
-    with pytest.raises(SystemExit) as exc:
+    with pytest.raises(SystemExit, match="^2$"):
         main(["reconstruct", "--sample", "bunny", "-o", str(out), "-q", *extra])
-    assert exc.value.code == 2
     err = capsys.readouterr().err
     assert f"{extra[0]} applies to --distributed only" in err and "usage: bpa reconstruct" in err
     assert not out.exists()
 
 
 def test_workers_and_scheduler_together_are_refused(tmp_path, capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match="^2$"):
         main(["reconstruct", "--sample", "bunny", "-o", str(tmp_path / "m.ply"), "--distributed",
               "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"])
     assert "--workers starts a local cluster" in capsys.readouterr().err
@@ -93,12 +91,19 @@ def test_scan_resume_with_force_is_refused(tmp_path, capsys):
     assert main(["scan", "--out", str(out), "--steps", "2", "--width", "160", "--height", "120",
                  "-q"]) == 0
     before = {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
-    with pytest.raises(SystemExit) as exc:
+    with pytest.raises(SystemExit, match="^2$"):
         main(["scan", "--out", str(out), "--steps", "2", "--width", "160", "--height", "120",
               "-q", "--resume", "--force"])
-    assert exc.value.code == 2
     assert "--resume and --force cannot be combined" in capsys.readouterr().err
     assert {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()} == before
+
+
+def test_scan_platform_angle_needs_resume(tmp_path, capsys):
+    """--platform-deg answers a refused resume; on a new scan it means nothing, so it is refused."""
+    with pytest.raises(SystemExit, match="^2$"):
+        main(["scan", "--out", str(tmp_path / "s"), "--steps", "2", "-q", "--platform-deg", "10"])
+    assert "--platform-deg applies to --resume only" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
 
 
 # ------------------------------------------------------------------ bpa demo's exit status
@@ -119,7 +124,7 @@ def test_demo_exits_3_when_its_acceptance_check_fails(tmp_path, capsys, monkeypa
 
 
 def test_demo_help_documents_the_exit_status(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match="^0$"):
         main(["demo", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert "--warn-only" in out and "exits with status 3" in out

@@ -70,6 +70,10 @@ def _scan(p) -> None:
     p.add_argument("--steps", "-n", type=int, default=400, metavar="N",
                    help="platform steps per turn (default 400)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted scan in DIR")
+    p.add_argument("--platform-deg", type=float, default=None, metavar="DEG",
+                   help="with --resume: where the platform stands now, in degrees, when the scan "
+                        "was cut off during a move (the refusal to resume names the angles it can be "
+                        "at); otherwise the scan's own record is used")
     p.add_argument("--force", action="store_true", help="overwrite a scan already in DIR")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     v = p.add_argument_group("virtual rig")
@@ -270,6 +274,8 @@ def _scan_conflicts(args) -> str | None:
     if args.resume and args.force:
         return ("--resume and --force cannot be combined: --resume continues the scan in DIR, "
                 "--force discards it and scans again from the first step")
+    if args.platform_deg is not None and not args.resume:
+        return "--platform-deg applies to --resume only (a new scan starts where the platform stands)"
     return None
 
 

@@ -33,7 +33,7 @@ def run(args) -> int:
         rig = virtual_rig(mesh, width=args.width, height=args.height, seed=args.seed)
     try:
         result = scan(rig, steps=args.steps, out=args.out, resume=args.resume, force=args.force,
-                      progress=not args.quiet)
+                      progress=not args.quiet, platform_deg=args.platform_deg)
     finally:
         if args.port:
             rig.close()
