@@ -15,25 +15,13 @@ import pytest
 from hardware import scan, virtual_rig
 from hardware.protocols import Rig
 from triangulation import find_laser_line
+from faulty_devices import Exploding
 
 POSIX = pytest.mark.skipif(sys.platform == "win32", reason="pty emulators need POSIX")
 
 
 def _rig(**kw):
     return virtual_rig(width=kw.pop("width", 160), height=kw.pop("height", 120), **kw)
-
-
-class Exploding:
-    """A camera that fails after ``n`` captures."""
-
-    def __init__(self, cam, n):
-        self.cam, self.n = cam, n
-
-    def capture(self):
-        if self.n <= 0:
-            raise OSError("camera unplugged")
-        self.n -= 1
-        return self.cam.capture()
 
 
 def _cut_scan(out, steps=4, captures=5):

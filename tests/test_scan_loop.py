@@ -13,23 +13,11 @@ from hardware.errors import BoardDisconnectedError, ScanExistsError
 from hardware.objects import pencil_holder, sphere
 from hardware.protocols import Rig
 from hardware.virtual import VirtualCamera
+from faulty_devices import Exploding
 
 
 def _rig(**kw):
     return virtual_rig(width=kw.pop("width", 240), height=kw.pop("height", 180), **kw)
-
-
-class Exploding:
-    """A camera that fails after ``n`` captures (a cable pulled mid-scan)."""
-
-    def __init__(self, cam, n):
-        self.cam, self.n = cam, n
-
-    def capture(self):
-        if self.n <= 0:
-            raise OSError("camera unplugged")
-        self.n -= 1
-        return self.cam.capture()
 
 
 def test_scan_writes_clouds_frames_and_sidecar(tmp_path):
