@@ -190,9 +190,14 @@ def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None,
     True
     """
     pts = as_points(points)
-    n = len(pts)
     if not isinstance(k, (int, np.integer)) or k < 3:
         raise ValueError(f"k must be an integer >= 3, got {k!r}")
+    return _estimated(pts, k, _viewer_directions(pts, viewpoints, view_dirs), distinct_rows(pts))
+
+
+def _viewer_directions(pts, viewpoints, view_dirs):
+    """(n, 3) directions from each checked point toward its viewer, or None; checks both."""
+    n = len(pts)
     if viewpoints is not None and view_dirs is not None:
         raise ValueError("give viewpoints or view_dirs, not both")
     toward = None
@@ -209,7 +214,12 @@ def estimate_normals(points, *, k: int = NORMAL_NEIGHBOURS, viewpoints=None,
         if not np.isfinite(vp).all():
             raise ValueError("viewpoints contain NaN or infinite values")
         toward = _toward_viewpoints(pts, vp)
-    dup = distinct_rows(pts)
+    return toward
+
+
+def _estimated(pts, k, toward, dup):
+    """PCA normals of checked ``pts``, turned toward ``toward`` (or along the MST), with ``dup``
+    from :func:`bpa._grid.distinct_rows` (None: no exact duplicates)."""
     if dup is None:
         return _pca_oriented(pts, k, toward)
     # exact duplicates: one fit per distinct point, shared by its copies (each copy still

@@ -18,14 +18,14 @@ import numba as nb
 import numpy as np
 
 from bpa import _kernels as K
-from bpa._config import DEFAULT_RADIUS_FACTOR, NUMBA_OPTS
+from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import bounds, build_grid, distinct_rows, grid_dims, in_cell_order
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
 from bpa._validate import as_normals, as_points, as_radii
 from bpa.audit import boundary_edge_count
-from bpa.normals import estimate_normals
+from bpa.normals import _estimated, _viewer_directions
 from bpa.spacing import distinct_spacing
 
 __all__ = ["reconstruct"]
@@ -254,7 +254,10 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
 
     t = time.perf_counter()
     estimated = arg.normals is None
-    nrm = estimate_normals(arg.points, viewpoints=viewpoints) if estimated else arg.normals
+    # the checked points and their duplicate map go in as they are: checking and hashing them
+    # again (estimate_normals) would cost one more pass each over the cloud
+    nrm = (_estimated(arg.points, NORMAL_NEIGHBOURS, _viewer_directions(arg.points, viewpoints, None), dup)
+           if estimated else arg.normals)
     timings["normals"] = time.perf_counter() - t
     if dup is None:
         pts, work_nrm, n_dup = arg.points, nrm, 0

@@ -192,7 +192,7 @@ def test_an_unaddressable_grid_is_refused_before_the_normals_are_estimated(monke
     def no_normals(*args, **kwargs):
         raise AssertionError("normals estimated before the grid was checked")
 
-    monkeypatch.setattr(bpa.pivoting, "estimate_normals", no_normals)
+    monkeypatch.setattr(bpa.pivoting, "_estimated", no_normals)
     p, _ = fibonacci_sphere(200)
     far = np.vstack([p, [[1e15, 1e15, 1e15]], [[-1e15, 2e15, -3e15]]])
     with pytest.raises(ValueError, match=r"the cloud spans 1e\+16 cells along x"):

@@ -21,7 +21,7 @@ AVERAGING_METHODS = ("match", "pairs", "grid")
 
 
 def _demo(p) -> None:
-    """The description, options and runner of ``bpa demo`` on its sub-parser ``p``."""
+    """The description and options of ``bpa demo`` on its sub-parser ``p``."""
     p.description = (
         "Scan an object on the virtual two-camera rig (the built-in pencil holder by default), "
         "average the two cameras' clouds (Koyuncu & Kullu, Section 5), run Ball-Pivoting with the "
@@ -58,7 +58,7 @@ def _demo(p) -> None:
 
 
 def _scan(p) -> None:
-    """The description, options and runner of ``bpa scan`` on its sub-parser ``p``."""
+    """The description and options of ``bpa scan`` on its sub-parser ``p``."""
     p.description = (
         "Turn the platform through a full turn in --steps steps; at each step every camera takes "
         "a laser-off and a laser-on frame, the stripe is profiled and triangulated, and the step "
@@ -99,7 +99,7 @@ def _scan(p) -> None:
 
 
 def _average(p) -> None:
-    """The description, options and runner of ``bpa average`` on its sub-parser ``p``."""
+    """The description and options of ``bpa average`` on its sub-parser ``p``."""
     p.description = (
         "Average two (or more) cameras' clouds, given in one world frame, into the reduced cloud "
         "P' (Koyuncu & Kullu, Section 5). Writes a PLY whose vertices carry count_0, count_1, ...: "
@@ -120,7 +120,7 @@ def _average(p) -> None:
 
 
 def _reconstruct(p) -> None:
-    """The description, options and runner of ``bpa reconstruct`` on its sub-parser ``p``."""
+    """The description and options of ``bpa reconstruct`` on its sub-parser ``p``."""
     p.description = ("Reconstruct a mesh from a point cloud with the Ball-Pivoting Algorithm. "
                      "Input: PLY (with or without normals), XYZ text (3 or 6 columns) or the "
                      "vertices of a mesh file. Output: PLY, OBJ, STL or OFF by suffix.")
@@ -154,7 +154,7 @@ def _reconstruct(p) -> None:
 
 
 def _experiment(p) -> None:
-    """The description, options and runner of ``bpa experiment`` on its sub-parser ``p``."""
+    """The description and options of ``bpa experiment`` on its sub-parser ``p``."""
     p.description = (
         "Scan the pencil holder on the virtual rig (or reuse a scan with --scan), then run "
         "Ball-Pivoting for the paper's sets (a) r = c*d(P') on the averaged cloud and "
@@ -188,7 +188,7 @@ def _experiment(p) -> None:
 
 
 def _devices(p) -> None:
-    """The description, options and runner of ``bpa devices`` on its sub-parser ``p``."""
+    """The description and options of ``bpa devices`` on its sub-parser ``p``."""
     p.description = ("List serial ports (pyserial) and the OpenCV camera indices that deliver "
                      "frames (needs the 'camera' extra).")
     p.add_argument("--max-cameras", type=int, default=8, metavar="N",
@@ -197,7 +197,7 @@ def _devices(p) -> None:
 
 
 def _bench(p) -> None:
-    """The description, options and runner of ``bpa bench`` on its sub-parser ``p``."""
+    """The description and options of ``bpa bench`` on its sub-parser ``p``."""
     p.description = ("Runs each implementation in a fresh process on the same cloud and prints "
                      "time, microseconds per point, peak memory, faces, boundary edges, "
                      "non-manifold edges and empty-ball violations (sampled).")
