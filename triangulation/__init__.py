@@ -26,6 +26,7 @@ _LAZY = {
     "find_laser_line": "triangulation.profiler",
     "METHODS": "triangulation.profiler",
     "triangulate": "triangulation.triangulator",
+    "sample_colors": "triangulation.colour",
     "intersect_plane": "triangulation.triangulator",
     "RigCalibration": "triangulation.calibration",
     "CalibrationError": "triangulation.calibration",

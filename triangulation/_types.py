@@ -70,7 +70,11 @@ class LaserLine(NamedTuple):
 
 
 class CameraPoints(NamedTuple):
-    """Triangulated stripe points with their provenance.
+    """Triangulated stripe points with their provenance and, optionally, their colour.
+
+    The first six fields are always arrays; the two colour fields are None for a cloud without
+    colour (a grey camera, or a cloud built by a caller that has none), so positional
+    construction with the six geometric fields keeps working.
 
     Attributes
     ----------
@@ -86,6 +90,13 @@ class CameraPoints(NamedTuple):
         Image row of the stripe sample (the scan index of :class:`LaserLine`).
     col : (n,) float64
         Sub-pixel image column.
+    colors : (n, 3) uint8 or None
+        sRGB colour, RGB order, sampled in the laser-off frame at the stripe's sub-pixel
+        position (:func:`triangulation.sample_colors`); None when the cloud has no colour.
+    color_valid : (n,) bool or None
+        False where no colour could be sampled (outside the image, a grey frame): such a point
+        has no colour rather than a wrong one, and ``colors`` holds 0 there. None exactly when
+        ``colors`` is None.
     """
 
     points: np.ndarray
@@ -94,30 +105,86 @@ class CameraPoints(NamedTuple):
     frame: np.ndarray
     row: np.ndarray
     col: np.ndarray
+    colors: np.ndarray | None = None
+    color_valid: np.ndarray | None = None
 
     def __len__(self):
         """Number of points (not the number of fields)."""
         return int(self.points.shape[0])
+
+    @property
+    def has_colors(self) -> bool:
+        """Whether the cloud carries colour arrays (some entries may still be invalid)."""
+        return self.colors is not None
 
     @classmethod
     def empty(cls):
         return cls(np.empty((0, 3)), np.empty((0, 3)), np.empty(0, np.int64),
                    np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0))
 
+    def with_colors(self, colors, color_valid=None) -> "CameraPoints":
+        """This cloud with ``colors`` ((n, 3) uint8) and ``color_valid`` ((n,) bool, default all
+        true); None for both removes the colour.
+
+        Raises
+        ------
+        ValueError
+            Shapes that do not match the cloud, or ``color_valid`` without ``colors``.
+        TypeError
+            ``colors`` not uint8.
+        """
+        colors, color_valid = _checked_colors(colors, color_valid, len(self))
+        return self._replace(colors=colors, color_valid=color_valid)
+
     @classmethod
     def concatenate(cls, parts):
-        """Concatenate a sequence of :class:`CameraPoints` (an empty sequence gives empty arrays)."""
+        """Concatenate a sequence of :class:`CameraPoints` (an empty sequence gives empty arrays).
+
+        Colour travels: when no part has colour the result has None; when some have, parts
+        without colour contribute invalid entries (``colors`` 0, ``color_valid`` False).
+        """
         parts = list(parts)
         for i, p in enumerate(parts):
             if not isinstance(p, CameraPoints):
                 raise TypeError(f"parts[{i}] must be CameraPoints, got {type(p).__name__}")
         if not parts:
             return cls.empty()
-        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in cls._fields))
+        geometric = [np.concatenate([getattr(p, f) for p in parts]) for f in cls._fields[:6]]
+        if all(p.colors is None for p in parts):
+            return cls(*geometric)
+        colors = np.concatenate([p.colors if p.colors is not None else np.zeros((len(p), 3), np.uint8)
+                                 for p in parts])
+        valid = np.concatenate([p.color_valid if p.colors is not None else np.zeros(len(p), bool)
+                                for p in parts])
+        return cls(*geometric, colors, valid)
 
     def select(self, mask):
+        """The points where ``mask`` ((n,) bool, or an index array) selects; colour travels."""
         m = np.asarray(mask)
-        return CameraPoints(*(getattr(self, f)[m] for f in self._fields))
+        colors = None if self.colors is None else self.colors[m]
+        valid = None if self.color_valid is None else self.color_valid[m]
+        return CameraPoints(*(getattr(self, f)[m] for f in self._fields[:6]), colors, valid)
+
+
+def _checked_colors(colors, color_valid, n: int):
+    """``(colors, color_valid)`` checked against ``n`` points: (n, 3) uint8 and (n,) bool, or
+    None and None (a cloud without colour)."""
+    if colors is None:
+        if color_valid is not None:
+            raise ValueError("color_valid given without colors")
+        return None, None
+    c = np.asarray(colors)
+    if c.dtype != np.uint8:
+        raise TypeError(f"colors must be uint8 sRGB, got dtype {c.dtype}")
+    if c.shape != (n, 3):
+        raise ValueError(f"colors must be ({n}, 3) for {n} points, got shape {c.shape}")
+    if color_valid is None:
+        v = np.ones(n, dtype=bool)
+    else:
+        v = np.asarray(color_valid)
+        if v.dtype != np.bool_ or v.shape != (n,):
+            raise ValueError(f"color_valid must be ({n},) bool, got {v.dtype} {v.shape}")
+    return np.ascontiguousarray(c), np.ascontiguousarray(v)
 
 
 # NamedTuple's _make (used by _replace) checks len() of the new tuple, which __len__ above
