@@ -29,6 +29,7 @@ _LAZY = {
     "pencil_holder": "hardware.objects",
     "sphere": "hardware.objects",
     "place_object": "hardware.objects",
+    "rest_poses": "hardware.objects",
     "Placement": "hardware.objects",
     "VirtualRig": "hardware.virtual",
     "virtual_rig": "hardware.virtual",

@@ -7,15 +7,15 @@ All objects are in millimetres in the object frame of the turntable: standing on
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from bpa.samples import MESHES, mesh_path
 
-__all__ = ["pencil_holder", "sphere", "place_object", "Placement", "PLACE_TOL_MM", "MM_RANGE",
-           "FIT_SIZE_MM"]
+__all__ = ["pencil_holder", "sphere", "place_object", "rest_poses", "Placement", "PLACE_TOL_MM",
+           "MM_RANGE", "FIT_SIZE_MM", "ROTATION_TOL"]
 
 #: A mesh "already stands on the platform" when its lowest point is within this of y = 0 and the
 #: centre of its bounding box within this of the rotation axis (x = z = 0), in mm.
@@ -27,6 +27,12 @@ MM_RANGE = (10.0, 200.0)
 #: Otherwise (units unknown: metres, unit-less models) it is scaled so that its largest extent is
 #: this many mm: the size of the default pencil holder, which the virtual rig's cameras frame.
 FIT_SIZE_MM = 100.0
+
+#: How far a given ``rotation`` may be from a proper rotation (``|R Rᵀ - I|`` and ``|det R - 1|``).
+ROTATION_TOL = 1e-6
+
+#: trimesh's stable poses rest the mesh on the xy plane (z up); this turns z up into our y up.
+_Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 _BUILT_IN = "pencil holder (built-in)"
 
@@ -178,6 +184,10 @@ class Placement:
         Translation applied after scaling (mm).
     rule : str
         Which placement rule was applied, in words.
+    rotation : (3, 3) float64
+        Rotation applied to the input's coordinates before scaling and translation (the
+        identity unless ``place_object(rotation=...)`` gave one): a point ``x`` of the input is
+        at ``scale * rotation @ x + offset`` on the platform.
     """
 
     mesh: object
@@ -185,6 +195,7 @@ class Placement:
     scale: float
     offset: np.ndarray
     rule: str
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
 
     @property
     def size(self) -> float:
@@ -196,11 +207,12 @@ class Placement:
         lo, hi = self.mesh.bounds
         return {"source": self.source, "scale": float(self.scale),
                 "offset_mm": [float(x) for x in self.offset], "rule": self.rule,
+                "rotation": [[float(x) for x in row] for row in np.asarray(self.rotation)],
                 "size_mm": self.size, "bounds_mm": [[float(x) for x in lo], [float(x) for x in hi]],
                 "true_area_mm2": float(self.mesh.area), "true_faces": int(len(self.mesh.faces))}
 
 
-def place_object(mesh=None, *, scale=None) -> Placement:
+def place_object(mesh=None, *, scale=None, rotation=None) -> Placement:
     """The object to scan, in mm, standing on the platform centre.
 
     Rules, in this order:
@@ -216,7 +228,13 @@ def place_object(mesh=None, *, scale=None) -> Placement:
        bounding box on the y axis; and, when its largest extent is outside :data:`MM_RANGE`
        (units unknown: the bundled bunny is in metres, spot and fandisk are unit-less), scaled
        first so that the largest extent is :data:`FIT_SIZE_MM` (the pencil holder's size, which
-       the virtual cameras frame). The object is never rotated: y is up.
+       the virtual cameras frame). The object is not rotated unless ``rotation`` says so: y is up.
+
+    A ``rotation`` is applied to the input's coordinates (about the input's origin) before these
+    rules, so that a resting pose (:func:`rest_poses`) is placed by the same rule as the upright
+    object; a rotated mesh is always moved to stand on the platform centre (rule 4), and the unit
+    rule judges the extent of the input before the rotation, so that every pose of an object is
+    scaled alike.
 
     Parameters
     ----------
@@ -226,6 +244,11 @@ def place_object(mesh=None, *, scale=None) -> Placement:
         (not modified).
     scale : float, optional
         Explicit factor (e.g. 1000 for metres); turns off the automatic unit rule.
+    rotation : (3, 3) or (4, 4) array_like of float, optional
+        A proper rotation (orthonormal, determinant +1, within :data:`ROTATION_TOL`), or a rigid
+        4 x 4 transform whose translation is ignored (as :func:`trimesh.poses.compute_stable_poses`
+        gives them, once turned to y up; :func:`rest_poses` does that). Recorded in
+        ``placement.rotation``.
 
     Returns
     -------
@@ -239,7 +262,7 @@ def place_object(mesh=None, *, scale=None) -> Placement:
         A path that does not exist (and is not a sample name).
     ValueError
         ``scale`` not positive, a file that cannot be read or holds no triangles, non-finite
-        coordinates, a mesh of zero size.
+        coordinates, a mesh of zero size, a ``rotation`` that is not a proper rotation.
 
     Examples
     --------
@@ -251,37 +274,30 @@ def place_object(mesh=None, *, scale=None) -> Placement:
 
     if scale is not None:
         scale = _positive_float("scale", scale)
+    rot = _checked_rotation(rotation)
     if mesh is None:
-        if scale is None:
+        if scale is None and rot is None:
             return Placement(pencil_holder(), _BUILT_IN, 1.0, np.zeros(3),
                              "built-in object, already standing on the platform")
-        tm, source = pencil_holder(), _BUILT_IN
-    elif isinstance(mesh, trimesh.Trimesh):
-        if len(mesh.faces) == 0:
-            raise ValueError("mesh holds no triangles")
-        tm, source = mesh, "trimesh.Trimesh"
-    elif isinstance(mesh, (str, Path)):
-        path = Path(mesh)
-        if not path.exists() and str(mesh) in MESHES:
-            path, source = mesh_path(str(mesh)), f"{mesh} (bundled sample)"
-        else:
-            source = str(path)
-        tm = _read_mesh(path)
-    else:
-        raise ValueError(f"mesh must be None, a path, a sample name or a trimesh.Trimesh, "
-                         f"got {type(mesh).__name__}")
+    tm, source = _load_input(mesh)
     v = np.asarray(tm.vertices, dtype=np.float64)
     faces = np.asarray(tm.faces, dtype=np.int64)
     if not np.isfinite(v).all():
         raise ValueError("mesh has non-finite vertex coordinates")
-    extent = float(np.max(v.max(0) - v.min(0)))
+    extent = float(np.max(v.max(0) - v.min(0)))   # of the input as it is: the same in every pose
     if not extent > 0:
         raise ValueError("mesh has zero size")
+    turned = ""
+    if rot is not None:
+        v = v @ rot.T
+        turned = "rotated as given; "
+    rot = np.eye(3) if rot is None else rot
     if scale is None:
-        if _stands(v) and MM_RANGE[0] <= extent <= MM_RANGE[1]:
+        if not turned and _stands(v) and MM_RANGE[0] <= extent <= MM_RANGE[1]:
             return Placement(trimesh.Trimesh(v.copy(), faces, process=False), source, 1.0,
                              np.zeros(3), f"already stands on the platform (within "
-                                          f"{PLACE_TOL_MM} mm) and is {extent:.4g} mm: scanned where it is")
+                                          f"{PLACE_TOL_MM} mm) and is {extent:.4g} mm: scanned where it is",
+                             rot)
         if MM_RANGE[0] <= extent <= MM_RANGE[1]:
             factor, why = 1.0, f"taken as mm ({extent:.4g} mm)"
         else:
@@ -291,13 +307,102 @@ def place_object(mesh=None, *, scale=None) -> Placement:
     else:
         factor, why = scale, f"scaled by {scale:g} (given)"
     v = v * factor
-    if _stands(v):
+    if not turned and _stands(v):
         return Placement(trimesh.Trimesh(v, faces, process=False), source, factor, np.zeros(3),
-                         why + "; already stands on the platform: not moved")
+                         why + "; already stands on the platform: not moved", rot)
     lo, hi = v.min(0), v.max(0)
     offset = -np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
     return Placement(trimesh.Trimesh(v + offset, faces, process=False), source, factor, offset,
-                     why + "; moved to stand on the platform centre (min y = 0, bbox centre on the axis)")
+                     turned + why + "; moved to stand on the platform centre (min y = 0, bbox "
+                     "centre on the axis)", rot)
+
+
+def _checked_rotation(rotation):
+    """``rotation`` as a (3, 3) float64 proper rotation, or None; raises ValueError otherwise."""
+    if rotation is None:
+        return None
+    try:
+        r = np.array(rotation, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"rotation must be a (3, 3) rotation or a (4, 4) rigid transform of "
+                         f"numbers, got {type(rotation).__name__}") from None
+    if r.shape == (4, 4):
+        if not (np.isfinite(r).all() and np.allclose(r[3], [0.0, 0.0, 0.0, 1.0], atol=ROTATION_TOL)):
+            raise ValueError(f"rotation (4, 4) must be a rigid transform with last row 0 0 0 1, "
+                             f"got last row {r[3].tolist()}")
+        r = r[:3, :3].copy()
+    if r.shape != (3, 3):
+        raise ValueError(f"rotation must be (3, 3) or (4, 4), got shape {r.shape}")
+    if not np.isfinite(r).all():
+        raise ValueError("rotation holds non-finite numbers")
+    ortho = float(np.max(np.abs(r @ r.T - np.eye(3))))
+    det = float(np.linalg.det(r))
+    if ortho > ROTATION_TOL or abs(det - 1.0) > ROTATION_TOL:
+        raise ValueError(f"rotation must be a proper rotation (orthonormal, determinant +1, within "
+                         f"{ROTATION_TOL:g}); got |R R^T - I| = {ortho:.3g}, det = {det:.6g}")
+    return r
+
+
+def rest_poses(mesh=None, n: int = 4) -> list:
+    """The ``n`` most probable resting poses of a mesh on a flat platform, as y-up rotations.
+
+    Computed by :func:`trimesh.poses.compute_stable_poses` on the input as it is (before
+    placement; the poses of a shape do not depend on its scale or position), turned from
+    trimesh's z up to the platform's y up. Give one to :func:`place_object` as ``rotation``.
+
+    Parameters
+    ----------
+    mesh : None, str, Path or trimesh.Trimesh
+        As :func:`place_object` takes it (None is the pencil holder).
+    n : int
+        How many poses at most (>= 1); fewer when the shape has fewer.
+
+    Returns
+    -------
+    list of (3, 3) float64
+        Proper rotations, the most probable pose first. The first of the pencil holder stands it
+        on its bottom (upright, up to a spin about the vertical).
+
+    Raises
+    ------
+    ValueError, TypeError, FileNotFoundError
+        As :func:`place_object` for ``mesh``; ``n`` not an integer >= 1.
+    """
+    from trimesh.poses import compute_stable_poses   # heavy, and it needs networkx
+
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    tm, _ = _load_input(mesh)
+    if not np.isfinite(np.asarray(tm.vertices, dtype=np.float64)).all():
+        raise ValueError("mesh has non-finite vertex coordinates")
+    transforms, _probabilities = compute_stable_poses(tm)   # sorted, most probable first
+    out = []
+    for t in transforms[: int(n)]:
+        r = _Z_UP_TO_Y_UP @ np.asarray(t, dtype=np.float64)[:3, :3]
+        u, _, vt = np.linalg.svd(r)             # re-orthonormalise the float noise away
+        out.append(u @ vt)
+    return out
+
+
+def _load_input(mesh):
+    """(trimesh.Trimesh as read, source in words) of what :func:`place_object` takes."""
+    import trimesh  # heavy (~0.3 s): only objects need it, not `import hardware`
+
+    if mesh is None:
+        return pencil_holder(), _BUILT_IN
+    if isinstance(mesh, trimesh.Trimesh):
+        if len(mesh.faces) == 0:
+            raise ValueError("mesh holds no triangles")
+        return mesh, "trimesh.Trimesh"
+    if isinstance(mesh, (str, Path)):
+        path = Path(mesh)
+        if not path.exists() and str(mesh) in MESHES:
+            path, source = mesh_path(str(mesh)), f"{mesh} (bundled sample)"
+        else:
+            source = str(path)
+        return _read_mesh(path), source
+    raise ValueError(f"mesh must be None, a path, a sample name or a trimesh.Trimesh, "
+                     f"got {type(mesh).__name__}")
 
 
 def _stands(v: np.ndarray) -> bool:

@@ -307,3 +307,61 @@ def test_section_of_a_sphere_is_its_circle():
         assert 2 * np.pi * r * 0.985 < perimeter <= 2 * np.pi * r * (1 + 1e-9)
 
     check()
+
+
+# -- poses: place_object(rotation=) and rest_poses ------------------------------------------------
+
+def test_rotation_is_applied_before_the_placement_rule_and_recorded():
+    from hardware.objects import rest_poses
+    turn = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # 90° about x
+    placed = place_object(rotation=turn)
+    holder = pencil_holder()
+    expected = holder.vertices @ turn.T
+    lo, hi = expected.min(0), expected.max(0)
+    expected = expected - np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
+    assert np.allclose(placed.mesh.vertices, expected, atol=1e-12)
+    assert float(placed.mesh.bounds[0, 1]) == pytest.approx(0.0, abs=1e-12)
+    assert np.array_equal(placed.rotation, turn) and placed.as_dict()["rotation"][1] == [0.0, 0.0, -1.0]
+    assert np.array_equal(place_object().rotation, np.eye(3))
+    # a 4 x 4 transform: its translation is ignored
+    rigid = np.eye(4)
+    rigid[:3, :3] = turn
+    rigid[:3, 3] = (5.0, -7.0, 3.0)
+    assert np.allclose(place_object(rotation=rigid).mesh.vertices, placed.mesh.vertices, atol=1e-12)
+    # every pose of an object is scaled alike (the unit rule judges the unrotated input)
+    scales = {round(place_object("bunny", rotation=r).scale, 9) for r in rest_poses("bunny", 3)}
+    assert len(scales) == 1 and scales == {round(place_object("bunny").scale, 9)}
+
+
+def test_rest_poses_are_proper_rotations_that_rest_the_object():
+    from hardware.objects import rest_poses
+    poses = rest_poses(None, 3)
+    assert len(poses) == 3
+    for r in poses:
+        assert r.shape == (3, 3) and np.allclose(r @ r.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
+    # the most probable pose of the cup stands it on its bottom: y stays up
+    assert abs(poses[0][1, 1]) == pytest.approx(1.0, abs=1e-9) and poses[0][1, 1] > 0
+    # a resting pose lies on a face of the convex hull: three or more hull vertices touch y = 0
+    hull = trimesh.convex.convex_hull(place_object(rotation=poses[1]).mesh)
+    assert int(np.sum(hull.vertices[:, 1] < 1e-6)) >= 3
+    assert float(place_object(rotation=poses[1]).mesh.extents[1]) < 90.0   # lying on its side
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.diag([1.0, 1.0, -1.0]), "proper rotation"),
+    (2 * np.eye(3), "proper rotation"),
+    (np.eye(2), r"\(3, 3\) or \(4, 4\)"),
+    (np.full((3, 3), np.nan), "non-finite"),
+    (np.ones((4, 4)), "last row 0 0 0 1"),
+    ("x", "rotation must be"),
+])
+def test_place_object_rejects_bad_rotations(bad, match):
+    with pytest.raises(ValueError, match=match):
+        place_object(rotation=bad)
+
+
+def test_rest_poses_rejects_bad_n():
+    from hardware.objects import rest_poses
+    with pytest.raises(ValueError, match="n must be an integer >= 1"):
+        rest_poses(None, 0)
