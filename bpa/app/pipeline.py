@@ -42,7 +42,7 @@ from bpa.app._checks import d_choice, integer, positive_float, positive_int
 from bpa.app._config import DEFAULT_STEPS
 from bpa.app.preview import save_preview
 from bpa.app.report import mesh_report
-from bpa.io import json_safe, read_points, write_points
+from bpa.io import PointData, json_safe, read_points, write_points
 from bpa.radii import ResolutionWarning, auto_radii, bridged_gap, normal_neighbours
 from bpa.spacing import mean_spacing
 from hardware import Placement, load_scan, place_object, scan, virtual_rig
@@ -52,9 +52,10 @@ from triangulation import CameraPoints
 
 
 __all__ = [
-    "VirtualScan", "ScanClouds", "DemoResult", "virtual_scan", "read_scan_clouds", "average",
-    "paper_radius", "resolution_check", "mesh_from_cloud", "scan_to_mesh", "say", "DEMO_FILES",
-    "DEFAULT_STEPS", "PREVIEW_VIEWS", "AUTO",
+    "VirtualScan", "ScanClouds", "ScanColors", "DemoResult", "virtual_scan", "read_scan_clouds",
+    "read_scan_colors", "point_colors", "average", "paper_radius", "resolution_check", "mesh_from_cloud",
+    "scan_to_mesh", "say", "DEMO_FILES", "DEFAULT_STEPS", "PREVIEW_VIEWS", "AUTO", "NO_COLOR",
+    "mesh_colors", "write_averaged",
 ]
 
 #: The ``radius`` that asks for radii fitted to the scan's resolution (:func:`bpa.radii.auto_radii`).
@@ -66,6 +67,13 @@ DEMO_FILES = ("camera1.ply", "camera2.ply", "averaged.ply", "mesh.ply", "report.
 #: The two views of ``preview.png`` (azimuth, elevation in degrees): front-right and back-left,
 #: from a little above, so that between them every side of the object is seen.
 PREVIEW_VIEWS = ((30.0, 25.0), (210.0, 25.0))
+
+#: The sRGB colour a mesh file gives a vertex that has no colour (no camera sampled one): a
+#: neutral mid grey, never a colour taken from elsewhere. The report counts these vertices.
+NO_COLOR = (128, 128, 128)
+
+#: The per-point property of a point PLY that marks which colours are valid (uchar 0/1).
+COLOR_VALID_PROPERTY = "color_valid"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -120,6 +128,22 @@ class ScanClouds(NamedTuple):
     clouds: list
     normals: list
     settings: dict
+
+
+class ScanColors(NamedTuple):
+    """The camera clouds' colours of a finished scan folder (:func:`read_scan_colors`).
+
+    Attributes
+    ----------
+    colors : list of (n_i, 3) uint8, or None
+        sRGB per point, one array per camera; None when no camera cloud has colour.
+    color_valid : list of (n_i,) bool, or None
+        False where a point has no colour (a camera cloud without colour: all False); None
+        exactly when ``colors`` is.
+    """
+
+    colors: list | None
+    color_valid: list | None
 
 
 @dataclass
@@ -234,11 +258,7 @@ def read_scan_clouds(folder, *, cameras: int = 2) -> ScanClouds:
         A camera cloud is missing or carries no normals.
     """
     folder = Path(folder)
-    files = [folder / f"camera{i + 1}.ply" for i in range(positive_int("cameras", cameras))]
-    missing = [str(f) for f in files if not f.exists()]
-    if missing:
-        raise ValueError(f"scan {str(folder)!r} is not a finished scan: {', '.join(missing)} missing")
-    data = [read_points(f) for f in files]
+    data = _read_camera_files(folder, cameras)
     if any(x.normals is None for x in data):
         raise ValueError(f"scan {str(folder)!r}: the camera clouds carry no normals")
     settings = {"scan": str(folder)}
@@ -254,7 +274,93 @@ def read_scan_clouds(folder, *, cameras: int = 2) -> ScanClouds:
     return ScanClouds([x.points for x in data], [x.normals for x in data], settings)
 
 
-def average(clouds, normals=None, *, method=None, region_size=None) -> AveragedCloud:
+def _read_camera_files(folder: Path, cameras) -> list:
+    """``bpa.io.PointData`` of ``camera1.ply`` ... ``camera<cameras>.ply`` in ``folder``."""
+    files = [folder / f"camera{i + 1}.ply" for i in range(positive_int("cameras", cameras))]
+    missing = [str(f) for f in files if not f.exists()]
+    if missing:
+        raise ValueError(f"scan {str(folder)!r} is not a finished scan: {', '.join(missing)} missing")
+    return [read_points(f) for f in files]
+
+
+def point_colors(data) -> tuple:
+    """``(colors, color_valid)`` of a point file read by :func:`bpa.io.read_points`.
+
+    Parameters
+    ----------
+    data : bpa.io.PointData
+
+    Returns
+    -------
+    colors : (n, 3) uint8 or None
+    color_valid : (n,) bool or None
+        From the file's ``color_valid`` property when it has one (written by ``bpa demo`` and
+        ``bpa average``), else all true; None exactly when ``colors`` is.
+    """
+    if data.colors is None:
+        return None, None
+    colors = np.ascontiguousarray(data.colors, dtype=np.uint8)
+    flag = data.properties.get(COLOR_VALID_PROPERTY)
+    valid = np.ones(len(colors), bool) if flag is None else np.asarray(flag) != 0
+    return colors, valid
+
+
+def read_scan_colors(folder, *, cameras: int = 2) -> ScanColors:
+    """The camera clouds' colours of a finished scan, in the order of :func:`read_scan_clouds`.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Holds ``camera1.ply`` ... ``camera<cameras>.ply``.
+    cameras : int
+
+    Returns
+    -------
+    ScanColors
+        ``(None, None)`` when no camera cloud carries ``red green blue``; a camera cloud
+        without colour beside one with colour gives all-invalid entries.
+
+    Raises
+    ------
+    ValueError
+        A camera cloud is missing.
+    """
+    data = _read_camera_files(Path(folder), cameras)
+    pairs = [point_colors(x) for x in data]
+    if all(c is None for c, _ in pairs):
+        return ScanColors(None, None)
+    sizes = [len(x.points) for x in data]
+    colors = [c if c is not None else np.zeros((k, 3), np.uint8) for (c, _), k in zip(pairs, sizes)]
+    valid = [v if v is not None else np.zeros(k, bool) for (_, v), k in zip(pairs, sizes)]
+    return ScanColors(colors, valid)
+
+
+def _color_options(clouds, colors, color_valid, view_dirs) -> dict:
+    """The colour keywords of :func:`averaging.average_clouds`: the given ones, else those the
+    ``CameraPoints`` carry (their colours and view directions); empty without any colour, so
+    that a cloud without colour is averaged exactly as before."""
+    if colors is None:
+        if color_valid is not None:
+            raise ValueError("color_valid given without colors")
+        carried = [c.colors if isinstance(c, CameraPoints) else None for c in clouds]
+        if all(c is None for c in carried):
+            return {}
+        colors = carried
+        color_valid = [c.color_valid if isinstance(c, CameraPoints) else None for c in clouds]
+    if all(c is None for c in colors):
+        return {}
+    if view_dirs is None and all(isinstance(c, CameraPoints) for c in clouds):
+        view_dirs = [c.view_dirs for c in clouds]
+    kw = {"colors": list(colors)}
+    if color_valid is not None:
+        kw["color_valid"] = list(color_valid)
+    if view_dirs is not None:
+        kw["view_dirs"] = list(view_dirs)
+    return kw
+
+
+def average(clouds, normals=None, *, method=None, region_size=None, colors=None, color_valid=None,
+            view_dirs=None) -> AveragedCloud:
     """The paper's averaging routine on the cameras' clouds (:func:`averaging.average_clouds`).
 
     Parameters
@@ -266,16 +372,51 @@ def average(clouds, normals=None, *, method=None, region_size=None) -> AveragedC
         Default: the averaging package's default (``"match"``).
     region_size : float, optional
         Default: the paper's reading s = min d(P_i).
+    colors : sequence of (n_i, 3) uint8 or None, optional
+        sRGB per point, one entry per cloud (None for a cloud without colour). Default: the
+        colours the ``CameraPoints`` carry.
+    color_valid : sequence of (n_i,) bool or None, optional
+        False where a point has no colour. Default: the ``CameraPoints``' own.
+    view_dirs : sequence of (n_i, 3) float64, optional
+        Unit vectors toward the camera that saw each point: with ``normals`` they weight the
+        colours of merged points by how squarely each camera saw the surface. Default: the
+        ``CameraPoints``' own.
 
     Returns
     -------
     averaging.AveragedCloud
+        With ``colors`` and ``color_valid`` when any cloud has colour (averaged in linear
+        light); its points, normals and counts do not depend on the colours.
     """
     if clouds is None or len(clouds) == 0:
         raise ValueError("clouds must hold at least one cloud")
     kw = {} if method is None else {"method": method}
+    kw.update(_color_options(clouds, colors, color_valid, view_dirs))
     points = [c.points if isinstance(c, CameraPoints) else c for c in clouds]
     return average_clouds(points, normals=normals, region_size=region_size, **kw)
+
+
+def write_averaged(path, averaged: AveragedCloud, *, force: bool = False) -> Path:
+    """Write an averaged cloud as PLY: points, normals (when it has them), the per-cloud counts
+    ``count_0``, ``count_1`` ... (int32) and, when it has colour, ``red green blue`` (uchar)
+    with the ``color_valid`` flags (uchar 0/1) that :func:`point_colors` reads back.
+
+    Parameters
+    ----------
+    path : str or Path
+    averaged : averaging.AveragedCloud
+    force : bool
+        Overwrite an existing file.
+
+    Returns
+    -------
+    Path
+    """
+    props = {f"count_{i}": averaged.counts[:, i].astype(np.int32) for i in range(averaged.counts.shape[1])}
+    colors = getattr(averaged, "colors", None)
+    if colors is not None:
+        props[COLOR_VALID_PROPERTY] = np.asarray(averaged.color_valid, dtype=np.uint8)
+    return write_points(path, averaged.points, averaged.normals, props, colors=colors, force=force)
 
 
 def _radius(averaged: AveragedCloud, c: float, d: str) -> float:
@@ -315,8 +456,56 @@ def _auto_check(radius) -> bool:
     return False
 
 
+def mesh_colors(colors, color_valid=None) -> np.ndarray:
+    """The vertex colours a mesh file gets: ``colors`` where valid, :data:`NO_COLOR` elsewhere.
+
+    Parameters
+    ----------
+    colors : (n, 3) uint8
+        sRGB.
+    color_valid : (n,) bool, optional
+        Default: all valid.
+
+    Returns
+    -------
+    (n, 3) uint8
+        A new array.
+
+    Raises
+    ------
+    TypeError
+        ``colors`` not uint8 or ``color_valid`` not bool.
+    ValueError
+        Shapes that do not match.
+    """
+    c = np.asarray(colors)
+    if c.dtype != np.uint8:
+        raise TypeError(f"colors must be uint8 sRGB, got dtype {c.dtype}")
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise ValueError(f"colors must have shape (n, 3), got {c.shape}")
+    out = c.copy()
+    if color_valid is not None:
+        valid = np.asarray(color_valid)
+        if valid.dtype != np.bool_:
+            raise TypeError(f"color_valid must be bool, got dtype {valid.dtype}")
+        if valid.shape != (len(c),):
+            raise ValueError(f"color_valid must have shape ({len(c)},), got {valid.shape}")
+        out[~valid] = NO_COLOR
+    return out
+
+
+def _cloud(points, colors, color_valid):
+    """``points`` as :func:`bpa.reconstruct` takes them: the array itself without colours, else a
+    cloud object carrying the vertex colours (:func:`mesh_colors`) into ``Mesh.colors``."""
+    if colors is None:
+        if color_valid is not None:
+            raise ValueError("color_valid given without colors")
+        return points
+    return PointData(np.asarray(points), colors=mesh_colors(colors, color_valid))
+
+
 def mesh_from_cloud(points, *, normals=None, radius=None, c: float = 2.5, workers=None,
-                    progress: bool = False) -> Mesh:
+                    progress: bool = False, colors=None, color_valid=None) -> Mesh:
     """Ball-Pivoting on a cloud: :func:`bpa.reconstruct` with one radius, or ``"auto"`` radii.
 
     Parameters
@@ -330,10 +519,16 @@ def mesh_from_cloud(points, *, normals=None, radius=None, c: float = 2.5, worker
         otherwise. ``"auto"``: that radius first, then the larger radii that the gaps measured
         on the cloud need (:func:`bpa.radii.auto_radii`).
     c : float
+    colors : (n, 3) uint8, optional
+        sRGB per point (an AveragedCloud brings its own): the mesh's vertex colours.
+    color_valid : (n,) bool, optional
+        False where a point has no colour: its vertex gets :data:`NO_COLOR`.
 
     Returns
     -------
     bpa.Mesh
+        ``colors`` (n, 3) float64 in [0, 1] when the cloud had colour; the same faces as
+        without colour.
     """
     c = positive_float("c", c)
     auto = _auto_check(radius)
@@ -343,15 +538,18 @@ def mesh_from_cloud(points, *, normals=None, radius=None, c: float = 2.5, worker
             radius = _radius(points, c, "estimate")
         if normals is None:
             normals = points.normals
+        if colors is None:
+            colors, color_valid = getattr(points, "colors", None), getattr(points, "color_valid", None)
         d = points.d_estimate if points.d_estimate > 0 else None
         points = points.points
+    cloud = _cloud(points, colors, color_valid)
     if auto:
         radii = auto_radii(points, c=c, d=d)
-        return reconstruct(points, radii, normals=normals, workers=workers, progress=progress)
+        return reconstruct(cloud, radii, normals=normals, workers=workers, progress=progress)
     if radius is not None:
         radius = positive_float("radius", radius)
-        return reconstruct(points, radius, normals=normals, workers=workers, progress=progress)
-    return reconstruct(points, normals=normals, radius_factor=c, workers=workers, progress=progress)
+        return reconstruct(cloud, radius, normals=normals, workers=workers, progress=progress)
+    return reconstruct(cloud, normals=normals, radius_factor=c, workers=workers, progress=progress)
 
 
 def _steps_advice(res: ScanResolution, radius: float, normals_k: int) -> str:
@@ -577,6 +775,7 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         st.say("[2/5] average the two clouds")
         kw = {} if method is None else {"method": method}
         normals, normals_k = st.timed("normals", _auto_normals, vs) if auto else (vs.normals, None)
+        kw.update(_color_options(vs.clouds, None, None, None))
         av = st.timed("average", average_clouds, [cl.points for cl in vs.clouds], normals=normals, **kw)
         d_union = st.timed("d_union", mean_spacing, np.concatenate([cl.points for cl in vs.clouds]))
         radii = st.timed("radii", _auto_ball, vs, av, c, d) if auto else (radius or _radius(av, c, d),)
@@ -588,7 +787,8 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         check = _check_resolution(vs, radii[-1], auto, normals_k)
 
         st.say("[3/5] Ball-Pivoting")
-        m = st.timed("reconstruct", reconstruct, av.points, radii if auto else radii[0],
+        cloud = _cloud(av.points, getattr(av, "colors", None), getattr(av, "color_valid", None))
+        m = st.timed("reconstruct", reconstruct, cloud, radii if auto else radii[0],
                      normals=av.normals, progress=progress)
         st.say(f"      {m.n_faces} faces in {st.timings['reconstruct']:.1f} s")
 
@@ -656,8 +856,7 @@ def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radiu
     """Write averaged.ply, mesh.ply and preview.png; the paths of every demo file but report.json."""
     t = time.perf_counter()
     paths = {"camera1.ply": vs.paths[0], "camera2.ply": vs.paths[1]}
-    props = {f"count_{i}": av.counts[:, i].astype(np.int32) for i in range(av.counts.shape[1])}
-    paths["averaged.ply"] = write_points(folder / "averaged.ply", av.points, av.normals, props, force=True)
+    paths["averaged.ply"] = write_averaged(folder / "averaged.ply", av, force=True)
     paths["mesh.ply"] = Path(m.save(folder / "mesh.ply", force=True))
     stages.timings["write"] = time.perf_counter() - t
     if preview:

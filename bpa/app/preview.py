@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from bpa.app._config import NUMBA_OPTS
+from bpa.colour import linear_to_srgb, srgb_to_linear
 from bpa.io import check_output_path
 
 __all__ = ["render", "save_preview", "tile"]
@@ -27,8 +28,10 @@ BACK_COLOUR = (0.85, 0.45, 0.30)
 
 
 @njit(**NUMBA_OPTS)
-def _raster(sx, sy, sz, shade, back, faces, width, height, zbuf, ibuf, bbuf):
-    """Fill the z-buffer: per pixel the nearest face's interpolated shade (smaller z = nearer)."""
+def _raster(sx, sy, sz, corner, back, faces, width, height, zbuf, ibuf, bbuf):
+    """Fill the z-buffer: per pixel the nearest face's values ``corner`` (m, 3, k) interpolated
+    from its three corners into ``ibuf`` (height, width, k) (smaller z = nearer)."""
+    channels = corner.shape[2]
     for f in range(faces.shape[0]):
         a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
         x0, y0, z0 = sx[a], sy[a], sz[a]
@@ -55,8 +58,8 @@ def _raster(sx, sy, sz, shade, back, faces, width, height, zbuf, ibuf, bbuf):
                 z = w0 * z0 + w1 * z1 + w2 * z2
                 if z < zbuf[py, px]:
                     zbuf[py, px] = z
-                    s = w0 * shade[f, 0] + w1 * shade[f, 1] + w2 * shade[f, 2]
-                    ibuf[py, px] = s
+                    for k in range(channels):
+                        ibuf[py, px, k] = w0 * corner[f, 0, k] + w1 * corner[f, 1, k] + w2 * corner[f, 2, k]
                     bbuf[py, px] = is_back
 
 
@@ -73,7 +76,8 @@ def _rotation(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
 
 def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600,
            azimuth: float = 30.0, elevation: float = 25.0, supersample: int = 2,
-           background=((0.97, 0.97, 0.99), (0.80, 0.83, 0.88)), bounds=None) -> np.ndarray:
+           background=((0.97, 0.97, 0.99), (0.80, 0.83, 0.88)), bounds=None,
+           colors=None, color_valid=None) -> np.ndarray:
     """Render a triangle mesh to an RGB image.
 
     Orthographic view from ``azimuth`` degrees about the y axis (0 = from +z) and ``elevation``
@@ -96,17 +100,27 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
         Top and bottom colours of the vertical background gradient.
     bounds : (2, 3) array_like of float, optional
         Box to frame instead of the mesh's own (so that several meshes share one framing).
+    colors : (n, 3) uint8 or (n, 3) float in [0, 1], optional
+        sRGB vertex colours (8-bit, or 8-bit divided by 255 as :attr:`bpa.Mesh.colors` holds
+        them). The outside of the surface is then shaded with them, interpolated across each
+        face in linear light.
+    color_valid : (n,) bool, optional
+        False for vertices without a colour: they are drawn in the uncoloured grey-blue.
+        Default: every colour is valid.
 
     Returns
     -------
     (height, width, 3) uint8
-        sRGB image. The outside of the surface is grey-blue, its back side (seen through holes)
-        orange.
+        sRGB image. The outside of the surface is grey-blue (or its vertex colours), its back
+        side (seen through holes) orange.
 
     Raises
     ------
     ValueError
-        Bad shapes, face indices out of range, non-finite vertices, sizes out of range.
+        Bad shapes, face indices out of range, non-finite vertices, sizes out of range,
+        colours out of range or of the wrong shape.
+    TypeError
+        ``colors`` not of a real dtype, ``color_valid`` not bool.
 
     Examples
     --------
@@ -132,6 +146,7 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     if isinstance(supersample, bool) or not isinstance(supersample, (int, np.integer)) \
             or not 1 <= supersample <= 4:
         raise ValueError(f"supersample must be an integer in 1..4, got {supersample!r}")
+    albedo = _linear_vertex_colours(colors, color_valid, len(v))
     used = np.unique(f) if len(f) else np.zeros(0, np.int64)
     if len(used) and not np.isfinite(v[used]).all():
         raise ValueError("vertices used by faces must be finite")
@@ -140,7 +155,7 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     grad = np.linspace(0.0, 1.0, H)[:, None, None]
     image = np.broadcast_to(top * (1 - grad) + bottom * grad, (H, W, 3)).copy()
     if len(f) == 0:
-        return _to_srgb8(_downsample(image, supersample))
+        return linear_to_srgb(_downsample(image, supersample), dtype=np.uint8)
 
     R = _rotation(azimuth, elevation)
     if bounds is None:
@@ -160,19 +175,54 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
 
     shade, back = _shading(v, f, normals, R)
     zbuf = np.full((H, W), np.inf)
-    ibuf = np.zeros((H, W))
     bbuf = np.zeros((H, W), np.bool_)
-    _raster(sx, sy, sz, shade, np.ascontiguousarray(back), np.ascontiguousarray(f), W, H, zbuf, ibuf, bbuf)
+    if albedo is None:
+        corner = shade[:, :, None]
+    else:   # the shade, then the vertex's linear colour, at each face corner
+        corner = np.concatenate([shade[:, :, None], albedo[f]], axis=2)
+    ibuf = np.zeros((H, W, corner.shape[2]))
+    _raster(sx, sy, sz, np.ascontiguousarray(corner), np.ascontiguousarray(back), np.ascontiguousarray(f),
+            W, H, zbuf, ibuf, bbuf)
     hit = np.isfinite(zbuf)
-    colour = np.where(bbuf[..., None], np.asarray(BACK_COLOUR), np.asarray(FRONT_COLOUR))
-    shaded = np.clip(colour * ibuf[..., None], 0.0, 1.0)
+    front = np.asarray(FRONT_COLOUR) if albedo is None else ibuf[..., 1:]
+    colour = np.where(bbuf[..., None], np.asarray(BACK_COLOUR), front)
+    shaded = np.clip(colour * ibuf[..., :1], 0.0, 1.0)
     # Soft contact shadow of the silhouette, offset down-right, under the object.
     shadow = _box_blur(hit.astype(np.float64), max(2, W // 160))
     shift = max(1, W // 200)
     shadow = np.roll(np.roll(shadow, shift, axis=0), shift, axis=1)
     image *= (1.0 - 0.25 * shadow)[..., None]
     image[hit] = shaded[hit]
-    return _to_srgb8(_downsample(image, supersample))
+    return linear_to_srgb(_downsample(image, supersample), dtype=np.uint8)
+
+
+def _linear_vertex_colours(colors, color_valid, n: int):
+    """(n, 3) float64 linear RGB of checked sRGB vertex colours, :data:`FRONT_COLOUR` where a
+    vertex has none; None without colours."""
+    if colors is None:
+        if color_valid is not None:
+            raise ValueError("color_valid given without colors")
+        return None
+    c = np.asarray(colors)
+    if c.dtype.kind not in "iuf":
+        raise TypeError(f"colors must hold real numbers, got dtype {c.dtype}")
+    if c.shape != (n, 3):
+        raise ValueError(f"colors must have shape ({n}, 3) (one per vertex), got {c.shape}")
+    if c.dtype.kind in "iu":
+        if c.size and (c.min() < 0 or c.max() > 255):
+            raise ValueError("integer colors must lie in 0..255")
+        srgb = c.astype(np.float64) / 255.0
+    else:
+        srgb = c.astype(np.float64)
+        if not (np.isfinite(srgb).all() and (srgb >= 0).all() and (srgb <= 1).all()):
+            raise ValueError("float colors must lie in [0, 1] (sRGB, 8-bit values / 255)")
+    linear = srgb_to_linear(srgb)
+    if color_valid is not None:
+        valid = np.asarray(color_valid)
+        if valid.dtype != np.bool_ or valid.shape != (n,):
+            raise TypeError(f"color_valid must be ({n},) bool, got {valid.dtype} {valid.shape}")
+        linear = np.where(valid[:, None], linear, np.asarray(FRONT_COLOUR))
+    return linear
 
 
 def _shading(v, f, normals, R):
@@ -221,12 +271,6 @@ def _downsample(image: np.ndarray, k: int) -> np.ndarray:
     return image.reshape(H // k, k, W // k, k, 3).mean(axis=(1, 3))
 
 
-def _to_srgb8(linear: np.ndarray) -> np.ndarray:
-    c = np.clip(linear, 0.0, 1.0)
-    srgb = np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
-    return (srgb * 255 + 0.5).astype(np.uint8)
-
-
 def _label(image: np.ndarray, lines, *, size: int = 14) -> np.ndarray:
     """Write text lines at the top left of an image (Pillow's default font)."""
     from PIL import Image, ImageDraw, ImageFont  # Pillow loads only when text is drawn
@@ -259,7 +303,10 @@ def save_preview(mesh, path, *, title=None, views=None, force: bool = False, **o
         ``options``' azimuth and elevation).
     force : bool
     **options
-        Passed to :func:`render` (``width``, ``height``, ``azimuth``, ``elevation`` ...).
+        Passed to :func:`render` (``width``, ``height``, ``azimuth``, ``elevation``,
+        ``color_valid`` ...). ``colors`` defaults to the mesh's vertex colours
+        (:attr:`bpa.Mesh.colors`, or a trimesh's vertex colours); ``colors=None`` draws the
+        mesh uncoloured.
 
     Returns
     -------
@@ -273,6 +320,8 @@ def save_preview(mesh, path, *, title=None, views=None, force: bool = False, **o
     check_output_path(path, force)
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     normals = getattr(mesh, "normals", None) if hasattr(mesh, "stats") else None
+    if "colors" not in options:
+        options["colors"] = _mesh_colours(mesh)
     if views:
         if len(f) and "bounds" not in options:
             used = np.unique(f)
@@ -286,6 +335,17 @@ def save_preview(mesh, path, *, title=None, views=None, force: bool = False, **o
         image = _label(image, [title] if isinstance(title, str) else list(title))
     Image.fromarray(image).save(path, optimize=True)
     return path
+
+
+def _mesh_colours(mesh):
+    """The vertex colours a mesh carries: :attr:`bpa.Mesh.colors` ((n, 3) float in [0, 1]), a
+    trimesh's per-vertex colours ((n, 3) uint8, alpha dropped), or None."""
+    if hasattr(mesh, "stats"):
+        return getattr(mesh, "colors", None)
+    visual = getattr(mesh, "visual", None)
+    if getattr(visual, "kind", None) == "vertex":
+        return np.asarray(visual.vertex_colors)[:, :3]
+    return None
 
 
 def tile(images, columns: int, *, captions=None, row_labels=None, pad: int = 4,

@@ -6,6 +6,7 @@ Possible on the virtual rig, where the truth is known: edge counts and holes (th
 ways, the share of the truth covered, and the acceptance check (Hausdorff distance < 1 % of
 the object size, edge-manifold, consistently oriented). ``bpa demo`` writes
 :func:`mesh_report` into ``report.json``; ``bpa experiment`` makes one per mesh.
+:func:`color_report` measures a mesh's vertex colours against the true colours (CIEDE2000).
 """
 from __future__ import annotations
 
@@ -17,14 +18,21 @@ from scipy.spatial import cKDTree
 
 from bpa import Mesh
 from bpa.app._checks import positive_int
+from bpa.colour import delta_e_2000, linear_to_lab, srgb_to_lab
 from bpa.audit import edge_report
 from bpa.audit import empty_ball_check as _check_faces
 
-__all__ = ["mesh_report", "surface_distances", "empty_ball_check", "ACCEPTANCE_TARGET"]
+__all__ = ["mesh_report", "surface_distances", "empty_ball_check", "color_report", "ACCEPTANCE_TARGET",
+           "COLOR_TARGET"]
 
 #: The acceptance target of a scan, in words (``report.json`` carries it).
 ACCEPTANCE_TARGET = ("Hausdorff distance < 1 % of the object size, no non-manifold edges, "
                      "consistently oriented")
+
+
+#: The colour target of a scan, in words (``report.json`` carries it).
+COLOR_TARGET = "CIEDE2000 against the true colour: mean <= 2 and p95 <= 5"
+_COLOR_MEAN_MAX, _COLOR_P95_MAX = 2.0, 5.0
 
 
 def _as_trimesh(mesh) -> trimesh.Trimesh:
@@ -175,3 +183,78 @@ def _acceptance(rep: dict, m2t: float, t2m: float, size: float) -> dict:
         "truth_to_mesh": bool(clean and t2m < 0.01 * size),
         "symmetric": bool(clean and max(m2t, t2m) < 0.01 * size),
     }
+
+
+def _checked_colour_rows(name: str, values, n: int, *, linear: bool) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.dtype.kind not in "uif" or (linear and arr.dtype.kind != "f"):
+        raise TypeError(f"{name} must be {'float' if linear else 'uint8 or float'} colours, "
+                        f"got dtype {arr.dtype}")
+    if arr.shape != (n, 3):
+        raise ValueError(f"{name} must have shape ({n}, 3), got {arr.shape}")
+    return arr
+
+
+def color_report(colors, truth, *, color_valid=None, vertices=None) -> dict:
+    """How far measured vertex colours are from the true ones: CIEDE2000 per vertex.
+
+    Parameters
+    ----------
+    colors : (n, 3) uint8 or float in [0, 1]
+        Measured sRGB colours (8-bit, or 8-bit / 255 as :attr:`bpa.Mesh.colors` holds them).
+    truth : (n, 3) float
+        The true colour of each vertex in *linear* RGB, 0..1 (for example the colour the camera
+        would have recorded at the nearest true surface point, or its albedo).
+    color_valid : (n,) bool, optional
+        False for vertices without a measured colour: counted, left out of the statistics.
+    vertices : (k,) int, optional
+        The vertices to judge (for a mesh: those its faces use); default all n.
+
+    Returns
+    -------
+    dict
+        ``vertices`` (judged), ``with_color``, ``without_color``, ``delta_e00``: ``mean``,
+        ``median``, ``p95`` and ``max`` over the vertices with colour (None when there are
+        none), ``target`` (:data:`COLOR_TARGET`) and ``meets_target``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Arrays of the wrong dtype or shape, indices out of range, colours out of range.
+
+    Examples
+    --------
+    >>> grey = np.full((4, 3), 0.2158)  # linear 0.2158 is sRGB 128
+    >>> color_report(np.full((4, 3), 128, np.uint8), grey)["delta_e00"]["max"] < 0.1
+    True
+    """
+    c = np.asarray(colors)
+    if c.ndim != 2:
+        raise ValueError(f"colors must have shape (n, 3), got {c.shape}")
+    n = len(c)
+    c = _checked_colour_rows("colors", c, n, linear=False)
+    t = _checked_colour_rows("truth", truth, n, linear=True)
+    valid = np.ones(n, bool)
+    if color_valid is not None:
+        valid = np.asarray(color_valid)
+        if valid.dtype != np.bool_ or valid.shape != (n,):
+            raise TypeError(f"color_valid must be ({n},) bool, got {valid.dtype} {valid.shape}")
+    idx = np.arange(n)
+    if vertices is not None:
+        idx = np.asarray(vertices)
+        if idx.dtype.kind not in "iu" or idx.ndim != 1:
+            raise TypeError(f"vertices must be a 1-D integer array, got {idx.dtype} {idx.shape}")
+        if len(idx) and (idx.min() < 0 or idx.max() >= n):
+            raise ValueError(f"vertices must index 0..{n - 1}, got {idx.min()}..{idx.max()}")
+    judged = idx[valid[idx]]
+    out = {"vertices": int(len(idx)), "with_color": int(len(judged)),
+           "without_color": int(len(idx) - len(judged)), "delta_e00": None,
+           "target": COLOR_TARGET, "meets_target": False}
+    if len(judged) == 0:
+        return out
+    de = delta_e_2000(srgb_to_lab(c[judged]), linear_to_lab(t[judged]))
+    out["delta_e00"] = {"mean": float(de.mean()), "median": float(np.median(de)),
+                        "p95": float(np.quantile(de, 0.95)), "max": float(de.max())}
+    out["meets_target"] = bool(out["delta_e00"]["mean"] <= _COLOR_MEAN_MAX
+                               and out["delta_e00"]["p95"] <= _COLOR_P95_MAX)
+    return out

@@ -9,7 +9,8 @@ import numpy as np
 
 from averaging import average_clouds, ball_radius
 from bpa.app._checks import check_outputs, cli_positive
-from bpa.io import json_safe, read_points, write_points
+from bpa.app.pipeline import point_colors, write_averaged
+from bpa.io import json_safe, read_points
 from bpa.spacing import mean_spacing
 
 
@@ -42,11 +43,13 @@ def run(args) -> int:
     kw = {}
     if args.match_radius is not None:
         kw["match_radius"] = args.match_radius
+    pairs = [point_colors(d) for d in data]
+    if any(c is not None for c, _ in pairs):   # coloured clouds: the colours are averaged too
+        kw.update(colors=[c for c, _ in pairs], color_valid=[v for _, v in pairs])
     out = average_clouds(clouds, normals=normals, region_size=args.region_size, method=args.method, **kw)
     n_union = sum(map(len, clouds))
     d_union = float(mean_spacing(np.concatenate(clouds))) if n_union > 1 else 0.0
-    props = {f"count_{i}": out.counts[:, i].astype(np.int32) for i in range(out.counts.shape[1])}
-    write_points(output, out.points, out.normals, props, force=args.force)
+    write_averaged(output, out, force=args.force)
 
     c = args.radius_factor
     result = {
@@ -57,6 +60,7 @@ def run(args) -> int:
         "region_size": float(out.region_size), "method": out.method, "max_shift": float(out.max_shift),
         "d_measured": float(out.d_measured), "d_estimate": float(out.d_estimate),
         "points": int(len(out.points)), "merged": int(np.count_nonzero(out.merged)),
+        "colored": None if getattr(out, "colors", None) is None else int(np.count_nonzero(out.color_valid)),
         "radius_factor": c,
         "radius": float(ball_radius(c, out.d_measured)) if out.d_measured > 0 else None,
         "radius_paper": float(ball_radius(c, out.d_estimate)) if out.d_estimate > 0 else None,
@@ -81,6 +85,9 @@ def summary_lines(result: dict) -> list:
     lines.append(f"d(P')  = {result['d_measured']:.6e} {u}   (measured; paper's estimate "
                  f"2*min d(P_i) = {result['d_estimate']:.6e} {u})")
     lines.append(f"P'     : {result['points']} points, {result['merged']} averaged from more than one cloud")
+    if result.get("colored") is not None:
+        lines.append(f"colour : {result['colored']} of {result['points']} points coloured "
+                     f"(averaged in linear light), {result['points'] - result['colored']} without colour")
     c = result["radius_factor"]
     if result["radius"] is not None:
         lines.append(f"r      = {result['radius']:.6e} {u}   (suggested ball radius c*d(P'), c = {c:g})")

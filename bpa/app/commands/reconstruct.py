@@ -9,7 +9,7 @@ import bpa
 import bpa.distributed
 from bpa.app._checks import check_outputs, cli_positive
 from bpa.app.errors import CommandError
-from bpa.io import check_mesh_suffix, json_safe, read_points
+from bpa.io import PointData, check_mesh_suffix, json_safe, read_points
 from bpa.samples import sample_cloud
 
 
@@ -33,22 +33,26 @@ def run(args) -> int:
     for path in (out, stats_path):
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
+    colors = None
     if args.sample:
         points, normals = sample_cloud(args.sample, args.sample_points, seed=0)
     else:
         data = read_points(args.input, columns=args.columns)
-        points, normals = data.points, data.normals
+        points, normals, colors = data.points, data.normals, data.colors
     if args.estimate_normals:
         normals = None
+    # a coloured input keeps its colours (Mesh.colors, written by Mesh.save); the faces are
+    # those of the same points without colour
+    cloud = points if colors is None else PointData(points, colors=colors)
     if args.radius == ["auto"]:
         radii = "auto"
     else:
         radii = sorted(args.radius) if args.radius else None
     progress = not args.quiet  # a bar whatever the size: a cold or large run can take minutes
     if args.distributed:
-        mesh = _run_distributed(args, points, normals, radii)
+        mesh = _run_distributed(args, cloud, normals, radii)
     else:
-        mesh = bpa.reconstruct(points, radii, normals=normals, radius_factor=args.radius_factor,
+        mesh = bpa.reconstruct(cloud, radii, normals=normals, radius_factor=args.radius_factor,
                                max_memory=args.max_memory, progress=progress)
     mesh.save(out, force=args.force)
     stats = mesh.stats.as_dict()

@@ -1,0 +1,261 @@
+"""Colour at the front door: the pipeline carries the cameras' colours into the averaged cloud,
+the mesh, its files and the preview, and the report measures them against the truth."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+import bpa
+from bpa.app import pipeline as P
+from bpa.app import report
+from bpa.app.preview import FRONT_COLOUR, render, save_preview
+from bpa.colour import linear_to_srgb, srgb_to_linear
+from bpa.io import read_points, write_points
+
+
+def _grid(n=12):
+    g = np.stack(np.meshgrid(np.arange(float(n)), np.arange(float(n)), [0.0]), -1).reshape(-1, 3)
+    return g, np.tile([0.0, 0.0, 1.0], (len(g), 1))
+
+
+def _naive_delta_e00(lab1, lab2):
+    """CIEDE2000 of one pair, written out from Sharma, Wu and Dalal (2005), scalar by scalar."""
+    L1, a1, b1 = lab1
+    L2, a2, b2 = lab2
+    cbar = (math.hypot(a1, b1) + math.hypot(a2, b2)) / 2
+    g = 0.5 * (1 - math.sqrt(cbar ** 7 / (cbar ** 7 + 25.0 ** 7)))
+    a1p, a2p = (1 + g) * a1, (1 + g) * a2
+    c1p, c2p = math.hypot(a1p, b1), math.hypot(a2p, b2)
+    h1p = math.degrees(math.atan2(b1, a1p)) % 360 if c1p else 0.0
+    h2p = math.degrees(math.atan2(b2, a2p)) % 360 if c2p else 0.0
+    dl, dc = L2 - L1, c2p - c1p
+    if c1p * c2p == 0:
+        dh = 0.0
+    elif abs(h2p - h1p) <= 180:
+        dh = h2p - h1p
+    elif h2p - h1p > 180:
+        dh = h2p - h1p - 360
+    else:
+        dh = h2p - h1p + 360
+    dH = 2 * math.sqrt(c1p * c2p) * math.sin(math.radians(dh / 2))
+    lbar, cbarp = (L1 + L2) / 2, (c1p + c2p) / 2
+    if c1p * c2p == 0:
+        hbar = h1p + h2p
+    elif abs(h1p - h2p) <= 180:
+        hbar = (h1p + h2p) / 2
+    elif h1p + h2p < 360:
+        hbar = (h1p + h2p + 360) / 2
+    else:
+        hbar = (h1p + h2p - 360) / 2
+    t = (1 - 0.17 * math.cos(math.radians(hbar - 30)) + 0.24 * math.cos(math.radians(2 * hbar))
+         + 0.32 * math.cos(math.radians(3 * hbar + 6)) - 0.20 * math.cos(math.radians(4 * hbar - 63)))
+    sl = 1 + 0.015 * (lbar - 50) ** 2 / math.sqrt(20 + (lbar - 50) ** 2)
+    sc, sh = 1 + 0.045 * cbarp, 1 + 0.015 * cbarp * t
+    rt = (-2 * math.sqrt(cbarp ** 7 / (cbarp ** 7 + 25.0 ** 7))
+          * math.sin(math.radians(60 * math.exp(-(((hbar - 275) / 25) ** 2)))))
+    return math.sqrt((dl / sl) ** 2 + (dc / sc) ** 2 + (dH / sh) ** 2 + rt * (dc / sc) * (dH / sh))
+
+
+def _naive_lab(linear):
+    """CIE Lab (D65) of one linear sRGB colour, from the IEC 61966-2-1 matrix."""
+    m = [[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]]
+    xyz = [sum(m[i][k] * linear[k] for k in range(3)) / sum(m[i]) for i in range(3)]
+    f = [v ** (1 / 3) if v > (6 / 29) ** 3 else v / (3 * (6 / 29) ** 2) + 4 / 29 for v in xyz]
+    return 116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])
+
+
+def _naive_srgb_decode(code):
+    c = code / 255.0
+    return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+
+
+# ---------------------------------------------------------------- the colour report
+
+def test_color_report_matches_a_naive_ciede2000_and_counts_vertices_without_colour():
+    rng = np.random.default_rng(3)
+    measured = rng.integers(0, 256, size=(40, 3)).astype(np.uint8)
+    truth = rng.random((40, 3))
+    valid = rng.random(40) > 0.2
+    used = np.arange(5, 40)
+    rep = report.color_report(measured, truth, color_valid=valid, vertices=used)
+    judged = [i for i in used if valid[i]]
+    ref = np.array([_naive_delta_e00(_naive_lab([_naive_srgb_decode(v) for v in measured[i]]),
+                                     _naive_lab(truth[i])) for i in judged])
+    assert rep["vertices"] == 35 and rep["with_color"] == len(judged)
+    assert rep["without_color"] == 35 - len(judged) > 0
+    de = rep["delta_e00"]
+    assert de["mean"] == pytest.approx(ref.mean(), rel=1e-9)
+    assert de["max"] == pytest.approx(ref.max(), rel=1e-9)
+    assert de["p95"] == pytest.approx(np.quantile(ref, 0.95), rel=1e-9)
+    assert rep["meets_target"] is False  # random colours are far from random truths
+
+
+def test_color_report_of_the_truth_itself_meets_the_target():
+    rng = np.random.default_rng(4)
+    truth = rng.random((50, 3))
+    rep = report.color_report(linear_to_srgb(truth, dtype=np.uint8), truth)
+    # 8-bit rounding only: well under one just-noticeable difference
+    assert rep["delta_e00"]["max"] < 1.0 and rep["meets_target"] is True
+    assert rep["without_color"] == 0
+    # float colours (8-bit / 255, as bpa.Mesh.colors) give the same numbers as uint8
+    as_float = report.color_report(linear_to_srgb(truth, dtype=np.uint8) / 255.0, truth)
+    assert as_float["delta_e00"] == rep["delta_e00"]
+
+
+def test_color_report_without_any_colour_has_no_statistics():
+    rep = report.color_report(np.zeros((3, 3), np.uint8), np.zeros((3, 3)), color_valid=np.zeros(3, bool))
+    assert rep["delta_e00"] is None and rep["without_color"] == 3 and rep["meets_target"] is False
+
+
+@pytest.mark.parametrize("kw, err, match", [
+    (dict(colors=np.zeros((3, 3), np.uint8), truth=np.zeros((4, 3))), ValueError, r"truth must have shape \(3, 3\)"),
+    (dict(colors=np.zeros((3, 3), np.uint8), truth=np.zeros((3, 3), np.uint8)), TypeError, "truth must be float"),
+    (dict(colors=np.zeros(3, np.uint8), truth=np.zeros((3, 3))), ValueError, "colors must have shape"),
+    (dict(colors=np.zeros((3, 3), np.uint8), truth=np.zeros((3, 3)), color_valid=np.ones(3)), TypeError,
+     "color_valid must be"),
+    (dict(colors=np.zeros((3, 3), np.uint8), truth=np.zeros((3, 3)), vertices=np.array([0, 3])), ValueError,
+     "vertices must index 0..2"),
+    (dict(colors=np.full((3, 3), 1.5), truth=np.zeros((3, 3))), ValueError, "srgb"),
+])
+def test_color_report_rejects_bad_input(kw, err, match):
+    with pytest.raises(err, match=match):
+        report.color_report(**kw)
+
+
+# ---------------------------------------------------------------- the preview
+
+def _square():
+    v = np.array([[-1.0, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+    return v, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def test_render_shades_the_surface_with_its_vertex_colours():
+    v, f = _square()
+    red = np.tile(np.array([[200, 30, 30]], np.uint8), (4, 1))
+    img = render(v, f, colors=red, azimuth=0.0, elevation=0.0, width=40, height=40, supersample=1)
+    plain = render(v, f, azimuth=0.0, elevation=0.0, width=40, height=40, supersample=1)
+    centre, grey = img[20, 20].astype(int), plain[20, 20].astype(int)
+    assert centre[0] > centre[1] + 80 and centre[0] > centre[2] + 80
+    # the shade is the uncoloured one's: red's linear intensity times the same light
+    shade = srgb_to_linear(grey / 255.0)[2] / FRONT_COLOUR[2]
+    expect = linear_to_srgb(np.clip(srgb_to_linear(red[0]) * shade, 0, 1), dtype=np.uint8)
+    np.testing.assert_allclose(centre, expect, atol=2)
+    # float colours (bpa.Mesh.colors) draw the same as 8-bit ones
+    same = render(v, f, colors=red / 255.0, azimuth=0.0, elevation=0.0, width=40, height=40, supersample=1)
+    np.testing.assert_array_equal(img, same)
+    # vertices without colour are drawn as an uncoloured surface
+    none = render(v, f, colors=red, color_valid=np.zeros(4, bool), azimuth=0.0, elevation=0.0,
+                  width=40, height=40, supersample=1)
+    np.testing.assert_array_equal(none, plain)
+
+
+def test_render_interpolates_colours_in_linear_light():
+    v, f = _square()
+    # left edge black, right edge white: half-way across the linear mean 0.5, sRGB 188, not 128
+    cols = np.array([[0, 0, 0], [255, 255, 255], [255, 255, 255], [0, 0, 0]], np.uint8)
+    img = render(v, f, colors=cols, azimuth=0.0, elevation=0.0, width=64, height=64, supersample=1)
+    plain = render(v, f, azimuth=0.0, elevation=0.0, width=64, height=64, supersample=1)
+    shade = srgb_to_linear(plain[32, 32, 2] / 255.0) / FRONT_COLOUR[2]
+    row = srgb_to_linear(img[32] / 255.0)[:, 1] / shade
+    mid = row[31:33].mean()
+    assert abs(mid - 0.5) < 0.05
+
+
+@pytest.mark.parametrize("kw, err, match", [
+    (dict(colors=np.zeros((3, 3), np.uint8)), ValueError, r"colors must have shape \(4, 3\)"),
+    (dict(colors=np.full((4, 3), 300)), ValueError, "integer colors must lie in 0..255"),
+    (dict(colors=np.full((4, 3), 2.0)), ValueError, r"float colors must lie in \[0, 1\]"),
+    (dict(colors=np.full((4, 3), "a")), TypeError, "colors must hold real numbers"),
+    (dict(colors=np.zeros((4, 3), np.uint8), color_valid=np.ones(4)), TypeError, "color_valid must be"),
+    (dict(color_valid=np.ones(4, bool)), ValueError, "color_valid given without colors"),
+])
+def test_render_rejects_bad_colours(kw, err, match):
+    v, f = _square()
+    with pytest.raises(err, match=match):
+        render(v, f, width=16, height=16, **kw)
+
+
+def test_save_preview_takes_the_mesh_colours(tmp_path):
+    from PIL import Image
+
+    g, up = _grid()
+    cols = np.zeros((len(g), 3), np.uint8)
+    cols[:, 1] = 220   # green
+    mesh = P.mesh_from_cloud(g, normals=up, radius=0.8, colors=cols)
+    path = save_preview(mesh, tmp_path / "p.png", width=48, height=48, azimuth=0.0, elevation=80.0)
+    px = np.asarray(Image.open(path).convert("RGB"))[24, 24].astype(int)
+    assert px[1] > px[0] + 60 and px[1] > px[2] + 60
+    plain = save_preview(mesh, tmp_path / "q.png", width=48, height=48, azimuth=0.0, elevation=80.0,
+                         colors=None)
+    px = np.asarray(Image.open(plain).convert("RGB"))[24, 24].astype(int)
+    assert px[2] >= px[1] >= px[0] - 5  # the uncoloured grey-blue
+
+
+# ---------------------------------------------------------------- the mesh's colours
+
+def test_mesh_from_cloud_carries_colours_without_changing_the_faces():
+    g, up = _grid()
+    rng = np.random.default_rng(5)
+    cols = rng.integers(0, 256, size=(len(g), 3)).astype(np.uint8)
+    valid = rng.random(len(g)) > 0.1
+    plain = P.mesh_from_cloud(g, normals=up, radius=0.8)
+    coloured = P.mesh_from_cloud(g, normals=up, radius=0.8, colors=cols, color_valid=valid)
+    assert plain.colors is None
+    np.testing.assert_array_equal(coloured.faces, plain.faces)
+    np.testing.assert_array_equal(coloured.vertices, plain.vertices)
+    expect = np.where(valid[:, None], cols, np.array(P.NO_COLOR, np.uint8)) / 255.0
+    np.testing.assert_array_equal(coloured.colors, expect)
+    auto = P.mesh_from_cloud(g, normals=up, radius="auto", colors=cols)
+    np.testing.assert_array_equal(auto.faces, P.mesh_from_cloud(g, normals=up, radius="auto").faces)
+    np.testing.assert_array_equal(auto.colors, cols / 255.0)
+
+
+def test_mesh_colors_fills_vertices_without_colour_and_leaves_the_input_alone():
+    cols = np.array([[10, 20, 30], [40, 50, 60]], np.uint8)
+    before = cols.copy()
+    out = P.mesh_colors(cols, np.array([True, False]))
+    assert out.tolist() == [[10, 20, 30], list(P.NO_COLOR)]
+    np.testing.assert_array_equal(cols, before)
+    with pytest.raises(TypeError, match="colors must be uint8"):
+        P.mesh_colors(cols.astype(float))
+    with pytest.raises(ValueError, match=r"color_valid must have shape \(2,\)"):
+        P.mesh_colors(cols, np.ones(3, bool))
+    with pytest.raises(ValueError, match="color_valid given without colors"):
+        P.mesh_from_cloud(_grid()[0], radius=0.8, color_valid=np.ones(144, bool))
+
+
+# ---------------------------------------------------------------- scan folders
+
+def test_read_scan_colors_of_coloured_grey_and_mixed_scans(tmp_path):
+    rng = np.random.default_rng(6)
+    pts = [rng.random((20, 3)), rng.random((15, 3))]
+    nrm = [np.tile([0.0, 0.0, 1.0], (len(p), 1)) for p in pts]
+    cols = [rng.integers(0, 256, size=(len(p), 3)).astype(np.uint8) for p in pts]
+    grey = tmp_path / "grey"
+    grey.mkdir()
+    for i in range(2):
+        write_points(grey / f"camera{i + 1}.ply", pts[i], nrm[i])
+    assert P.read_scan_colors(grey) == P.ScanColors(None, None)
+    both = tmp_path / "both"
+    both.mkdir()
+    flag = (np.arange(20) % 3 != 0).astype(np.uint8)
+    write_points(both / "camera1.ply", pts[0], nrm[0], {"color_valid": flag}, colors=cols[0])
+    write_points(both / "camera2.ply", pts[1], nrm[1], colors=cols[1])
+    sc = P.read_scan_colors(both)
+    np.testing.assert_array_equal(sc.colors[0], cols[0])
+    np.testing.assert_array_equal(sc.color_valid[0], flag == 1)
+    assert sc.color_valid[1].all()
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    write_points(mixed / "camera1.ply", pts[0], nrm[0], colors=cols[0])
+    write_points(mixed / "camera2.ply", pts[1], nrm[1])
+    sc = P.read_scan_colors(mixed)
+    assert sc.colors[1].shape == (15, 3) and not sc.color_valid[1].any() and sc.color_valid[0].all()
+    # the geometry reader is unchanged
+    clouds, normals, _ = P.read_scan_clouds(mixed)
+    np.testing.assert_array_equal(clouds[0], pts[0])
+    with pytest.raises(ValueError, match="is not a finished scan"):
+        P.read_scan_colors(tmp_path / "nowhere")
