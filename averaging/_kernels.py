@@ -223,3 +223,36 @@ def _coincident_runs(points, order, min_run, out):
             if run >= min_run:
                 out[2] += run * run
             start = t
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _colour_sums(group, linear, weight, n_groups):
+    """Per-output sums of the members' linear colours, weighted and plain, in the order given.
+
+    ``group`` (N,) int64: the output of each member; ``linear`` (N, 3) float64: its colour in
+    linear light; ``weight`` (N,) float64 >= 0. Members are added in the order given (callers
+    pass a canonical order, so that the sums do not depend on the order of the input points).
+
+    Returns
+    -------
+    weighted : (n_groups, 3) float64
+        Sum of ``weight * linear``.
+    weight_sum : (n_groups,) float64
+    plain : (n_groups, 3) float64
+        Sum of ``linear``, for outputs whose weights are all zero.
+    count : (n_groups,) int64
+        Members per output.
+    """
+    weighted = np.zeros((n_groups, 3), dtype=np.float64)
+    weight_sum = np.zeros(n_groups, dtype=np.float64)
+    plain = np.zeros((n_groups, 3), dtype=np.float64)
+    count = np.zeros(n_groups, dtype=np.int64)
+    for i in range(len(group)):
+        g = group[i]
+        w = weight[i]
+        for c in range(3):
+            weighted[g, c] += w * linear[i, c]
+            plain[g, c] += linear[i, c]
+        weight_sum[g] += w
+        count[g] += 1
+    return weighted, weight_sum, plain, count

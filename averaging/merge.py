@@ -13,18 +13,26 @@ Three methods, all returning an :class:`AveragedCloud`:
     first, each output averaging at most one point of each cloud. It merges the pairs that
     mutual nearest neighbours miss when noise pushed them apart; see docs/averaging.md for
     the measurements behind the default.
+
+Colours (optional, sRGB uint8 per point) follow the points: once the methods have decided which
+points average together, each output's colour is the mean of its members' valid colours in
+linear light, weighted by |cos incidence| when normals and viewing directions are given
+(:func:`_colour_means`). They change nothing else.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from bpa import spacing
+from bpa.colour import linear_to_srgb, srgb_to_linear
 
 from . import _config
-from ._checks import as_clouds, as_options
-from ._kernels import _accumulate, _coincident_runs, _greedy_clusters, _sort_groups
+from ._checks import _as_list, as_clouds, as_options
+from ._kernels import (_accumulate, _coincident_runs, _colour_sums, _greedy_clusters,
+                       _sort_groups)
 
 __all__ = ["AveragedCloud", "average_clouds", "MAX_COINCIDENT_PAIRS"]
 
@@ -69,6 +77,12 @@ class AveragedCloud:
         The paper's estimate of d(P') = 2 * min_i d(P_i) (over clouds with d > 0).
     d_measured : float
         d(P') measured on ``points``.
+    colors : (m, 3) uint8 or None
+        sRGB colour of every output: the mean of its members' valid colours in linear light,
+        weighted by how squarely each camera saw the surface (see :func:`average_clouds`);
+        (0, 0, 0) where ``color_valid`` is False. None when no colours were given.
+    color_valid : (m,) bool or None
+        False for outputs none of whose members had a valid colour. None without colours.
     """
 
     points: np.ndarray
@@ -81,6 +95,8 @@ class AveragedCloud:
     d_clouds: tuple
     d_estimate: float
     d_measured: float
+    colors: np.ndarray | None = None
+    color_valid: np.ndarray | None = None
 
     @property
     def n_sources(self) -> np.ndarray:
@@ -304,8 +320,144 @@ def _averaged(method, out, out_n, counts, inverse, s, max_shift, d_clouds) -> Av
     )
 
 
-def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEFAULT_METHOD,
-                   match_radius=None, origin=None) -> AveragedCloud:
+def _colour_list(value, name: str, k: int) -> list:
+    """``value`` (one entry per cloud) as a list of ``k`` entries, or all None when None."""
+    if value is None:
+        return [None] * k
+    entries = _as_list(value, f"{name} must be a sequence with one entry per cloud (or None)",
+                       "; wrap a single cloud's array in a list")
+    if len(entries) != k:
+        raise ValueError(f"{name} has {len(entries)} entries but there are {k} clouds")
+    return entries
+
+
+def _checked_colours(colors, color_valid, sizes):
+    """The colours of ``average_clouds`` stacked like :func:`_stacked`'s points.
+
+    Returns (N, 3) float64 colours in linear light and (N,) bool validity, or (None, None) when
+    no cloud has colours. A cloud whose entry is None has no valid colour.
+    """
+    k = len(sizes)
+    if colors is None and color_valid is not None:
+        raise ValueError("color_valid needs colors: give colors too, or leave color_valid out")
+    colors = _colour_list(colors, "colors", k)
+    color_valid = _colour_list(color_valid, "color_valid", k)
+    for i, (c, v) in enumerate(zip(colors, color_valid)):
+        if c is None and v is not None:
+            raise ValueError(f"color_valid[{i}] is given but colors[{i}] is None")
+    if all(c is None for c in colors):
+        return None, None
+    linear, valid = [], []
+    for i, (c, v, n) in enumerate(zip(colors, color_valid, sizes)):
+        if c is None:
+            linear.append(np.zeros((n, 3)))
+            valid.append(np.zeros(n, dtype=bool))
+            continue
+        try:
+            c = np.asarray(c)
+        except (TypeError, ValueError) as exc:  # ragged lists and the like
+            raise ValueError(f"colors[{i}] must be an ({n}, 3) array: {exc}") from None
+        if c.shape != (n, 3):
+            raise ValueError(f"colors[{i}] must have shape ({n}, 3) like clouds[{i}], "
+                             f"got {c.shape}")
+        linear.append(srgb_to_linear(c, name=f"colors[{i}]"))
+        if v is None:
+            valid.append(np.ones(n, dtype=bool))
+            continue
+        v = np.asarray(v)
+        if v.dtype != np.bool_:
+            raise TypeError(f"color_valid[{i}] must be a bool array, got dtype {v.dtype}")
+        if v.shape != (n,):
+            raise ValueError(f"color_valid[{i}] must have shape ({n},) like clouds[{i}], "
+                             f"got {v.shape}")
+        valid.append(v)
+    return np.concatenate(linear), np.concatenate(valid)
+
+
+def _unit_rows(rows: np.ndarray) -> np.ndarray:
+    """Rows divided by their length, scaled by their largest component first (no overflow)."""
+    big = np.abs(rows).max(axis=1, keepdims=True)
+    scaled = rows / big
+    return scaled / np.sqrt(np.einsum("ij,ij->i", scaled, scaled))[:, None]
+
+
+def _incidence_weights(view_dirs, nrm, sizes):
+    """(N,) float64 |cos incidence| = |n . v| / (|n| |v|) per point, or None for equal weights.
+
+    ``view_dirs`` is checked whenever it is given; the weights need normals as well.
+    """
+    if view_dirs is None:
+        return None
+    entries = _colour_list(view_dirs, "view_dirs", len(sizes))
+    rows = []
+    for i, (v, n) in enumerate(zip(entries, sizes)):
+        name = f"view_dirs[{i}]"
+        if v is None:
+            raise ValueError(f"{name} is None: give a viewing direction for every cloud or none")
+        arr = np.asarray(v)
+        if arr.dtype.kind not in "iuf":
+            raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+        arr = arr.astype(np.float64)
+        if arr.shape == (3,):
+            arr = np.broadcast_to(arr, (n, 3))
+        if arr.shape != (n, 3):
+            raise ValueError(f"{name} must have shape (3,) or ({n}, 3) like clouds[{i}], "
+                             f"got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name} contains NaN or infinite values")
+        if n and (np.abs(arr).max(axis=1) == 0.0).any():
+            raise ValueError(f"{name} contains zero-length directions")
+        rows.append(arr)
+    if nrm is None:
+        return None
+    view = _unit_rows(np.concatenate(rows))
+    normal = _unit_rows(np.concatenate(nrm))
+    return np.abs(np.einsum("ij,ij->i", view, normal))
+
+
+def _colour_means(allp, linear, valid, weight, group, m):
+    """The colour of every output: the weighted mean of its members' valid linear colours.
+
+    Members are summed in a canonical order (output, coordinates, colour, weight), so that the
+    result depends neither on the order of the points nor on how they were tiled. An output
+    whose valid members all have weight 0 (every camera saw it edge-on) takes their plain mean.
+
+    Returns (m, 3) uint8 sRGB ((0, 0, 0) where invalid) and (m,) bool validity.
+    """
+    keep = np.flatnonzero(valid)
+    g, p, lin = group[keep], allp[keep], linear[keep]
+    w = np.ones(len(keep)) if weight is None else weight[keep]
+    order = np.lexsort((w, lin[:, 2], lin[:, 1], lin[:, 0], p[:, 2], p[:, 1], p[:, 0], g))
+    weighted, weight_sum, plain, count = _colour_sums(
+        np.ascontiguousarray(g[order], dtype=np.int64), np.ascontiguousarray(lin[order]),
+        np.ascontiguousarray(w[order]), m)
+    has = count > 0
+    mean = np.zeros((m, 3))
+    by_weight = weight_sum > 0.0
+    mean[by_weight] = weighted[by_weight] / weight_sum[by_weight, None]
+    flat = has & ~by_weight
+    mean[flat] = plain[flat] / count[flat, None]
+    colours = linear_to_srgb(mean, dtype=np.uint8)
+    colours[~has] = 0
+    return colours, has
+
+
+def _coloured(result: AveragedCloud, allp, linear, valid, weight) -> AveragedCloud:
+    """``result`` with the averaged colours of its members (``linear`` None: unchanged).
+
+    ``allp``, ``linear``, ``valid`` and ``weight`` are stacked cloud after cloud; the members of
+    each output are read from ``result.inverse``. Shared by both ``average_clouds``.
+    """
+    if linear is None:
+        return result
+    group = np.concatenate(result.inverse) if result.inverse else np.zeros(0, np.int64)
+    colours, has = _colour_means(allp, linear, valid, weight, group, len(result.points))
+    return dataclasses.replace(result, colors=colours, color_valid=has)
+
+
+def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_dirs=None,
+                   region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
+                   origin=None) -> AveragedCloud:
     """Fuse the cameras' clouds into one averaged cloud P'.
 
     Parameters
@@ -316,6 +468,21 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
         Per-point normals for every cloud (or None for no normals). Must be finite, non-zero
         and match their cloud's length. Any finite length works, up to the largest float:
         where the squares of a sum would overflow (above ~1.3e154) the members are scaled first.
+    colors : sequence of k entries, each (n_i, 3) array_like or None, optional
+        sRGB colour (RGB order) of every point: uint8 (or other integers) 0..255, or floats
+        0..1; None for a cloud without colour, whose points then have no valid colour. The
+        members of an output average their valid colours in linear light (IEC 61966-2-1), not
+        in sRGB, and the mean is encoded back to 8-bit sRGB. Colours do not change the points,
+        normals, counts or inverse, bit for bit.
+    color_valid : sequence of k entries, each (n_i,) bool array or None, optional
+        False for points whose colour could not be sampled: they take no part in the means.
+        None (the default, or an entry): every colour given is valid.
+    view_dirs : sequence of k entries, each (n_i, 3) or (3,) array_like of float, optional
+        The direction from the camera to each point (or one direction for a whole cloud), any
+        non-zero length. With ``normals`` as well, each member's colour is weighted by
+        |cos incidence| = |n . v| / (|n| |v|), how squarely its camera saw the surface; without
+        normals (or without view_dirs) all valid members weigh the same. An output whose
+        members all have weight 0 takes their plain mean.
     region_size : float, optional
         The region size s > 0. Default: the paper's reading s = min_i d(P_i), taken over the
         clouds with d > 0.
@@ -338,18 +505,24 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
         of the points within each cloud and of the order of the clouds (up to the matching
         permutation of ``counts`` columns and ``inverse``), except that ``"match"``/``"pairs"``
         may break exact ties between candidate distances among coincident points differently.
+        With ``colors``: ``colors`` (m, 3) uint8 and ``color_valid`` (m,) bool, an output being
+        invalid exactly when none of its members has a valid colour; without (or when every
+        entry is None), both None.
 
     Raises
     ------
     TypeError
-        A cloud or its normals are complex or boolean arrays.
+        A cloud or its normals are complex or boolean arrays; colours that are neither
+        integers nor floats; ``color_valid`` not bool; ``view_dirs`` not real numbers.
     ValueError
         An empty or malformed cloud, NaN/inf, normals not matching their cloud, region_size or
         match_radius <= 0, an unknown method, or no region_size given when every cloud has
         d = 0 (single or coincident points) so that none can be derived; ``"match"`` or
         ``"pairs"`` on a cloud with more coincident copies than they can search
         (:data:`MAX_COINCIDENT_PAIRS`: 31,623 copies of one point; ``"grid"`` averages them in
-        O(n log n)).
+        O(n log n)); colours, validity or view_dirs whose shape does not match their cloud,
+        colours outside 0..255 (integers) or 0..1 (floats), NaN, zero-length view_dirs,
+        ``color_valid`` without ``colors``.
 
     Examples
     --------
@@ -359,9 +532,19 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
     >>> out = average_clouds([a, b])
     >>> out.points.shape, out.counts.sum(axis=0).tolist()
     ((3, 3), [3, 3])
+
+    A point seen red by one camera and black by the other averages to linear half red:
+
+    >>> red = np.array([[255, 0, 0]] * 3, np.uint8)
+    >>> out = average_clouds([a, b], colors=[red, np.zeros_like(red)])
+    >>> out.colors[0].tolist(), out.color_valid.tolist()
+    ([188, 0, 0], [True, True, True])
     """
     pts, nrm = as_clouds(clouds, normals)
     region_size, match_radius, origin = as_options(method, region_size, match_radius, origin)
+    sizes = [len(p) for p in pts]
+    linear, valid = _checked_colours(colors, color_valid, sizes)
+    weight = _incidence_weights(view_dirs, nrm, sizes)
 
     trees = [spacing.spatial_tree(p) for p in pts]
     if method != "grid":
@@ -378,5 +561,6 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
         out, out_n, counts, group = _match_means(pts, trees, allp, alln, nrm is not None, cloud,
                                                  offsets, radius, method, s)
     inverse = [group[offsets[i]:offsets[i + 1]] for i in range(len(pts))]
-    return _averaged(method, out, out_n if nrm is not None else None, counts, inverse, s,
-                     max_shift, d_clouds)
+    result = _averaged(method, out, out_n if nrm is not None else None, counts, inverse, s,
+                       max_shift, d_clouds)
+    return _coloured(result, allp, linear, valid, weight)

@@ -79,7 +79,7 @@ def _last_axis_three(array: np.ndarray, name: str) -> None:
         raise ValueError(f"{name} must have shape (..., 3), got {array.shape}")
 
 
-def srgb_to_linear(srgb) -> np.ndarray:
+def srgb_to_linear(srgb, *, name: str = "srgb") -> np.ndarray:
     """sRGB codes to linear light, by the exact piecewise curve of IEC 61966-2-1.
 
     Parameters
@@ -87,6 +87,8 @@ def srgb_to_linear(srgb) -> np.ndarray:
     srgb : array_like, any shape, integers (uint8, 0..255) or floats (0..1)
         sRGB values, channel by channel: integers are 8-bit codes, floats fractions of full
         scale. Not modified.
+    name : str
+        The argument's name in error messages (for callers that check their own arguments).
 
     Returns
     -------
@@ -105,7 +107,7 @@ def srgb_to_linear(srgb) -> np.ndarray:
     >>> float(srgb_to_linear(np.uint8(188)))  # doctest: +ELLIPSIS
     0.50...
     """
-    unit = _srgb_unit(srgb, "srgb")
+    unit = _srgb_unit(srgb, name)
     return np.where(unit <= _DECODE_KNEE, unit / _TOE_SLOPE,
                     ((unit + _OFFSET) / (1.0 + _OFFSET)) ** _GAMMA)
 
