@@ -34,7 +34,8 @@ class OpenCVCamera:
         Frames read and discarded by :meth:`flush`. USB cameras queue a few frames; without
         flushing after a laser switch, the next ``capture()`` shows the old laser state.
     gray : bool
-        Return ``(h, w)`` uint8 (the red channel, where the laser is) instead of ``(h, w, 3)``.
+        Return ``(h, w)`` uint8 (the red channel, where the laser is) instead of ``(h, w, 3)``
+        RGB. Pass ``gray=False`` for a scan with colour.
     exposure : float, optional
         Set ``CAP_PROP_EXPOSURE`` when the camera supports it. Exposure is an *optional*
         capability: a camera that ignores it still works.
@@ -98,7 +99,11 @@ class OpenCVCamera:
             self._cap.grab()
 
     def capture(self) -> np.ndarray:
-        """One frame: ``(h, w)`` uint8 (red channel) when ``gray``, else ``(h, w, 3)`` uint8 BGR."""
+        """One frame: ``(h, w)`` uint8 (red channel) when ``gray``, else ``(h, w, 3)`` uint8 RGB.
+
+        OpenCV delivers BGR (BGRA for some drivers); this is the one place that order is turned
+        into the RGB that :class:`hardware.protocols.Camera` promises (an alpha channel is dropped).
+        """
         ok, frame = self._cap.read()
         if not ok or frame is None:
             raise CameraError(f"camera index {self.index} stopped delivering frames: check the "
@@ -106,8 +111,10 @@ class OpenCVCamera:
         frame = np.asarray(frame)
         if frame.dtype != np.uint8:
             frame = np.clip(frame, 0, 255).astype(np.uint8)
-        if self.gray and frame.ndim == 3:
-            frame = np.ascontiguousarray(frame[:, :, 2])  # BGR: the red laser is channel 2
+        if frame.ndim == 3 and frame.shape[2] >= 3:
+            if self.gray:
+                return np.ascontiguousarray(frame[:, :, 2])  # BGR: the red laser is channel 2
+            return np.ascontiguousarray(frame[:, :, 2::-1])  # BGR(A) -> RGB
         return frame
 
     def close(self) -> None:

@@ -29,8 +29,11 @@ __all__ = ["Camera", "Laser", "Turntable", "Rig", "RigCalibration", "has_capabil
 class Camera(Protocol):
     """Something that captures images.
 
-    ``capture()`` returns the next frame taken *after* the call began, as ``(h, w)`` or
-    ``(h, w, 3)`` uint8. A camera that buffers frames (USB webcams do) may also offer
+    ``capture()`` returns the next frame taken *after* the call began, as ``(h, w)`` uint8 (grey,
+    or the laser's channel) or ``(h, w, 3)`` uint8 **RGB** in sRGB (drivers convert their own
+    order once, as :class:`hardware.OpenCVCamera` does OpenCV's BGR). A colour camera gives the
+    scan its points' colours; the profiler reads its red channel (the laser's). A camera that
+    buffers frames (USB webcams do) may also offer
     ``flush()``, which the scan loop calls after every laser switch and turntable move, so that
     no stale frame shows the previous state.
     """
@@ -88,6 +91,11 @@ class Rig:
         of ``lasers[j]``.
     name : str
         Free text recorded in ``scan.json`` (``"virtual"``, ``"horus:/dev/ttyUSB0"`` ...).
+    info : dict
+        Free JSON-ready facts about the rig, recorded in ``scan.json``.
+    light : object with on(), off() and is_on, optional
+        A light for the lit colour pass (``scan(..., color_pass=True)``), e.g. a board's LED
+        ring; without one, the colour pass is a second laser-off frame.
     """
 
     cameras: list
@@ -96,6 +104,7 @@ class Rig:
     calibration: RigCalibration
     name: str = "rig"
     info: dict = field(default_factory=dict)
+    light: Any = None
 
     def __post_init__(self):
         if len(self.cameras) < 1:
@@ -114,13 +123,15 @@ class Rig:
         for i, las in enumerate(self.lasers):
             if not isinstance(las, Laser):
                 raise TypeError(f"rig: lasers[{i}] is not a Laser (needs on(), off(), is_on)")
+        if self.light is not None and not isinstance(self.light, Laser):
+            raise TypeError("rig: light must have on(), off() and is_on")
         if not isinstance(self.turntable, Turntable):
             raise TypeError("rig: turntable is not a Turntable (needs enable(), disable(), "
                             "move_to(), angle_deg)")
 
     def close(self) -> None:
         """Switch every laser off, disable the motor and close what can be closed (best effort)."""
-        for las in self.lasers:
+        for las in [*self.lasers, *([self.light] if self.light is not None else [])]:
             try:
                 las.off()
             except Exception:  # noqa: BLE001 - closing must not hide the original failure

@@ -7,6 +7,23 @@ Layout of the output folder ``out``::
     out/frames/step_0000.npz   one file per step, written atomically as soon as the step is done
     out/camera1.ply, ...       one cloud per camera (normals + provenance), written at the end
 
+With ``pose="NAME"`` all of this goes to ``out/poses/NAME/`` instead (one folder per resting pose
+of the object; the poses of one object share ``out``), and that folder's ``scan.json`` records
+the pose's name.
+
+Colour. Cameras deliver ``(h, w, 3)`` uint8 RGB (sRGB) or grey ``(h, w)`` frames
+(:class:`hardware.protocols.Camera`). The profiler reads a colour frame's laser channel (red,
+channel 0, unless ``profiler_options`` names a ``channel``). Each stripe point takes its colour
+from the laser-off frame of its step (:func:`triangulation.sample_colors`, bilinear at the
+stripe's sub-pixel position, in the camera's own distorted pixels), or, with
+``color_pass=True``, from a frame taken with the rig's light on (FabScan's lit colour pass),
+the laser off. The flush rule: a colour frame is always one captured after ``laser.off()`` and a
+``flush()`` (after the move, or after the light is switched), never one that may still hold
+laser light. Points that get no colour (outside the image, a grey frame) are marked invalid and
+counted (:attr:`ScanResult.points_without_color`); the clouds, frame files and camera PLYs of a
+scan whose cameras are all grey carry no colour at all, as before colour existed. Camera PLYs
+of a coloured scan carry ``red green blue`` (uchar) and ``color_valid`` (uchar 0/1).
+
 ``scan.json`` (key ``resolution``) and :attr:`ScanResult.resolution` record how finely the scan
 samples the object (:func:`scan_resolution`): the gap between neighbouring laser lines (the
 platform step times each point's distance from the turntable axis) against the spacing of the
@@ -41,19 +58,27 @@ import numpy as np
 import bpa
 from bpa.io import write_points
 from bpa.radii import bridged_gap, bridging_radius, normal_reach
-from triangulation import CameraPoints, RigCalibration, find_laser_line, triangulate
+from triangulation import CameraPoints, RigCalibration, find_laser_line, sample_colors, triangulate
 
 from .errors import ScanExistsError
 from .limits import MAX_STEPS
 from .protocols import Rig
 
 __all__ = ["scan", "load_scan", "scan_resolution", "ScanResult", "ScanResolution", "ScanTimings",
-           "FORMAT", "GAP_QUANTILE", "STEPS_MARGIN"]
+           "FORMAT", "GAP_QUANTILE", "STEPS_MARGIN", "POSES_DIR", "LASER_CHANNEL"]
 
 FORMAT = "bpa-scan/1"
 _SIDECAR = "scan.json"
 _PLATFORM = "platform.json"
 _FRAMES = "frames"
+
+#: Sub-folder of a scan folder that holds one folder per pose (``scan(..., pose=NAME)``).
+POSES_DIR = "poses"
+
+#: The channel of an RGB frame the profiler reads by default: the red of a red line laser.
+LASER_CHANNEL = 0
+
+_POSE_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.")
 
 
 @dataclass
@@ -61,9 +86,11 @@ class ScanTimings:
     """Seconds spent in each part of the loop (the steps done in this call only).
 
     ``capture_s`` is the cameras' time; on the virtual rig that is the rendering.
+    ``color_s`` is the sampling of the stripe points' colours.
     """
 
     capture_s: float = 0.0
+    color_s: float = 0.0
     profiling_s: float = 0.0
     triangulation_s: float = 0.0
     motion_s: float = 0.0
@@ -267,6 +294,11 @@ class ScanResult:
         Breakdown of the virtual rig's rendering (empty for real rigs).
     resolution : ScanResolution or None
         Line gap against in-line spacing (:func:`scan_resolution`); also in ``scan.json``.
+    pose : str or None
+        The pose's name when the scan was one pose of several (``out`` is then
+        ``.../poses/NAME``).
+    points_without_color : list of int
+        Per camera, the points that have no colour (every point of a cloud without colour).
     """
 
     clouds: list
@@ -280,6 +312,8 @@ class ScanResult:
     timings: ScanTimings
     render_times: dict = field(default_factory=dict)
     resolution: ScanResolution | None = None
+    pose: str | None = None
+    points_without_color: list = field(default_factory=list)
 
     @property
     def n_points(self) -> list:
@@ -327,6 +361,9 @@ def _save_frame(path: Path, k: int, angle_deg: float, parts: list) -> None:
         arrays[f"c{c}_view_dirs"] = p.view_dirs
         arrays[f"c{c}_row"] = p.row
         arrays[f"c{c}_col"] = p.col
+        if p.colors is not None:
+            arrays[f"c{c}_colors"] = p.colors
+            arrays[f"c{c}_color_valid"] = p.color_valid
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     _atomic_write_bytes(path, buf.getvalue())
@@ -341,21 +378,40 @@ def _load_frame(path: Path, n_cameras: int):
             for c in range(n_cameras):
                 pts = np.asarray(z[f"c{c}_points"], dtype=np.float64).reshape(-1, 3)
                 n = pts.shape[0]
-                parts.append(CameraPoints(pts, np.asarray(z[f"c{c}_view_dirs"], np.float64).reshape(-1, 3),
-                                          np.full(n, c, np.int64), np.full(n, k, np.int64),
-                                          np.asarray(z[f"c{c}_row"], np.int64),
-                                          np.asarray(z[f"c{c}_col"], np.float64)))
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+                part = CameraPoints(pts, np.asarray(z[f"c{c}_view_dirs"], np.float64).reshape(-1, 3),
+                                    np.full(n, c, np.int64), np.full(n, k, np.int64),
+                                    np.asarray(z[f"c{c}_row"], np.int64),
+                                    np.asarray(z[f"c{c}_col"], np.float64))
+                if f"c{c}_colors" in z.files:
+                    part = part.with_colors(np.asarray(z[f"c{c}_colors"]).reshape(-1, 3),
+                                            np.asarray(z[f"c{c}_color_valid"]).reshape(-1))
+                parts.append(part)
+    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"frame file {str(path)!r} is damaged ({exc}); delete it and resume to "
                          f"scan that step again") from exc
     return k, angle, parts
 
 
-def _settings(rig, steps, laser, start_deg, profiler_options) -> dict:
-    return {"steps": steps, "laser": laser, "start_deg": float(start_deg),
-            "n_cameras": len(rig.cameras), "profiler": dict(profiler_options),
-            "calibration": rig.calibration.to_dict(), "rig": rig.name,
-            "object": (rig.info or {}).get("object")}
+def _settings(rig, steps, laser, start_deg, profiler_options, color_pass) -> dict:
+    settings = {"steps": steps, "laser": laser, "start_deg": float(start_deg),
+                "n_cameras": len(rig.cameras), "profiler": dict(profiler_options),
+                "calibration": rig.calibration.to_dict(), "rig": rig.name,
+                "object": (rig.info or {}).get("object")}
+    if color_pass:      # recorded only when on: a scan without it writes what it always wrote
+        settings["color_pass"] = True
+    return settings
+
+
+def _check_pose(pose) -> str | None:
+    """A pose name usable as one folder name (letters, digits, ``_ - .``), or None."""
+    if pose is None:
+        return None
+    if not isinstance(pose, str):
+        raise TypeError(f"pose must be a str (a folder name), got {type(pose).__name__}")
+    if not pose or pose in (".", "..") or not set(pose) <= _POSE_CHARS or len(pose) > 100:
+        raise ValueError(f"pose must be a name of 1 to 100 letters, digits, '_', '-' or '.' (not "
+                         f"'.' or '..'), got {pose!r}")
+    return pose
 
 
 def _our_files(out: Path, n_cameras: int):
@@ -376,6 +432,8 @@ def _same_setting(key: str, before, now) -> bool:
         return str(before).split(":", 1)[0] == str(now).split(":", 1)[0]
     if key == "object" and (before is None or now is None):
         return True    # a rig that cannot name its object (real rigs)
+    if key == "color_pass":
+        return bool(before) == bool(now)
     if key == "calibration" and before != now:
         try:
             before = json.loads(json.dumps(RigCalibration.from_dict(before).to_dict()))
@@ -415,8 +473,8 @@ def _prepare_out(out: Path, settings: dict, resume: bool, force: bool) -> dict |
                                  f"pass force=True (--force) to start over")
             return None
         for key in ("steps", "laser", "start_deg", "n_cameras", "calibration", "profiler", "rig",
-                    "object"):
-            if not _same_setting(key, previous.get("settings", {}).get(key), settings[key]):
+                    "object", "color_pass"):
+            if not _same_setting(key, previous.get("settings", {}).get(key), settings.get(key)):
                 raise ValueError(f"cannot resume the scan in {str(out)!r}: its {key!r} differs from "
                                  f"this call's; use the same settings, or force=True (--force) to "
                                  f"start over")
@@ -430,15 +488,17 @@ def _prepare_out(out: Path, settings: dict, resume: bool, force: bool) -> dict |
 def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
          progress: bool = True, laser: int = 0, start_deg: float = 0.0,
          profiler_options: dict | None = None, normals_k: int = 16,
-         platform_deg: float | None = None) -> ScanResult:
+         platform_deg: float | None = None, pose: str | None = None,
+         color_pass: bool = False) -> ScanResult:
     """Scan the object on ``rig``'s turntable through a full turn of ``steps`` equal steps.
 
     For every step the platform moves to ``start_deg + 360 k / steps``; then, with the laser
     off and then on, every camera captures a frame (cameras that have ``flush()`` are flushed
     after every move and laser switch); :func:`triangulation.find_laser_line` finds the stripe
     in ``on`` with ``off`` as background, and :func:`triangulation.triangulate` turns it into
-    object-frame points with ``rig.calibration``. Each step is written to
-    ``out/frames/step_XXXX.npz`` before the next one starts.
+    object-frame points with ``rig.calibration``. Each stripe point takes its colour from the
+    laser-off frame (or the lit colour pass) where the cameras deliver colour (see the module's
+    docstring). Each step is written to ``out/frames/step_XXXX.npz`` before the next one starts.
 
     Parameters
     ----------
@@ -466,6 +526,14 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     platform_deg : float, optional
         With ``resume``: where the platform stands now, in the scan's angles, when the scan
         could not record it (a move that did not finish). Otherwise the recorded angle is used.
+    pose : str, optional
+        Name of the object's pose (letters, digits, ``_ - .``): the scan is written to
+        ``out/poses/NAME/`` (its own ``scan.json``, frames and camera PLYs; resume and force act
+        on that folder only) and its ``scan.json`` records ``"pose": NAME``.
+    color_pass : bool
+        Per step, after the laser frames, switch the rig's ``light`` on (when the rig has one),
+        flush, capture a colour frame with the laser off, and switch the light off: the colour
+        then comes from that frame instead of the laser-off frame (for rooms too dim for it).
 
     Returns
     -------
@@ -474,10 +542,11 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     Raises
     ------
     TypeError
-        ``rig`` is not a Rig, ``steps`` not an integer.
+        ``rig`` is not a Rig, ``steps`` not an integer, ``pose`` not a str.
     ValueError
         ``steps <= 0``, a bad ``laser`` index, settings, rig or object that differ from the scan
-        to resume, a platform whose position the scan to resume could not record.
+        to resume, a platform whose position the scan to resume could not record, a ``pose``
+        that is not a plain folder name.
     ScanExistsError
         ``out`` holds a finished scan (or an unfinished one without ``resume``) and ``force``
         is false. It is both a ``FileExistsError`` and a ``ValueError``.
@@ -501,8 +570,9 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     if not math.isfinite(start_deg):
         raise ValueError(f"start_deg must be finite, got {start_deg}")
     profiler_options = dict(profiler_options or {})
-    out = Path(out)
-    settings = _settings(rig, steps, int(laser), start_deg, profiler_options)
+    pose = _check_pose(pose)
+    out = Path(out) if pose is None else Path(out) / POSES_DIR / pose
+    settings = _settings(rig, steps, int(laser), start_deg, profiler_options, bool(color_pass))
     if platform_deg is not None:
         platform_deg = float(platform_deg)
         if not resume or not math.isfinite(platform_deg):
@@ -514,6 +584,9 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
 
     sidecar = out / _SIDECAR
     meta = _start_sidecar(sidecar, previous, settings, rig, steps)
+    if pose is not None and meta.get("pose") != pose:
+        meta["pose"] = pose
+        _write_json(sidecar, meta)
     done = _frames_on_disk(out, len(rig.cameras), steps)
     todo = [k for k in range(steps) if k not in done]
 
@@ -521,7 +594,8 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
     t_start = time.perf_counter()
     scene = getattr(rig, "scene", None)
     render0 = asdict(scene.times) if scene is not None else {}
-    loop = _Loop(rig, int(laser), steps, start_deg, profiler_options, out, timings, at_deg)
+    loop = _Loop(rig, int(laser), steps, start_deg, profiler_options, out, timings, at_deg,
+                 bool(color_pass))
     loop.run(todo, done, progress)
 
     t0 = time.perf_counter()
@@ -545,13 +619,17 @@ def scan(rig, *, steps: int, out, resume: bool = False, force: bool = False,
         now = asdict(scene.times)
         render_times = {k: now[k] - render0.get(k, 0.0) for k in now}
     resolution = scan_resolution(clouds, angles, rig.calibration.turntable, normals_k=normals_k)
+    without = [len(c) - (int(np.count_nonzero(c.color_valid)) if c.colors is not None else 0)
+               for c in clouds]
     meta.update({"finished": True, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                  "angles_deg": angles.tolist(), "points": [len(c) for c in clouds],
                  "files": [p.name for p in paths], "timings": asdict(timings),
                  "render_times": render_times, "resolution": resolution.as_dict()})
+    if any(c.colors is not None for c in clouds):
+        meta["points_without_color"] = without
     _write_json(sidecar, meta)
     return ScanResult(clouds, normals, paths, out, sidecar, angles, steps, len(todo), timings,
-                      render_times, resolution)
+                      render_times, resolution, pose, without)
 
 
 def _start_sidecar(sidecar: Path, previous: dict | None, settings: dict, rig, steps: int) -> dict:
@@ -621,13 +699,16 @@ def _frames_on_disk(out: Path, n_cameras: int, steps: int) -> dict:
 
 
 def _write_clouds(out: Path, clouds: list, normals: list) -> list:
-    """``out/camera1.ply`` ... : points, normals and per-point camera, frame, row, col."""
+    """``out/camera1.ply`` ... : points, normals, colours (when the cloud has them) and per-point
+    camera, frame, row, col (and ``color_valid``)."""
     paths = []
     for c, (cloud, nrm) in enumerate(zip(clouds, normals)):
         path = out / f"camera{c + 1}.ply"
-        write_points(path, cloud.points, nrm, {
-            "camera": cloud.camera.astype(np.int32), "frame": cloud.frame.astype(np.int32),
-            "row": cloud.row.astype(np.int32), "col": cloud.col.astype(np.float32)}, force=True)
+        properties = {"camera": cloud.camera.astype(np.int32), "frame": cloud.frame.astype(np.int32),
+                      "row": cloud.row.astype(np.int32), "col": cloud.col.astype(np.float32)}
+        if cloud.colors is not None:
+            properties["color_valid"] = cloud.color_valid.astype(np.uint8)
+        write_points(path, cloud.points, nrm, properties, colors=cloud.colors, force=True)
         paths.append(path)
     return paths
 
@@ -639,11 +720,14 @@ class _Loop:
     """
 
     def __init__(self, rig, laser: int, steps: int, start_deg: float, profiler_options: dict,
-                 out: Path, timings: ScanTimings, at_deg: float):
+                 out: Path, timings: ScanTimings, at_deg: float, color_pass: bool = False):
         self.rig, self.laser, self.steps, self.start_deg = rig, laser, steps, start_deg
         self.profiler_options, self.out, self.timings = profiler_options, out, timings
         self.plane = rig.calibration.planes[laser]
         self.at_deg = float(at_deg)   # where the platform stands (the last finished move)
+        self.color_pass = bool(color_pass)
+        # where the profile runs over columns, CameraPoints.row holds the image column
+        self.swap_axes = profiler_options.get("axis", "rows") == "cols"
 
     def _move(self, target: float) -> float:
         """Move the platform to ``target``; ``platform.json`` says where it is at every moment.
@@ -678,10 +762,13 @@ class _Loop:
             bar = tqdm(total=self.steps, initial=self.steps - len(todo), unit="step", desc="scan",
                        dynamic_ncols=True)
             bar.set_postfix(points=n_points)
+        light = getattr(rig, "light", None)
         try:
             t0 = time.perf_counter()
             for las in rig.lasers:
                 las.off()
+            if light is not None:
+                light.off()
             rig.turntable.enable()
             timings.motion_s += time.perf_counter() - t0
             for k in todo:
@@ -692,9 +779,9 @@ class _Loop:
                     bar.update(1)
                     bar.set_postfix(points=n_points)
         finally:
-            for las in rig.lasers:
+            for dev in [*rig.lasers, *([light] if light is not None else [])]:
                 try:
-                    las.off()
+                    dev.off()
                 except Exception:  # noqa: BLE001 - do not hide the original failure
                     pass
             if bar is not None:
@@ -711,6 +798,32 @@ class _Loop:
         frames = [cam.capture() for cam in self.rig.cameras]
         self.timings.capture_s += time.perf_counter() - t0
         return frames
+
+    def _color_pass(self) -> list:
+        """The lit colour frames of one step: light on (when the rig has one), flush, capture,
+        light off; the laser is off throughout."""
+        light = getattr(self.rig, "light", None)
+        t0 = time.perf_counter()
+        if light is not None:
+            light.on()
+        self._flush()
+        self.timings.motion_s += time.perf_counter() - t0
+        try:
+            frames = self._capture_all()
+        finally:
+            t0 = time.perf_counter()
+            if light is not None:
+                light.off()
+            self.timings.motion_s += time.perf_counter() - t0
+        return frames
+
+    def _colored(self, part: CameraPoints, frame) -> CameraPoints:
+        """``part`` with the colours of ``frame`` at its stripe positions (a grey frame: none)."""
+        if np.ndim(frame) != 3:
+            return part
+        rows, cols = (part.col, part.row) if self.swap_axes else (part.row, part.col)
+        colors, valid = sample_colors(frame, rows, cols)
+        return part.with_colors(colors, valid)
 
     def _step(self, k: int):
         """Step ``k``: (the platform's reported angle in degrees, one CameraPoints per camera)."""
@@ -730,17 +843,23 @@ class _Loop:
         t0 = time.perf_counter()
         laser.off()
         timings.motion_s += time.perf_counter() - t0
+        colour = self._color_pass() if self.color_pass else off
         parts = []
         angle = math.radians(angle_deg)
         for c in range(len(rig.cameras)):
             t0 = time.perf_counter()
-            line = find_laser_line(on[c], background=off[c], **self.profiler_options)
+            options = self.profiler_options
+            if np.ndim(on[c]) == 3 and "channel" not in options:
+                options = {**options, "channel": LASER_CHANNEL}
+            line = find_laser_line(on[c], background=off[c], **options)
             t1 = time.perf_counter()
-            parts.append(triangulate(line, cal.cameras[c], self.plane, cal.turntable, angle,
-                                     camera_index=c, frame=k))
+            part = triangulate(line, cal.cameras[c], self.plane, cal.turntable, angle,
+                               camera_index=c, frame=k)
             t2 = time.perf_counter()
+            parts.append(self._colored(part, colour[c]))
             timings.profiling_s += t1 - t0
             timings.triangulation_s += t2 - t1
+            timings.color_s += time.perf_counter() - t2
         t0 = time.perf_counter()
         _save_frame(_frame_path(self.out, k), k, angle_deg, parts)
         timings.io_s += time.perf_counter() - t0

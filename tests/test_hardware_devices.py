@@ -74,6 +74,19 @@ def test_colour_frames_and_exposure_is_optional():
     assert cam._cap.released
 
 
+def test_colour_frames_are_rgb_converted_once_from_opencvs_bgr():
+    class BGRCapture(FakeCapture):
+        def read(self):
+            frame = np.zeros((2, 3, 3), np.uint8)
+            frame[..., 0], frame[..., 1], frame[..., 2] = 10, 20, 30     # B, G, R
+            return True, frame
+
+    rgb = OpenCVCamera(0, capture_factory=BGRCapture, gray=False).capture()
+    assert rgb.shape == (2, 3, 3) and rgb[0, 0].tolist() == [30, 20, 10] and rgb.flags.c_contiguous
+    red = OpenCVCamera(0, capture_factory=BGRCapture).capture()
+    assert red.shape == (2, 3) and int(red[0, 0]) == 30
+
+
 def test_unknown_camera_index():
     with pytest.raises(CameraError, match="camera index 5 does not exist"):
         OpenCVCamera(5, capture_factory=FakeCapture)

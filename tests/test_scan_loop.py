@@ -212,3 +212,117 @@ def test_hardware_scan_is_the_function_whatever_was_imported_first():
     import hardware.scan_loop
 
     assert hardware.scan is hardware.scan_loop.scan and callable(hardware.scan)
+
+
+# -- colour in the loop, and poses ----------------------------------------------------------------
+
+class TintedCamera:
+    """A colour camera made from a grey one: R = grey (the laser's channel, so the stripe and
+    every point stay those of the grey scan), G = grey // 2, B = 255 - grey."""
+
+    def __init__(self, cam):
+        self.cam = cam
+
+    def capture(self):
+        return tint(self.cam.capture())
+
+
+def tint(grey):
+    g = grey.astype(np.int64)
+    return np.stack([g, g // 2, 255 - g], axis=-1).astype(np.uint8)
+
+
+def _tinted(rig, **kw):
+    return Rig([TintedCamera(c) for c in rig.cameras], rig.lasers, rig.turntable,
+               rig.calibration, name=rig.name, info=rig.info, **kw)
+
+
+def test_grey_cameras_give_a_scan_without_colour(tmp_path):
+    from bpa.io import read_points
+
+    result = scan(_rig(), steps=4, out=tmp_path / "g", progress=False)
+    assert all(c.colors is None and c.color_valid is None for c in result.clouds)
+    assert result.points_without_color == result.n_points
+    data = read_points(result.paths[0])
+    assert data.colors is None and "color_valid" not in data.properties
+    meta = json.loads(result.sidecar.read_text())
+    assert "points_without_color" not in meta and "color_pass" not in meta["settings"]
+    with np.load(tmp_path / "g" / "frames" / "step_0000.npz") as z:
+        assert not any("color" in name for name in z.files)
+
+
+def test_colour_comes_from_the_laser_off_frame_at_the_stripe_position(tmp_path):
+    from bpa.io import read_points
+    from triangulation import sample_colors
+
+    grey = scan(_rig(), steps=4, out=tmp_path / "g", progress=False)
+    rig = _rig()
+    result = scan(_tinted(rig), steps=4, out=tmp_path / "c", progress=False)
+    for c, (a, b) in enumerate(zip(grey.clouds, result.clouds)):
+        assert np.array_equal(a.points, b.points)            # the red channel is the grey frame
+        assert b.colors.shape == (len(b), 3) and b.color_valid.all()
+        for k in (0, 3):
+            sel = b.frame == k
+            off = tint(rig.scene.render(c, math.radians(90.0 * k), False))
+            expected, valid = sample_colors(off, b.row[sel], b.col[sel])
+            assert valid.all() and np.array_equal(b.colors[sel], expected)
+        data = read_points(result.paths[c])
+        assert np.array_equal(data.colors, b.colors)
+        assert np.array_equal(data.properties["color_valid"], np.ones(len(b), np.uint8))
+    assert result.points_without_color == [0, 0]
+    assert json.loads(result.sidecar.read_text())["points_without_color"] == [0, 0]
+    # the laser is not in the colour: the off frame's red is the dark ambient, never the stripe
+    assert int(np.percentile(result.clouds[0].colors[:, 0], 99)) < 100
+
+
+def test_colours_survive_an_interrupted_and_resumed_scan(tmp_path):
+    full = scan(_tinted(_rig()), steps=6, out=tmp_path / "full", progress=False)
+    rig = _rig()
+    cams = [TintedCamera(rig.cameras[0]), Exploding(TintedCamera(rig.cameras[1]), 5)]
+    broken = Rig(cams, rig.lasers, rig.turntable, rig.calibration, name=rig.name, info=rig.info)
+    with pytest.raises(OSError, match="camera unplugged"):
+        scan(broken, steps=6, out=tmp_path / "cut", progress=False)
+    resumed = scan(_tinted(_rig()), steps=6, out=tmp_path / "cut", resume=True, progress=False)
+    assert resumed.steps_scanned < 6
+    for a, b in zip(full.clouds, resumed.clouds):
+        assert np.array_equal(a.colors, b.colors) and np.array_equal(a.color_valid, b.color_valid)
+
+
+def test_lit_colour_pass_switches_the_light_and_is_recorded(tmp_path):
+    class Light:
+        def __init__(self):
+            self.is_on, self.switches = False, 0
+
+        def on(self):
+            self.is_on, self.switches = True, self.switches + 1
+
+        def off(self):
+            self.is_on = False
+
+    light = Light()
+    result = scan(_tinted(_rig(), light=light), steps=3, out=tmp_path / "p", progress=False,
+                  color_pass=True)
+    assert light.switches == 3 and not light.is_on
+    assert json.loads(result.sidecar.read_text())["settings"]["color_pass"] is True
+    assert all(c.color_valid.all() for c in result.clouds)
+    with pytest.raises(TypeError, match="light must have on"):
+        _tinted(_rig(), light=object())
+
+
+def test_pose_scans_go_to_their_own_folder(tmp_path):
+    result = scan(_rig(), steps=3, out=tmp_path / "obj", pose="side-1", progress=False)
+    folder = tmp_path / "obj" / "poses" / "side-1"
+    assert result.out == folder and result.pose == "side-1"
+    assert (folder / "camera1.ply").exists() and (folder / "camera2.ply").exists()
+    assert len(list((folder / "frames").glob("step_*.npz"))) == 3
+    assert json.loads((folder / "scan.json").read_text())["pose"] == "side-1"
+    assert not (tmp_path / "obj" / "scan.json").exists()
+    other = scan(_rig(), steps=3, out=tmp_path / "obj", pose="upright", progress=False)
+    assert other.out.name == "upright" and (folder / "scan.json").exists()
+    with pytest.raises(ScanExistsError, match="finished scan"):
+        scan(_rig(), steps=3, out=tmp_path / "obj", pose="side-1", progress=False)
+    for bad in ("", "..", "a/b", "x y"):
+        with pytest.raises(ValueError, match="pose must be a name"):
+            scan(_rig(), steps=3, out=tmp_path / "obj", pose=bad, progress=False)
+    with pytest.raises(TypeError, match="pose must be a str"):
+        scan(_rig(), steps=3, out=tmp_path / "obj", pose=1, progress=False)
