@@ -259,3 +259,126 @@ def test_read_scan_colors_of_coloured_grey_and_mixed_scans(tmp_path):
     np.testing.assert_array_equal(clouds[0], pts[0])
     with pytest.raises(ValueError, match="is not a finished scan"):
         P.read_scan_colors(tmp_path / "nowhere")
+
+
+# ---------------------------------------------------------------- averaging through the pipeline
+
+def _camera_clouds(seed=7, n=400, colours=True):
+    """Two cameras' noisy samples of one plane, each cloud CameraPoints, with colour or not."""
+    from triangulation import CameraPoints
+
+    rng = np.random.default_rng(seed)
+    base = np.column_stack([rng.random((n, 2)) * 20.0, np.zeros(n)])
+    out, normals = [], []
+    for cam, colour in ((0, (0, 0, 0)), (1, (255, 255, 255))):
+        pts = base + rng.normal(scale=1e-3, size=base.shape)
+        view = np.tile([0.0, 0.0, 1.0], (n, 1))
+        cp = CameraPoints(pts, view, np.full(n, cam), np.zeros(n, np.int64), np.arange(n), rng.random(n))
+        if colours:
+            valid = np.ones(n, bool)
+            valid[:10] = False
+            cp = cp.with_colors(np.tile(np.array([colour], np.uint8), (n, 1)), valid)
+        out.append(cp)
+        normals.append(view.copy())
+    return out, normals
+
+
+def test_average_takes_the_camera_points_colours_and_keeps_the_geometry():
+    from averaging import average_clouds
+
+    coloured, normals = _camera_clouds()
+    plain, _ = _camera_clouds(colours=False)
+    av = P.average(coloured, normals)
+    ref = P.average(plain, normals)
+    assert ref.colors is None and av.colors is not None
+    for name in ("points", "normals", "counts", "merged"):
+        np.testing.assert_array_equal(getattr(av, name), getattr(ref, name))
+    # the colours are those of average_clouds given the clouds' colours and view directions
+    direct = average_clouds([c.points for c in coloured], normals=normals,
+                            colors=[c.colors for c in coloured], color_valid=[c.color_valid for c in coloured],
+                            view_dirs=[c.view_dirs for c in coloured])
+    np.testing.assert_array_equal(av.colors, direct.colors)
+    np.testing.assert_array_equal(av.color_valid, direct.color_valid)
+    # a point merged from a black and a white sample is the linear-light mean: sRGB 188, not 128
+    both = av.merged & av.color_valid & (av.counts.min(axis=1) > 0)
+    assert both.sum() > 100
+    assert set(np.unique(av.colors[both])) <= {187, 188}
+    # explicit colours override the carried ones
+    again = P.average(plain, normals, colors=[c.colors for c in coloured])
+    assert again.color_valid.all() and again.colors is not None
+
+
+def test_mesh_from_an_averaged_coloured_cloud_has_its_colours_and_the_same_faces():
+    coloured, normals = _camera_clouds(n=900)
+    plain, _ = _camera_clouds(n=900, colours=False)
+    av, ref = P.average(coloured, normals), P.average(plain, normals)
+    mesh, mesh0 = P.mesh_from_cloud(av), P.mesh_from_cloud(ref)
+    assert mesh0.colors is None and mesh.n_faces > 100
+    np.testing.assert_array_equal(mesh.faces, mesh0.faces)
+    np.testing.assert_array_equal(mesh.colors, P.mesh_colors(av.colors, av.color_valid) / 255.0)
+
+
+def test_write_averaged_round_trips_colours_and_their_validity(tmp_path):
+    coloured, normals = _camera_clouds()
+    av = P.average(coloured, normals)
+    path = P.write_averaged(tmp_path / "a.ply", av)
+    data = read_points(path)
+    colors, valid = P.point_colors(data)
+    np.testing.assert_array_equal(colors, av.colors)
+    np.testing.assert_array_equal(valid, av.color_valid)
+    assert int(data.properties["count_0"].sum()) == len(coloured[0])
+    plain = P.write_averaged(tmp_path / "b.ply", P.average(_camera_clouds(colours=False)[0], normals))
+    assert read_points(plain).colors is None and "color_valid" not in read_points(plain).properties
+
+
+# ---------------------------------------------------------------- the commands
+
+def _write_camera_plys(folder, coloured):
+    clouds, normals = _camera_clouds(n=900, colours=coloured)
+    paths = []
+    for i, (c, n) in enumerate(zip(clouds, normals)):
+        props = {} if c.colors is None else {"color_valid": c.color_valid.astype(np.uint8)}
+        paths.append(write_points(folder / f"camera{i + 1}.ply", c.points, n, props, colors=c.colors))
+    return paths, clouds, normals
+
+
+def test_bpa_average_writes_the_averaged_colours(tmp_path, capsys):
+    from bpa.app.cli import main
+
+    paths, clouds, normals = _write_camera_plys(tmp_path, True)
+    out = tmp_path / "avg.ply"
+    assert main(["average", *map(str, paths), "-o", str(out)]) == 0
+    assert "points coloured (averaged in linear light)" in capsys.readouterr().out
+    data = read_points(out)
+    expect = P.average(clouds, normals)
+    colors, valid = P.point_colors(data)
+    np.testing.assert_array_equal(data.points, expect.points)
+    np.testing.assert_array_equal(colors, expect.colors)
+    np.testing.assert_array_equal(valid, expect.color_valid)
+    # without colour: no colour columns, the same points
+    grey = tmp_path / "grey"
+    grey.mkdir()
+    gpaths, _, _ = _write_camera_plys(grey, False)
+    assert main(["average", *map(str, gpaths), "-o", str(grey / "avg.ply"), "-q"]) == 0
+    g = read_points(grey / "avg.ply")
+    assert g.colors is None
+    np.testing.assert_array_equal(g.points, data.points)
+
+
+@pytest.mark.parametrize("extra", [[], ["--estimate-normals"]])
+def test_bpa_reconstruct_keeps_the_colours_of_a_coloured_cloud(tmp_path, extra):
+    from bpa.app.cli import main
+
+    g, up = _grid(20)
+    rng = np.random.default_rng(8)
+    cols = rng.integers(0, 256, size=(len(g), 3)).astype(np.uint8)
+    write_points(tmp_path / "c.ply", g, up, colors=cols)
+    write_points(tmp_path / "p.ply", g, up)
+    args = ["-r", "0.8", "-q", *extra]
+    assert main(["reconstruct", str(tmp_path / "c.ply"), "-o", str(tmp_path / "c-mesh.ply"), *args]) == 0
+    assert main(["reconstruct", str(tmp_path / "p.ply"), "-o", str(tmp_path / "p-mesh.ply"), *args]) == 0
+    coloured = trimesh.load(tmp_path / "c-mesh.ply", process=False, force="mesh")
+    plain = trimesh.load(tmp_path / "p-mesh.ply", process=False, force="mesh")
+    assert len(plain.faces) > 500
+    np.testing.assert_array_equal(coloured.faces, plain.faces)
+    np.testing.assert_array_equal(np.asarray(coloured.visual.vertex_colors)[:, :3], cols)
