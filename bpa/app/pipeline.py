@@ -413,10 +413,9 @@ def write_averaged(path, averaged: AveragedCloud, *, force: bool = False) -> Pat
     Path
     """
     props = {f"count_{i}": averaged.counts[:, i].astype(np.int32) for i in range(averaged.counts.shape[1])}
-    colors = getattr(averaged, "colors", None)
-    if colors is not None:
+    if averaged.colors is not None:
         props[COLOR_VALID_PROPERTY] = np.asarray(averaged.color_valid, dtype=np.uint8)
-    return write_points(path, averaged.points, averaged.normals, props, colors=colors, force=force)
+    return write_points(path, averaged.points, averaged.normals, props, colors=averaged.colors, force=force)
 
 
 def _radius(averaged: AveragedCloud, c: float, d: str) -> float:
@@ -539,7 +538,7 @@ def mesh_from_cloud(points, *, normals=None, radius=None, c: float = 2.5, worker
         if normals is None:
             normals = points.normals
         if colors is None:
-            colors, color_valid = getattr(points, "colors", None), getattr(points, "color_valid", None)
+            colors, color_valid = points.colors, points.color_valid
         d = points.d_estimate if points.d_estimate > 0 else None
         points = points.points
     cloud = _cloud(points, colors, color_valid)
@@ -787,7 +786,7 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         check = _check_resolution(vs, radii[-1], auto, normals_k)
 
         st.say("[3/5] Ball-Pivoting")
-        cloud = _cloud(av.points, getattr(av, "colors", None), getattr(av, "color_valid", None))
+        cloud = _cloud(av.points, av.colors, av.color_valid)
         m = st.timed("reconstruct", reconstruct, cloud, radii if auto else radii[0],
                      normals=av.normals, progress=progress)
         st.say(f"      {m.n_faces} faces in {st.timings['reconstruct']:.1f} s")

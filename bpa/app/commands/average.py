@@ -60,7 +60,7 @@ def run(args) -> int:
         "region_size": float(out.region_size), "method": out.method, "max_shift": float(out.max_shift),
         "d_measured": float(out.d_measured), "d_estimate": float(out.d_estimate),
         "points": int(len(out.points)), "merged": int(np.count_nonzero(out.merged)),
-        "colored": None if getattr(out, "colors", None) is None else int(np.count_nonzero(out.color_valid)),
+        "colored": None if out.colors is None else int(np.count_nonzero(out.color_valid)),
         "radius_factor": c,
         "radius": float(ball_radius(c, out.d_measured)) if out.d_measured > 0 else None,
         "radius_paper": float(ball_radius(c, out.d_estimate)) if out.d_estimate > 0 else None,
