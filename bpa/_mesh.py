@@ -219,5 +219,32 @@ class Mesh:
         return mesh
 
     def save(self, path, *, force: bool = False):
-        """Write the mesh (PLY, OBJ, STL or OFF by suffix); refuses to overwrite without force."""
-        return write_mesh(path, self.vertices, self.faces, vertex_normals=self.normals, force=force)
+        """Write the mesh with its vertex normals and, when :attr:`colors` is set, its colours.
+
+        The format follows the suffix (:func:`bpa.io.write_mesh`). Vertex colours are written
+        as 8-bit sRGB where the format has them: PLY ``red green blue`` (and ``alpha`` = 255)
+        uchar properties; OBJ ``v x y z r g b`` with the colour as floats 0..1, the extension
+        that MeshLab, trimesh and Open3D read; GLB the ``COLOR_0`` vertex attribute. STL and OFF
+        have no vertex colours and are written without them.
+
+        Parameters
+        ----------
+        path : str or Path
+            ``.ply``, ``.obj``, ``.stl``, ``.off`` or ``.glb``.
+        force : bool
+            Overwrite an existing file.
+
+        Returns
+        -------
+        Path
+            ``path``.
+
+        Raises
+        ------
+        ValueError
+            An unknown suffix.
+        FileExistsError
+            ``path`` exists and ``force`` is False.
+        """
+        return write_mesh(path, self.vertices, self.faces, vertex_normals=self.normals,
+                          vertex_colors=self.colors, force=force)

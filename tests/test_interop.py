@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -439,3 +440,77 @@ def test_reconstruct_takes_auto_radii_measured_on_the_cloud(cloud):
     np.testing.assert_array_equal(got.faces, want.faces)
     with pytest.raises(TypeError, match="radii must be .*'auto'"):
         bpa.reconstruct(p, normals=n, radii="automatic", workers=1)
+
+
+# ------------------------------------------------------------ vertex colours in mesh files
+
+
+@pytest.fixture(scope="module")
+def saved_colour_mesh(cloud):
+    """The sphere meshed from a cloud object carrying 8-bit colours (as floats k / 255)."""
+    p, n, _ = cloud
+    codes = np.random.default_rng(5).integers(0, 256, (len(p), 3)).astype(np.uint8)
+    mesh = bpa.reconstruct(SimpleNamespace(points=p, normals=n, colors=codes / 255.0),
+                           workers=1)
+    assert mesh.colors is not None and mesh.n_faces > 1000
+    return mesh, codes
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
+def test_saved_vertex_colours_read_back_with_trimesh(tmp_path, saved_colour_mesh, suffix):
+    trimesh = pytest.importorskip("trimesh")
+    mesh, codes = saved_colour_mesh
+    path = mesh.save(tmp_path / f"m{suffix}")
+    back = trimesh.load(path, process=False, force="mesh")
+    assert back.visual.kind == "vertex"
+    np.testing.assert_allclose(back.vertices, mesh.vertices, atol=1e-6)
+    np.testing.assert_array_equal(back.visual.vertex_colors[:, :3], codes)
+    np.testing.assert_array_equal(back.faces, mesh.faces)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
+def test_saved_vertex_colours_read_back_with_open3d(tmp_path, saved_colour_mesh, suffix):
+    o3d = pytest.importorskip("open3d")
+    mesh, codes = saved_colour_mesh
+    path = mesh.save(tmp_path / f"m{suffix}")
+    back = o3d.io.read_triangle_mesh(str(path))
+    vertices = np.asarray(back.vertices)
+    colours = np.rint(np.asarray(back.vertex_colors) * 255).astype(np.uint8)
+    assert len(colours) == len(vertices) > 0
+    # Open3D may reorder or split vertices (OBJ): match every vertex read to the one written.
+    from scipy.spatial import cKDTree
+    dist, idx = cKDTree(mesh.vertices).query(vertices)
+    assert dist.max() < 1e-6
+    np.testing.assert_array_equal(colours, codes[idx])
+    assert len(np.unique(idx)) == len(np.unique(mesh.faces))
+
+
+def test_obj_vertex_lines_carry_the_colour_as_floats(tmp_path, saved_colour_mesh):
+    mesh, codes = saved_colour_mesh
+    text = mesh.save(tmp_path / "m.obj").read_text()
+    first = next(line for line in text.splitlines() if line.startswith("v "))
+    values = [float(x) for x in first.split()[1:]]
+    assert len(values) == 6
+    np.testing.assert_allclose(values[:3], mesh.vertices[0], atol=1e-7)
+    np.testing.assert_allclose(np.array(values[3:]) * 255, codes[0], atol=1e-4)
+
+
+def test_ply_header_declares_uchar_red_green_blue(tmp_path, saved_colour_mesh):
+    plyfile = pytest.importorskip("plyfile")
+    mesh, codes = saved_colour_mesh
+    data = plyfile.PlyData.read(str(mesh.save(tmp_path / "m.ply")))
+    vertex = data["vertex"]
+    for name in ("red", "green", "blue"):
+        assert vertex[name].dtype == np.uint8
+    np.testing.assert_array_equal(np.column_stack([vertex["red"], vertex["green"],
+                                                   vertex["blue"]]), codes)
+
+
+def test_a_mesh_without_colours_saves_as_before(tmp_path, cloud):
+    p, n, _ = cloud
+    mesh = bpa.reconstruct(p, normals=n, workers=1)
+    assert mesh.colors is None
+    header = mesh.save(tmp_path / "m.ply").read_bytes().split(b"end_header")[0]
+    assert b"red" not in header
+    assert " " .join(next(line for line in mesh.save(tmp_path / "m.obj").read_text().splitlines()
+                         if line.startswith("v ")).split()[1:]).count(" ") == 2
