@@ -2,10 +2,14 @@
 from __future__ import annotations
 
 import json
+import sys
 
+import numpy as np
 import pytest
 
-from bpa.app.benchmarking import make_cloud
+from bpa.app.benchmarking import (CTSILVA_ENV, BenchResult, ctsilva_binary, format_summary, make_cloud,
+                                  read_off_faces, run_isolated, summarize)
+from bpa.app.benchmarking import main as bench_main
 from bpa.app.cli import main
 
 
@@ -63,3 +67,135 @@ def test_benchmark_clouds_are_seeded_and_sized():
     assert len(make_cloud("bunny-3radii", 500)[2]) == 3
     with pytest.raises(ValueError, match="case must be one of"):
         make_cloud("teapot", 1000)
+
+
+# ---- ctsilva/bpa: a stand-in driver, so that the path runs without the C++ build ------------
+
+_FAKE_DRIVER = '''#!{python}
+"""Stands in for ctsilva/bpa's driver: usage, output file and report line as the real one."""
+import sys
+xyz, radii, mesh = sys.argv[1:4]
+rows = [line.split() for line in open(xyz) if line.strip()]
+assert all(len(r) == 6 for r in rows), "x y z nx ny nz per line"
+open(xyz + ".radii", "w").write(radii)
+faces = {faces}
+with open(mesh, "w") as fh:
+    fh.write("OFF\\n%d %d 0\\n" % (len(rows), len(faces)))
+    fh.writelines(" ".join(r[:3]) + "\\n" for r in rows)
+    fh.writelines("3 %d %d %d\\n" % tuple(f) for f in faces)
+print("{{}} points, {{}} triangles, time: 0.125 s".format(len(rows), {reported}))
+sys.exit({status})
+'''
+
+
+def _fake_driver(tmp_path, *, faces=((0, 1, 2), (0, 2, 3)), reported=None, status=0, name="bpa"):
+    path = tmp_path / name
+    path.write_text(_FAKE_DRIVER.format(python=sys.executable, faces=[list(f) for f in faces],
+                                        reported=len(faces) if reported is None else reported,
+                                        status=status))
+    path.chmod(0o755)
+    return path
+
+
+@pytest.fixture(scope="module")
+def small_cloud():
+    return make_cloud("fandisk", 400)
+
+
+def test_ctsilva_row_carries_its_own_time_and_our_audit(tmp_path, monkeypatch, small_cloud):
+    monkeypatch.setenv(CTSILVA_ENV, str(_fake_driver(tmp_path)))
+    work = tmp_path / "work"
+    work.mkdir()
+    row = run_isolated("ctsilva", "fandisk", 400, cloud=small_cloud, workdir=work)
+    assert row.error == ""
+    assert row.seconds == 0.125 and row.impl == "ctsilva" and row.workers == 1
+    assert row.wall_s > 0 and row.points == 400
+    # two triangles sharing an edge: 4 boundary edges, consistently oriented
+    assert (row.faces, row.boundary_edges, row.nonmanifold_edges, row.misoriented_edges) == (2, 4, 0, 0)
+    # the driver got the very radius we use, and every digit of every point
+    assert float((work / "cloud.xyz.radii").read_text()) == small_cloud[2][0]
+    back = np.loadtxt(work / "cloud.xyz")
+    assert np.array_equal(back[:, :3], small_cloud[0]) and np.array_equal(back[:, 3:], small_cloud[1])
+
+
+def test_ctsilva_mesh_is_audited_for_guarantees(tmp_path, monkeypatch, small_cloud):
+    points = small_cloud[0]
+    far = int(np.argmax(np.linalg.norm(points - points[0], axis=1)))
+    # a sliver across the whole part: no ball of radius 2.5 d touches its three vertices
+    monkeypatch.setenv(CTSILVA_ENV, str(_fake_driver(tmp_path, faces=[(0, 1, far)])))
+    row = run_isolated("ctsilva", "fandisk", 400, cloud=small_cloud)
+    assert row.error == "" and row.empty_ball_violations == 1
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"status": 2}, "exit status 2"),
+    ({"reported": 7}, "it reported 7 triangles but wrote 2"),
+])
+def test_ctsilva_failures_are_error_rows(tmp_path, monkeypatch, small_cloud, kwargs, message):
+    monkeypatch.setenv(CTSILVA_ENV, str(_fake_driver(tmp_path, **kwargs)))
+    row = run_isolated("ctsilva", "fandisk", 400, cloud=small_cloud)
+    assert message in row.error and row.faces == 0
+
+
+def test_ctsilva_unset_is_skipped_with_the_reason(monkeypatch, capsys, small_cloud):
+    monkeypatch.delenv(CTSILVA_ENV, raising=False)
+    assert ctsilva_binary() is None
+    assert "BPA_BENCH_CTSILVA is not set" in run_isolated("ctsilva", "fandisk", 400, cloud=small_cloud).error
+    assert main(["bench", "--sizes", "400", "--cases", "fandisk", "--impl", "ctsilva",
+                 "--no-compile-time"]) == 0
+    text, err = capsys.readouterr()
+    assert "skipping ctsilva: BPA_BENCH_CTSILVA is not set" in err and "ctsilva " not in text
+
+
+def test_ctsilva_variable_must_name_an_executable(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv(CTSILVA_ENV, str(tmp_path / "missing"))
+    assert main(["bench", "--sizes", "400", "--impl", "ctsilva", "--no-compile-time"]) == 2
+    assert "BPA_BENCH_CTSILVA" in capsys.readouterr().err
+    plain = tmp_path / "plain"
+    plain.write_text("not a program")
+    with pytest.raises(PermissionError, match="is not executable"):
+        ctsilva_binary(plain)
+    with pytest.raises(FileNotFoundError, match="is not a file"):
+        ctsilva_binary(tmp_path)
+
+
+def test_compare_interleaves_repeats_and_prints_medians(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv(CTSILVA_ENV, str(_fake_driver(tmp_path)))
+    out = tmp_path / "cmp.json"
+    assert bench_main(["compare", "--repeats", "2", "--", "--sizes", "400", "--cases",
+                       "fandisk,five-scans", "--impl", "ctsilva", "--no-compile-time", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "medians of 2 interleaved runs" in text
+    result = json.loads(out.read_text())
+    assert [r["case"] for r in result["rows"]] == ["fandisk", "fandisk", "five-scans", "five-scans"]
+    assert [(s["case"], s["runs"], s["median_s"]) for s in result["summary"]] == [
+        ("fandisk", 2, 0.125), ("five-scans", 2, 0.125)]
+    assert bench_main(["compare", "--repeats", "0", "--", "--impl", "ctsilva", "--no-compile-time"]) == 2
+    assert "--repeats: must be a whole number >= 1" in capsys.readouterr().err
+
+
+def _row(impl, seconds, workers=1, error=""):
+    return BenchResult(impl, "bunny", 1000, workers, seconds, seconds, 1.0, 10, 2, 0, 0, error=error)
+
+
+def test_summaries_are_medians_and_ratios_against_one_thread():
+    rows = [_row("bpa", 3.0), _row("ctsilva", 9.0), _row("bpa", 1.0), _row("ctsilva", 5.0),
+            _row("bpa", 2.0), _row("ctsilva", float("nan"), error="did not finish in 1 s"),
+            _row("bpa", 1.5, workers=2)]
+    summary = {(s.impl, s.workers): s for s in summarize(rows)}
+    assert (summary["bpa", 1].median_s, summary["bpa", 1].min_s, summary["bpa", 1].max_s) == (2.0, 1.0, 3.0)
+    assert summary["ctsilva", 1].median_s == 7.0 and summary["ctsilva", 1].runs == 2
+    assert summary["ctsilva", 1].errors == ["did not finish in 1 s"]
+    table = format_summary(summarize(rows)).splitlines()
+    assert table[3].split()[-1] == "3.50" and table[5].split()[-1] == "0.75"   # 7 / 2, 1.5 / 2
+
+
+def test_off_faces_must_index_the_input_points(tmp_path):
+    off = tmp_path / "m.off"
+    off.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    assert read_off_faces(off, 3).tolist() == [[0, 1, 2]]
+    with pytest.raises(ValueError, match="3 vertices, expected the 4 input points"):
+        read_off_faces(off, 4)
+    off.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n4 0 1 2 0\n")
+    with pytest.raises(ValueError, match="expected 1 triangles"):
+        read_off_faces(off, 3)

@@ -1,8 +1,17 @@
-"""Side-by-side benchmarks of ``bpa.reconstruct`` against Open3D and MeshLab on the same clouds.
+"""Side-by-side benchmarks of ``bpa.reconstruct`` against ctsilva/bpa, Open3D and MeshLab on the
+same clouds.
 
 Used by ``benchmarks/bench_bpa.py`` (pytest-benchmark) and by ``bpa bench`` (a table on the
 user's own machine). Every run of :func:`run_isolated` happens in a fresh process, so that peak
-memory is the run's own and one implementation's caches cannot help another.
+memory is the run's own and one implementation's caches cannot help another;
+:func:`run_interleaved` repeats every implementation in turn on the same cloud and
+:func:`summarize` takes the medians.
+
+ctsilva/bpa (the C++ implementation by a co-author of the 1999 paper) is not a Python package:
+build its driver yourself and point ``BPA_BENCH_CTSILVA`` at it (:func:`ctsilva_binary`). It is
+given the same points, normals and radii as a ``.xyz`` text file written with every digit, and
+its own figure for the reconstruction (``time: T s``, reading and writing excluded) is the one
+compared; the wall time of its whole process is shown beside it.
 
 Cases
 -----
@@ -12,6 +21,9 @@ Cases
                  radius 2.5·d of a single sampling
 ``two-cameras``  the union of two cameras' clouds before averaging: the same surface locations
                  seen twice with independent noise (σ = 0.3·d), one radius 2.5·d of one camera
+``fandisk``, ``fandisk-five-scans``
+                 the same as ``bunny`` and ``five-scans`` on the fandisk (a CAD part: flat
+                 faces, sharp edges)
 
 First runs
 ----------
@@ -29,7 +41,9 @@ import argparse
 import importlib
 import json
 import os
+import re
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -46,8 +60,11 @@ from bpa.audit import edge_report, empty_ball_check
 from bpa.samples import sample_cloud
 from bpa.spacing import mean_spacing
 
-CASES = ("bunny", "bunny-3radii", "five-scans", "two-cameras")
-IMPLEMENTATIONS = ("bpa", "open3d", "meshlab")
+CASES = ("bunny", "bunny-3radii", "five-scans", "two-cameras", "fandisk", "fandisk-five-scans")
+IMPLEMENTATIONS = ("bpa", "ctsilva", "open3d", "meshlab")
+
+#: The environment variable that names the built ctsilva/bpa driver.
+CTSILVA_ENV = "BPA_BENCH_CTSILVA"
 
 
 @dataclass
@@ -66,6 +83,8 @@ class BenchResult:
     nonmanifold_edges: int
     empty_ball_violations: int   # among up to 2,000 sampled faces
     error: str = ""
+    wall_s: float = float("nan")  # whole process, reading and writing included (ctsilva only)
+    misoriented_edges: int = 0
 
 
 def make_cloud(case: str, n: int, seed: int = 0):
@@ -75,13 +94,14 @@ def make_cloud(case: str, n: int, seed: int = 0):
     if n < 100:
         raise ValueError(f"n must be at least 100, got {n}")
     rng = np.random.default_rng(seed)
-    if case in ("bunny", "bunny-3radii"):
-        points, normals = sample_cloud("bunny", n, seed=seed)
+    mesh = "fandisk" if case.startswith("fandisk") else "bunny"
+    if case in ("bunny", "bunny-3radii", "fandisk"):
+        points, normals = sample_cloud(mesh, n, seed=seed)
         d = mean_spacing(points)
-        radii = (2.5 * d,) if case == "bunny" else (1.5 * d, 2.5 * d, 4.0 * d)
+        radii = (1.5 * d, 2.5 * d, 4.0 * d) if case == "bunny-3radii" else (2.5 * d,)
         return points, normals, radii
-    if case == "five-scans":
-        parts = [sample_cloud("bunny", n // 5 + (k < n % 5), seed=seed + k) for k in range(5)]
+    if case in ("five-scans", "fandisk-five-scans"):
+        parts = [sample_cloud(mesh, n // 5 + (k < n % 5), seed=seed + k) for k in range(5)]
         d = mean_spacing(parts[0][0])
         points = np.concatenate([p + rng.normal(scale=0.1 * d, size=p.shape) for p, _ in parts])
         normals = np.concatenate([nrm for _, nrm in parts])
@@ -101,8 +121,160 @@ def _ball_failures(points, faces, radii):
     return check["violations"] + check["no_ball"]
 
 
+_CTSILVA_REPORT = re.compile(r"(\d+) points, (\d+) triangles, time: ([-+0-9.eE]+|inf|nan) s")
+
+
+def ctsilva_binary(path=None) -> Path | None:
+    """The ctsilva/bpa driver to compare against, or None when none is named.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The driver; default: the ``BPA_BENCH_CTSILVA`` environment variable (unset or empty:
+        None).
+
+    Returns
+    -------
+    Path or None
+
+    Raises
+    ------
+    FileNotFoundError
+        The path names no file.
+    PermissionError
+        The file is not executable.
+    """
+    raw = os.environ.get(CTSILVA_ENV, "") if path is None else str(path)
+    if not raw:
+        return None
+    binary = Path(raw).expanduser()
+    if not binary.is_file():
+        raise FileNotFoundError(f"{CTSILVA_ENV}: {raw!r} is not a file (build ctsilva/bpa and name "
+                                f"its driver, build/bpa)")
+    if not os.access(binary, os.X_OK):
+        raise PermissionError(f"{CTSILVA_ENV}: {raw!r} is not executable")
+    return binary
+
+
+def write_xyz(path, points, normals) -> None:
+    """Write ``x y z nx ny nz`` per line with the shortest digits that read back to the same doubles."""
+    rows = np.hstack([np.asarray(points, dtype=np.float64), np.asarray(normals, dtype=np.float64)])
+    with open(path, "w") as fh:
+        fh.writelines(" ".join(map(repr, row)) + "\n" for row in rows.tolist())
+
+
+def read_off_faces(path, n_points: int) -> np.ndarray:
+    """The faces of an OFF file whose vertices are the input points in their order: (m, 3) int64."""
+    with open(path) as fh:
+        if fh.readline().strip() != "OFF":
+            raise ValueError(f"{path}: not an OFF file")
+        nv, nf = (int(v) for v in fh.readline().split()[:2])
+        if nv != n_points:
+            raise ValueError(f"{path}: {nv} vertices, expected the {n_points} input points")
+        for _ in range(nv):
+            fh.readline()
+        faces = np.loadtxt(fh, dtype=np.int64, ndmin=2) if nf else np.zeros((0, 4), np.int64)
+    if faces.shape != (nf, 4) or (nf and not (faces[:, 0] == 3).all()):
+        raise ValueError(f"{path}: expected {nf} triangles '3 a b c', got shape {faces.shape}")
+    return np.ascontiguousarray(faces[:, 1:])
+
+
+def _peak_rss_mb(pid: int) -> float:
+    """Peak resident memory of a running process so far (``VmHWM``), in MiB; NaN when unknown."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def _run_measured(cmd, timeout):
+    """Run ``cmd``; returns (returncode, stdout, stderr, wall seconds, peak RSS in MiB).
+
+    The peak is the program's own high-water mark (``VmHWM``, reset by ``exec``), read every
+    10 ms while it runs: the last reading before it exits."""
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True)
+        peak = float("nan")
+        while proc.poll() is None:
+            if timeout is not None and time.perf_counter() - t > timeout:
+                proc.kill()
+                proc.wait()
+                raise subprocess.TimeoutExpired(cmd, timeout)
+            now = _peak_rss_mb(proc.pid)
+            peak = now if now == now else peak
+            time.sleep(0.01)
+        wall = time.perf_counter() - t
+        out.seek(0)
+        err.seek(0)
+        return proc.returncode, out.read(), err.read(), wall, peak
+
+
+def run_ctsilva(binary, xyz_path, points, radii, *, case: str = "", timeout=None) -> BenchResult:
+    """Run the ctsilva/bpa driver on ``xyz_path`` (the cloud ``points`` written by :func:`write_xyz`).
+
+    Parameters
+    ----------
+    binary : str or Path
+        Its driver (``build/bpa``), usage ``bpa <points.xyz> <r1,r2,...> <mesh.off>``.
+    xyz_path : str or Path
+    points : (n, 3) float64
+        The same points, to audit its mesh against.
+    radii : sequence of float
+        Passed with every digit (``repr``), so that both implementations use the same radii.
+    case : str
+    timeout : float, optional
+        Seconds before its process is stopped (an error row).
+
+    Returns
+    -------
+    BenchResult
+        ``seconds``: its own reported reconstruction time; ``wall_s``: its whole process;
+        ``peak_mb``: the process's peak resident memory, the loaded cloud included (sampled
+        every 10 ms; NaN for a run too short to sample).
+    """
+    n = len(points)
+
+    def failed(message):
+        return BenchResult("ctsilva", case, n, 1, float("nan"), float("nan"), float("nan"), 0, 0, 0, 0,
+                           error=message)
+
+    with tempfile.TemporaryDirectory(prefix="bpa-bench-ctsilva-") as tmp:
+        mesh = Path(tmp) / "mesh.off"
+        cmd = [str(binary), str(xyz_path), ",".join(repr(float(r)) for r in radii), str(mesh)]
+        try:
+            code, out, err, wall, peak = _run_measured(cmd, timeout)
+        except subprocess.TimeoutExpired:
+            return failed(f"did not finish in {timeout:g} s")
+        except OSError as exc:
+            return failed(f"could not run {binary}: {exc}")
+        found = _CTSILVA_REPORT.search(out)
+        if code != 0 or found is None:
+            tail = (err or out).strip().splitlines()[-1:] or ["no output"]
+            return failed(f"exit status {code}: {tail[0]}" if code else f"no 'time: T s' in its output: {tail[0]}")
+        if int(found.group(1)) != n:
+            return failed(f"it read {found.group(1)} points of {n}")
+        try:
+            faces = read_off_faces(mesh, n)
+        except (OSError, ValueError) as exc:
+            return failed(str(exc))
+    if len(faces) != int(found.group(2)):
+        return failed(f"it reported {found.group(2)} triangles but wrote {len(faces)}")
+    seconds = float(found.group(3))
+    edges = edge_report(faces)
+    return BenchResult("ctsilva", case, n, 1, seconds, 1e6 * seconds / n, peak, len(faces),
+                       edges["boundary_edges"], edges["non_manifold_edges"],
+                       _ball_failures(points, faces, radii), wall_s=wall,
+                       misoriented_edges=edges["misoriented_edges"])
+
+
 def reconstruct_with(impl: str, points, normals, radii, workers=None):
-    """Run one implementation; returns faces (m, 3) int64 indexing ``points``."""
+    """Run one in-process implementation (bpa, open3d, meshlab); returns faces (m, 3) int64
+    indexing ``points``."""
     if impl == "bpa":
         return bpa.reconstruct(points, radii, normals=normals, workers=workers or None).faces
     if impl == "open3d":
@@ -123,19 +295,48 @@ def reconstruct_with(impl: str, points, normals, radii, workers=None):
             ms.generate_surface_reconstruction_ball_pivoting(
                 ballradius=pymeshlab.PureValue(r), deletefaces=False)
         return np.asarray(ms.current_mesh().face_matrix(), dtype=np.int64)
+    if impl == "ctsilva":
+        raise ValueError("impl 'ctsilva' is a separate program: run it with run_ctsilva (or "
+                         "run_inline / run_isolated, which write its input file)")
     raise ValueError(f"impl must be one of {IMPLEMENTATIONS}, got {impl!r}")
 
 
-def run_inline(impl, case, n, *, workers=None, cloud=None) -> BenchResult:
-    """Time one reconstruction in this process (no peak-memory figure)."""
+def _cloud_file(workdir, suffix: str, points, normals, radii) -> Path:
+    """``workdir/cloud.npz`` or ``workdir/cloud.xyz``, written the first time it is asked for.
+
+    One cloud per ``workdir``: repeated runs on the same cloud read the same file."""
+    path = Path(workdir) / f"cloud{suffix}"
+    if not path.exists():
+        if suffix == ".xyz":
+            write_xyz(path, points, normals)
+        else:
+            np.savez(path, points=points, normals=normals, radii=np.asarray(radii))
+    return path
+
+
+def _ctsilva_or_error(case, n):
+    """The ctsilva driver, or an error row saying how to name it."""
+    binary = ctsilva_binary()
+    if binary is None:
+        return None, BenchResult("ctsilva", case, n, 1, float("nan"), float("nan"), float("nan"),
+                                 0, 0, 0, 0, error=f"{CTSILVA_ENV} is not set")
+    return binary, None
+
+
+def run_inline(impl, case, n, *, workers=None, cloud=None, timeout=None) -> BenchResult:
+    """Time one reconstruction in this process (no peak-memory figure); ctsilva runs as its
+    own process (its own reported time, with its peak memory)."""
     points, normals, radii = cloud if cloud is not None else make_cloud(case, n)
+    if impl == "ctsilva":
+        return run_isolated(impl, case, n, cloud=(points, normals, radii), timeout=timeout)
     t = time.perf_counter()
     faces = reconstruct_with(impl, points, normals, radii, workers)
     seconds = time.perf_counter() - t
     edges = edge_report(faces)
     return BenchResult(impl, case, len(points), workers or 0, seconds, 1e6 * seconds / len(points),
                        float("nan"), len(faces), edges["boundary_edges"], edges["non_manifold_edges"],
-                       _ball_failures(points, faces, radii))
+                       _ball_failures(points, faces, radii),
+                       misoriented_edges=edges["misoriented_edges"])
 
 
 def rss_mb() -> float:
@@ -165,27 +366,185 @@ def _child(args):
     print(json.dumps(asdict(BenchResult(
         impl, case, len(points), workers, seconds, 1e6 * seconds / len(points), peak, len(faces),
         edges["boundary_edges"], edges["non_manifold_edges"],
-        _ball_failures(points, faces, radii))), allow_nan=True))
+        _ball_failures(points, faces, radii), misoriented_edges=edges["misoriented_edges"])),
+        allow_nan=True))
 
 
-def run_isolated(impl, case, n, *, workers=0, timeout=None, cloud=None) -> BenchResult:
-    """Time one reconstruction in a fresh process, with its peak memory above the loaded cloud."""
+def run_isolated(impl, case, n, *, workers=0, timeout=None, cloud=None, workdir=None) -> BenchResult:
+    """Time one reconstruction in a fresh process, with its peak memory above the loaded cloud.
+
+    Parameters
+    ----------
+    impl, case : str
+    n : int
+        Points of ``make_cloud(case, n)`` when ``cloud`` is not given.
+    workers : int
+        Threads for bpa (0: all cores); the others run on one.
+    timeout : float, optional
+        Seconds before the run is stopped (an error row).
+    cloud : (points, normals, radii), optional
+    workdir : str or Path, optional
+        A folder that holds the input files of this one cloud, kept between calls so that
+        repeated runs do not write them again. Default: a temporary folder per call.
+
+    Returns
+    -------
+    BenchResult
+        With ``error`` set instead of raising when the run fails or times out.
+    """
     points, normals, radii = cloud if cloud is not None else make_cloud(case, n)
-    with tempfile.TemporaryDirectory(prefix="bpa-bench-") as tmp:
-        path = Path(tmp) / "cloud.npz"
-        np.savez(path, points=points, normals=normals, radii=np.asarray(radii))
-        cmd = [sys.executable, "-c", "import sys, bpa.app.benchmarking as b; b._child(sys.argv[1:])",
-               impl, case, str(path), str(workers or 0)]
-        try:
-            out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
-        except subprocess.TimeoutExpired:
-            return BenchResult(impl, case, len(points), workers, float("nan"), float("nan"),
-                               float("nan"), 0, 0, 0, 0, error=f"did not finish in {timeout:g} s")
+    binary = None
+    if impl == "ctsilva":
+        binary, missing = _ctsilva_or_error(case, len(points))
+        if missing is not None:
+            return missing
+    if workdir is None:
+        with tempfile.TemporaryDirectory(prefix="bpa-bench-") as tmp:
+            return run_isolated(impl, case, n, workers=workers, timeout=timeout,
+                                cloud=(points, normals, radii), workdir=tmp)
+    if impl == "ctsilva":
+        xyz = _cloud_file(workdir, ".xyz", points, normals, radii)
+        return run_ctsilva(binary, xyz, points, radii, case=case, timeout=timeout)
+    path = _cloud_file(workdir, ".npz", points, normals, radii)
+    cmd = [sys.executable, "-c", "import sys, bpa.app.benchmarking as b; b._child(sys.argv[1:])",
+           impl, case, str(path), str(workers or 0)]
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        return BenchResult(impl, case, len(points), workers, float("nan"), float("nan"),
+                           float("nan"), 0, 0, 0, 0, error=f"did not finish in {timeout:g} s")
     if out.returncode != 0:
         tail = (out.stderr or out.stdout).strip().splitlines()[-1:] or ["no output"]
         return BenchResult(impl, case, len(points), workers, float("nan"), float("nan"),
                            float("nan"), 0, 0, 0, 0, error=tail[0])
     return BenchResult(**json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def run_interleaved(cases, sizes, runs, *, repeats: int = 3, timeout=None, on_result=None) -> list:
+    """Every run of ``runs`` in turn, ``repeats`` times, on the same cloud of each case and size.
+
+    Parameters
+    ----------
+    cases : sequence of str
+    sizes : sequence of int
+    runs : sequence of (impl, workers)
+        E.g. ``[("bpa", 1), ("bpa", 2), ("ctsilva", 1)]``. Round k runs each once, in this order,
+        before round k + 1 starts, so that a change of load on a shared machine reaches all of
+        them alike.
+    repeats : int
+    timeout : float, optional
+        Seconds per run.
+    on_result : callable, optional
+        Called with each :class:`BenchResult` as it finishes.
+
+    Returns
+    -------
+    list of BenchResult
+        Every run; :func:`summarize` takes the medians.
+    """
+    if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
+        raise ValueError(f"repeats must be a positive integer, got {repeats!r}")
+    rows = []
+    for case in cases:
+        for n in sizes:
+            cloud = make_cloud(case, n)
+            with tempfile.TemporaryDirectory(prefix="bpa-bench-") as workdir:
+                for _ in range(repeats):
+                    for impl, workers in runs:
+                        row = run_isolated(impl, case, n, workers=workers, timeout=timeout,
+                                           cloud=cloud, workdir=workdir)
+                        rows.append(row)
+                        if on_result is not None:
+                            on_result(row)
+    return rows
+
+
+@dataclass
+class BenchSummary:
+    """The runs of one implementation and thread count on one cloud (:func:`summarize`).
+
+    Attributes
+    ----------
+    impl, case : str
+    points, workers : int
+    runs : int
+        Runs that finished (``errors`` did not).
+    median_s, min_s, max_s : float
+        Reconstruction seconds (for ctsilva its own figure).
+    median_wall_s : float
+        ctsilva: its whole process, reading and writing included; NaN for the others.
+    faces, boundary_edges, nonmanifold_edges, misoriented_edges, empty_ball_violations : int
+        Of the first finished run (every run of a deterministic implementation gives the same).
+    peak_mb : float
+        Median peak memory.
+    errors : list of str
+    """
+
+    impl: str
+    case: str
+    points: int
+    workers: int
+    runs: int
+    median_s: float
+    min_s: float
+    max_s: float
+    median_wall_s: float
+    faces: int
+    boundary_edges: int
+    nonmanifold_edges: int
+    misoriented_edges: int
+    empty_ball_violations: int
+    peak_mb: float
+    errors: list = field(default_factory=list)
+
+
+def summarize(rows) -> list:
+    """Medians of :class:`BenchResult` rows, one :class:`BenchSummary` per (case, points, impl,
+    workers), in the order they first appear."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r.case, r.points, r.impl, r.workers), []).append(r)
+    out = []
+    nan = float("nan")
+    for (case, points, impl, workers), group in groups.items():
+        ok = [r for r in group if not r.error]
+        secs = [r.seconds for r in ok]
+        first = ok[0] if ok else None
+        out.append(BenchSummary(
+            impl, case, points, workers, len(ok),
+            statistics.median(secs) if ok else nan, min(secs) if ok else nan,
+            max(secs) if ok else nan,
+            statistics.median([r.wall_s for r in ok]) if ok else nan,
+            first.faces if first else 0, first.boundary_edges if first else 0,
+            first.nonmanifold_edges if first else 0, first.misoriented_edges if first else 0,
+            first.empty_ball_violations if first else 0,
+            statistics.median([r.peak_mb for r in ok]) if ok else nan,
+            [r.error for r in group if r.error]))
+    return out
+
+
+def format_summary(summaries) -> str:
+    """A plain-text table of :class:`BenchSummary` rows: medians (min-max), faces, the audit of
+    each mesh, and how many times the median of bpa on one thread each median is."""
+    head = (f"{'case':<19}{'impl':<9}{'points':>9}{'thr':>4}{'runs':>5}{'median s':>9}{'min-max s':>14}"
+            f"{'wall s':>8}{'faces':>10}{'bound':>8}{'nonmf':>6}{'misor':>6}{'ball!':>6}{'/ bpa-1':>8}")
+    lines = [head, "-" * len(head)]
+    ours = {(s.case, s.points): s.median_s for s in summaries
+            if s.impl == "bpa" and s.workers == 1 and s.runs}
+    for s in summaries:
+        if not s.runs:
+            lines.append(f"{s.case:<19}{s.impl:<9}{s.points:>9}{s.workers:>4}    0  {s.errors[0]}")
+            continue
+        base = ours.get((s.case, s.points))
+        ratio = f"{s.median_s / base:8.2f}" if base else "       -"
+        wall = f"{s.median_wall_s:8.2f}" if s.median_wall_s == s.median_wall_s else "       -"
+        spread = f"{s.min_s:.2f}-{s.max_s:.2f}"
+        lines.append(f"{s.case:<19}{s.impl:<9}{s.points:>9}{s.workers:>4}{s.runs:>5}{s.median_s:>9.2f}"
+                     f"{spread:>14}{wall}{s.faces:>10}{s.boundary_edges:>8}{s.nonmanifold_edges:>6}"
+                     f"{s.misoriented_edges:>6}{s.empty_ball_violations:>6}{ratio}")
+        if s.errors:
+            lines.append(f"{'':<19}{'':<9}  {len(s.errors)} failed: {s.errors[0]}")
+    return "\n".join(lines)
 
 
 def compile_times() -> dict:
@@ -206,7 +565,7 @@ def compile_times() -> dict:
 
 def format_table(results) -> str:
     """A plain-text table of :class:`BenchResult` rows, with speed-ups against bpa."""
-    head = (f"{'case':<13}{'impl':<9}{'points':>10}{'thr':>4}{'seconds':>9}{'us/pt':>8}"
+    head = (f"{'case':<19}{'impl':<9}{'points':>10}{'thr':>4}{'seconds':>9}{'us/pt':>8}"
             f"{'peak MB':>9}{'faces':>10}{'boundary':>10}{'nonmf':>6}{'ball!':>6}{'x bpa':>7}")
     lines = [head, "-" * len(head)]
     ours = {}
@@ -215,11 +574,11 @@ def format_table(results) -> str:
             ours.setdefault((r.case, r.points), r.seconds)
     for r in results:
         if r.error:
-            lines.append(f"{r.case:<13}{r.impl:<9}{r.points:>10}{r.workers:>4}  {r.error}")
+            lines.append(f"{r.case:<19}{r.impl:<9}{r.points:>10}{r.workers:>4}  {r.error}")
             continue
         base = ours.get((r.case, r.points))
         ratio = f"{r.seconds / base:7.2f}" if base else "      -"
-        lines.append(f"{r.case:<13}{r.impl:<9}{r.points:>10}{r.workers:>4}{r.seconds:>9.2f}"
+        lines.append(f"{r.case:<19}{r.impl:<9}{r.points:>10}{r.workers:>4}{r.seconds:>9.2f}"
                      f"{r.us_per_point:>8.2f}{r.peak_mb:>9.0f}{r.faces:>10}{r.boundary_edges:>10}"
                      f"{r.nonmanifold_edges:>6}{r.empty_ball_violations:>6}{ratio}")
     return "\n".join(lines)
@@ -395,15 +754,40 @@ def format_compile_table(profile: CompileProfile, top: int = 25) -> str:
     return "\n".join(lines)
 
 
+def _compare(repeats: int, bench_argv) -> int:
+    """``bpa bench BENCH-ARGV`` with every run repeated ``repeats`` times, interleaved."""
+    args = cli.build_parser().parse_args(["bench", *bench_argv])
+    args.repeats = repeats
+    command = importlib.import_module("bpa.app.commands.bench")
+    try:
+        command.check(args)
+        importlib.import_module("bpa.app.warmup").prepare("bench", quiet=bool(args.quiet))
+        return int(command.run(args) or 0)
+    except (ValueError, OSError) as exc:
+        print(f"bpa bench: error: {exc}", file=sys.stderr)
+        return 2
+
+
 def main(argv=None) -> int:
-    """``python -m bpa.app.benchmarking {compile,first-run} [--rounds N] -- BPA-ARGS...``."""
-    parser = argparse.ArgumentParser(prog="python -m bpa.app.benchmarking",
-                                     description="What a bpa command compiles, and its cold and warm times.")
-    parser.add_argument("what", choices=("compile", "first-run"))
+    """``python -m bpa.app.benchmarking {compile,first-run,compare} [--rounds N] [--repeats N] -- ARGS...``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m bpa.app.benchmarking",
+        description="What a bpa command compiles, and its cold and warm times; or bpa bench with "
+                    "interleaved repetitions and medians (compare).")
+    parser.add_argument("what", choices=("compile", "first-run", "compare"))
     parser.add_argument("--rounds", type=int, default=3, help="cold/warm pairs for first-run (default 3)")
-    parser.add_argument("bpa_args", nargs=argparse.REMAINDER, help="the bpa command line, after --")
-    args = parser.parse_args(argv)
-    bpa_args = args.bpa_args[1:] if args.bpa_args[:1] == ["--"] else args.bpa_args
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="compare: runs of each implementation, interleaved (default 3)")
+    parser.epilog = ("After --: the bpa command line (compile, first-run) or the options of "
+                     "bpa bench (compare).")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # everything after the first -- belongs to bpa (argparse.REMAINDER would also swallow
+    # --rounds and --repeats when they follow the positional argument)
+    cut = argv.index("--") if "--" in argv else len(argv)
+    args = parser.parse_args(argv[:cut])
+    bpa_args = argv[cut + 1:]
+    if args.what == "compare":
+        return _compare(args.repeats, bpa_args)
     if not bpa_args:
         parser.error("give the bpa command line after --, e.g. -- demo --steps 60")
     if args.what == "compile":
