@@ -47,8 +47,9 @@ from ._certainty import TIE, uncertain_flags
 from ._checks import as_clouds, as_options, positive_int
 from ._kernels import _accumulate, _greedy_clusters, _sort_groups
 from .merge import (AveragedCloud, _averaged, _candidate_edges, _canonical_order,
-                    _check_coincident_copies, _grid_means,
-                    _groups, _match_radius, _region_size, _sorted_edges, _stacked)
+                    _check_coincident_copies, _checked_colours, _coloured, _grid_means,
+                    _groups, _incidence_weights, _match_radius, _region_size, _sorted_edges,
+                    _stacked)
 
 __all__ = ["average_clouds"]
 
@@ -149,8 +150,9 @@ def _match_tile_task(parts, normal_parts, gids, homes, bounds, margin, radius, m
 # driver
 
 
-def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEFAULT_METHOD,
-                   match_radius=None, origin=None, client=None, tiles: int | None = None,
+def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_dirs=None,
+                   region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
+                   origin=None, client=None, tiles: int | None = None,
                    workers: int | None = None) -> AveragedCloud:
     """:func:`averaging.average_clouds` on Dask, tile by tile, with an identical result.
 
@@ -167,6 +169,11 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
     clouds : sequence of k (n_i, 3) array_like of float
         As :func:`averaging.average_clouds`. Not modified.
     normals : sequence of k (n_i, 3) array_like of float, optional
+    colors, color_valid, view_dirs : optional
+        As :func:`averaging.average_clouds`. The tiles decide which points average together;
+        the colours of every output are then averaged from the assembled index map
+        (``inverse``) by the same function, in the same canonical member order, as the
+        single-machine call, so they are identical to its colours bit for bit.
     region_size : float, optional
     method : {"match", "pairs", "grid"}
     match_radius : float, optional
@@ -187,7 +194,8 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
         Identical, bit for bit, to ``averaging.average_clouds`` with the same arguments: the same
         ``points`` (m, 3) float64 in the same order, ``normals`` (m, 3) float64 or None,
         ``counts`` (m, k) int32, ``inverse`` (k arrays (n_i,) int64), ``region_size``,
-        ``max_shift``, ``d_clouds``, ``d_estimate`` and ``d_measured``.
+        ``max_shift``, ``d_clouds``, ``d_estimate``, ``d_measured``, ``colors`` (m, 3) uint8
+        or None and ``color_valid`` (m,) bool or None.
 
     Raises
     ------
@@ -216,19 +224,33 @@ def average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEF
     >>> np.array_equal(out.points, ref.points)  # doctest: +SKIP
     True
     """
-    return _average_clouds(clouds, normals=normals, region_size=region_size, method=method,
+    return _average_clouds(clouds, normals=normals, colors=colors, color_valid=color_valid,
+                           view_dirs=view_dirs, region_size=region_size, method=method,
                            match_radius=match_radius, origin=origin, client=client, tiles=tiles,
                            workers=workers)[0]
 
 
-def _average_clouds(clouds, *, normals=None, region_size=None, method=_config.DEFAULT_METHOD,
-                    match_radius=None, origin=None, client=None, tiles=None, workers=None,
-                    halo=_HALO, retries=_RETRIES):
+def _average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_dirs=None,
+                    region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
+                    origin=None, client=None, tiles=None, workers=None, halo=_HALO,
+                    retries=_RETRIES):
     """:func:`average_clouds` and a dict of what the tiles did (``halo`` in match radii)."""
     pts, nrm = as_clouds(clouds, normals)
     region_size, match_radius, origin = as_options(method, region_size, match_radius, origin)
     positive_int(tiles, "tiles")
     positive_int(workers, "workers")
+    sizes = [len(p) for p in pts]
+    linear, valid = _checked_colours(colors, color_valid, sizes)
+    weight = _incidence_weights(view_dirs, nrm, sizes)
+    result, info = _uncoloured(client, workers, pts, nrm, region_size, method, match_radius,
+                               origin, tiles, halo, retries)
+    allp = np.concatenate(pts) if linear is not None else None
+    return _coloured(result, allp, linear, valid, weight), info
+
+
+def _uncoloured(client, workers, pts, nrm, region_size, method, match_radius, origin, tiles,
+                halo, retries):
+    """The AveragedCloud of checked clouds, without colours, and what the tiles did."""
     client, cluster = get_client(client, workers)
     try:
         t0 = time.perf_counter()
