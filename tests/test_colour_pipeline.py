@@ -382,3 +382,86 @@ def test_bpa_reconstruct_keeps_the_colours_of_a_coloured_cloud(tmp_path, extra):
     assert len(plain.faces) > 500
     np.testing.assert_array_equal(coloured.faces, plain.faces)
     np.testing.assert_array_equal(np.asarray(coloured.visual.vertex_colors)[:, :3], cols)
+
+
+# ---------------------------------------------------------------- the colour audit
+
+class _Scene:
+    """A stand-in renderer: the camera records albedo x a shade that depends on the step."""
+
+    def __init__(self, albedo_of):
+        self.albedo_of = albedo_of
+
+    @staticmethod
+    def shade(frame):
+        return 0.35 + 0.5 * (np.asarray(frame) % 2)
+
+    def true_colors(self, points, camera, frame):
+        return self.albedo_of(points) * self.shade(frame)[:, None]
+
+
+class _Placement:
+    def __init__(self, albedo_of):
+        self.albedo_at = albedo_of
+
+
+def _albedo_of(points):
+    """Two bands: reddish for x < 10, bluish beyond."""
+    left = (np.asarray(points)[:, 0] < 10.0)[:, None]
+    return np.where(left, [[0.6, 0.15, 0.1]], [[0.1, 0.2, 0.7]])
+
+
+def _coloured_scan(error=0.0, seed=9, n=900):
+    """A VirtualScan stand-in whose measured colours are the truth (plus ``error`` in linear light)."""
+    clouds, normals = _camera_clouds(seed=seed, n=n, colours=False)
+    scene = _Scene(_albedo_of)
+    rng = np.random.default_rng(seed)
+    out = []
+    for cam, cl in enumerate(clouds):
+        frame = np.full(len(cl), cam, np.int64)        # camera 1 at a dim step, camera 2 at a bright one
+        cl = cl._replace(frame=frame)
+        truth = scene.true_colors(cl.points, cl.camera, frame)
+        noisy = np.clip(truth + error * rng.standard_normal(truth.shape), 0, 1)
+        valid = np.ones(len(cl), bool)
+        valid[:7] = False
+        out.append(cl.with_colors(linear_to_srgb(noisy, dtype=np.uint8), valid))
+    vs = P.VirtualScan(out, normals, _Placement(_albedo_of), [], {}, {"steps": 2}, None, scene)
+    return vs
+
+
+def test_color_audit_of_exact_colours_is_near_zero_and_counts_what_has_none():
+    vs = _coloured_scan()
+    av = P.average(vs.clouds, vs.normals)
+    mesh = P.mesh_from_cloud(av)
+    rep = P.color_audit(vs, av, mesh)
+    assert rep["points"] == {"camera1": {"colored": 893, "without_color": 7},
+                             "camera2": {"colored": 893, "without_color": 7}}
+    used = np.unique(mesh.faces)
+    assert rep["mesh"]["vertices"] == len(used)
+    assert rep["mesh"]["without_color"] == int(np.count_nonzero(~av.color_valid[used]))
+    # 8-bit rounding of the measured and of the true colours only
+    assert rep["mesh"]["delta_e00"]["mean"] < 0.5 and rep["mesh"]["meets_target"]
+    # the two cameras saw each point under different light: with the shading divided out the
+    # colour is the albedo, except along the band edge where a vertex's nearest surface colour
+    # is the other band's
+    assert rep["albedo"]["delta_e00"]["median"] < 0.6 and rep["albedo"]["meets_target"]
+
+
+def test_color_audit_sees_wrong_colours():
+    vs = _coloured_scan(error=0.04)
+    av = P.average(vs.clouds, vs.normals)
+    rep = P.color_audit(vs, av, P.mesh_from_cloud(av))
+    assert rep["mesh"]["delta_e00"]["mean"] > 2.0 and not rep["mesh"]["meets_target"]
+
+
+def test_color_audit_needs_colour_and_a_scene():
+    vs = _coloured_scan()
+    av = P.average(vs.clouds, vs.normals)
+    mesh = P.mesh_from_cloud(av)
+    plain = P.average([cl._replace(colors=None, color_valid=None) for cl in vs.clouds], vs.normals)
+    with pytest.raises(ValueError, match="needs a scan and an averaged cloud with colour"):
+        P.color_audit(vs, plain, mesh)
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="needs the scan's scene"):
+        P.color_audit(replace(vs, scene=None), av, mesh)

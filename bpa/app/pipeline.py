@@ -41,7 +41,8 @@ from bpa import Mesh, estimate_normals, reconstruct
 from bpa.app._checks import d_choice, integer, positive_float, positive_int
 from bpa.app._config import DEFAULT_STEPS
 from bpa.app.preview import save_preview
-from bpa.app.report import mesh_report
+from bpa.app.report import COLOR_TARGET, color_report, mesh_report
+from bpa.colour import linear_to_srgb, srgb_to_linear
 from bpa.io import PointData, json_safe, read_points, write_points
 from bpa.radii import ResolutionWarning, auto_radii, bridged_gap, normal_neighbours
 from bpa.spacing import mean_spacing
@@ -55,7 +56,7 @@ __all__ = [
     "VirtualScan", "ScanClouds", "ScanColors", "DemoResult", "virtual_scan", "read_scan_clouds",
     "read_scan_colors", "point_colors", "average", "paper_radius", "resolution_check", "mesh_from_cloud",
     "scan_to_mesh", "say", "DEMO_FILES", "DEFAULT_STEPS", "PREVIEW_VIEWS", "AUTO", "NO_COLOR",
-    "mesh_colors", "write_averaged",
+    "mesh_colors", "write_averaged", "color_audit",
 ]
 
 #: The ``radius`` that asks for radii fitted to the scan's resolution (:func:`bpa.radii.auto_radii`).
@@ -98,6 +99,8 @@ class VirtualScan:
         steps, width, height, seed.
     resolution : hardware.scan_loop.ScanResolution or None
         The scan's line gap against its in-line spacing.
+    scene : hardware.virtual.VirtualScene or None
+        The renderer that took the frames: it knows the true colours (the colour audit).
     """
 
     clouds: list
@@ -107,6 +110,7 @@ class VirtualScan:
     timings: dict
     settings: dict
     resolution: ScanResolution | None = None
+    scene: object = None
 
     @property
     def truth(self):
@@ -202,7 +206,7 @@ def _virtual_scan(placement: Placement, settings: dict, out, *, progress: bool, 
     res = scan(rig, steps=settings["steps"], out=out, progress=progress, resume=resume, force=force)
     return VirtualScan(list(res.clouds), list(res.normals), placement, list(res.paths),
                        {k: float(v) for k, v in asdict(res.timings).items()}, dict(settings),
-                       res.resolution)
+                       res.resolution, rig.scene)
 
 
 def virtual_scan(mesh=None, *, steps: int = DEFAULT_STEPS, out, width: int = 1280, height: int = 960,
@@ -800,18 +804,104 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
                    f"{dist['truth_to_mesh']['hausdorff']:.3g} mm (object {aud['object_size_mm']:.1f} mm)")
         report = _demo_report(vs, av, d_union, m, aud, c=c, d=d)
         report["resolution"] = check
+        report["color"] = None if av.colors is None else \
+            st.timed("color_audit", color_audit, vs, av, m, normals=normals, method=method)
+        if report["color"] is not None:
+            de = report["color"]["mesh"]["delta_e00"]
+            st.say(f"      colour: CIEDE2000 mean {de['mean']:.2f}, p95 {de['p95']:.2f}; "
+                   f"{report['color']['mesh']['without_color']} vertices without colour" if de else
+                   "      colour: no vertex has a colour")
         if auto or radius is not None:
             report["ball"]["rule"] = ("auto: r = c * d(P') first, then the radii that the scan's line "
                                       "gap needs (bpa.radii.auto_radii)" if auto else "given")
         paths = {}
         if out is not None:
-            paths = _write_demo(folder, vs, av, m, radii[0], aud, preview=preview, stages=st)
+            paths = _write_demo(folder, vs, av, m, radii[0], aud, report.get("color"), preview=preview,
+                                stages=st)
         st.timings["total"] = time.perf_counter() - t_all
         report["timings_s"] = {k: float(v) for k, v in st.timings.items()}
         if out is not None:
             paths["report.json"] = folder / "report.json"
             (folder / "report.json").write_text(json.dumps(json_safe(report), indent=1, allow_nan=False) + "\n")
         return DemoResult(vs.clouds, av, m, placement.mesh, radii[0], report, paths, tuple(radii))
+
+
+def _true_point_colors(vs: VirtualScan) -> tuple:
+    """Per camera cloud, the true linear colour of each point as the camera recorded it (under
+    the rig's light, at its step) and its albedo: two lists of (n_i, 3) float64."""
+    recorded = [vs.scene.true_colors(cl.points, cl.camera, cl.frame) for cl in vs.clouds]
+    albedo = [vs.placement.albedo_at(cl.points) for cl in vs.clouds]
+    return recorded, albedo
+
+
+def _averaged_truth(vs: VirtualScan, normals, method, truth: list) -> np.ndarray:
+    """The true colours of the averaged points: the cameras' true colours (8-bit sRGB) averaged
+    exactly as the measured ones were (the same members, weights and validity), in linear light."""
+    kw = {} if method is None else {"method": method}
+    av = average_clouds([cl.points for cl in vs.clouds], normals=normals,
+                        colors=[linear_to_srgb(t, dtype=np.uint8) for t in truth],
+                        color_valid=[cl.color_valid for cl in vs.clouds],
+                        view_dirs=[cl.view_dirs for cl in vs.clouds], **kw)
+    return srgb_to_linear(av.colors)
+
+
+def color_audit(vs: VirtualScan, av: AveragedCloud, mesh: Mesh, *, normals=None, method=None) -> dict:
+    """The colours of a virtual scan's mesh against the truth (``report.json``'s ``color``).
+
+    Each mesh vertex is an averaged point; its true colour is the cameras' true colours at its
+    members (the colour each camera would have recorded there, noise-free, under the rig's
+    light at that step) averaged exactly as the measured colours were. The error is CIEDE2000
+    between the two (:func:`bpa.app.report.color_report`), over the vertices that the faces use.
+    ``albedo`` divides the shading out: the vertex colour times the ratio of the true albedo
+    to the true recorded colour at its members, against the albedo at the nearest true surface
+    point (:meth:`hardware.Placement.albedo_at`).
+
+    Parameters
+    ----------
+    vs : VirtualScan
+        A scan with colour (its clouds carry ``colors``) and its ``scene``.
+    av : averaging.AveragedCloud
+        Its averaged cloud, with colours.
+    mesh : bpa.Mesh
+        Faces index ``av.points``.
+    normals : list of (n_i, 3) float64, optional
+        The normals the averaging was given (default the scan's).
+    method : str, optional
+        The averaging method used.
+
+    Returns
+    -------
+    dict
+        ``points``: per camera the points with and without a colour; ``mesh`` and ``albedo``:
+        :func:`~bpa.app.report.color_report` of the used vertices; ``target``.
+
+    Raises
+    ------
+    ValueError
+        The scan or the averaged cloud has no colour, or no scene.
+    """
+    if av.colors is None or any(cl.colors is None for cl in vs.clouds):
+        raise ValueError("color_audit needs a scan and an averaged cloud with colour")
+    if vs.scene is None:
+        raise ValueError("color_audit needs the scan's scene (a virtual scan) for the true colours")
+    normals = vs.normals if normals is None else normals
+    recorded, albedo = _true_point_colors(vs)
+    true_recorded = _averaged_truth(vs, normals, method, recorded)
+    true_albedo = _averaged_truth(vs, normals, method, albedo)
+    used = np.unique(mesh.faces) if mesh.n_faces else np.zeros(0, np.int64)
+    measured = srgb_to_linear(av.colors)
+    # shading divided out: measured x (albedo / recorded) of the same members
+    unshaded = np.clip(measured * true_albedo / np.maximum(true_recorded, 1e-6), 0.0, 1.0)
+    nearest_albedo = vs.placement.albedo_at(av.points)
+    return {
+        "target": COLOR_TARGET,
+        "points": {f"camera{i + 1}": {"colored": int(np.count_nonzero(cl.color_valid)),
+                                      "without_color": int(np.count_nonzero(~cl.color_valid))}
+                   for i, cl in enumerate(vs.clouds)},
+        "mesh": color_report(av.colors, true_recorded, color_valid=av.color_valid, vertices=used),
+        "albedo": color_report(linear_to_srgb(unshaded, dtype=np.uint8), nearest_albedo,
+                               color_valid=av.color_valid, vertices=used),
+    }
 
 
 def _check_resolution(vs: VirtualScan, radius: float, auto: bool, normals_k) -> dict:
@@ -851,7 +941,7 @@ def _demo_report(vs: VirtualScan, av: AveragedCloud, d_union: float, m: Mesh, au
 
 
 def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radius: float, aud: dict,
-                *, preview: bool, stages: _Stages) -> dict:
+                color: dict | None, *, preview: bool, stages: _Stages) -> dict:
     """Write averaged.ply, mesh.ply and preview.png; the paths of every demo file but report.json."""
     t = time.perf_counter()
     paths = {"camera1.ply": vs.paths[0], "camera2.ply": vs.paths[1]}
@@ -864,8 +954,20 @@ def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radiu
         title = [f"{vs.placement.source}: {m.n_faces} faces, r = {radius:.3g} mm",
                  f"mesh->truth Hausdorff {dist['mesh_to_truth']['hausdorff']:.3g} mm, "
                  f"RMS {dist['mesh_to_truth']['rms']:.3g} mm" if dist["mesh_to_truth"] else "empty mesh",
+                 *_color_title(color),
                  "orange: back side, seen through holes"]
         paths["preview.png"] = stages.timed("preview", save_preview, m, folder / "preview.png", title=title,
-                                            force=True, views=PREVIEW_VIEWS, width=560, height=600)
+                                            force=True, views=PREVIEW_VIEWS, width=560, height=600,
+                                            color_valid=av.color_valid)
     return paths
 
+
+
+def _color_title(color: dict | None) -> list:
+    """The preview's caption line on colour: the CIEDE2000 error and the vertices without one."""
+    if not color:
+        return []
+    mesh = color["mesh"]
+    de = mesh["delta_e00"]
+    text = (f"colour: CIEDE2000 mean {de['mean']:.2f}, p95 {de['p95']:.2f}" if de else "colour: none measured")
+    return [f"{text}; {mesh['without_color']} of {mesh['vertices']} vertices without colour (grey-blue)"]
