@@ -7,7 +7,7 @@ from bpa.distributed._folder import TiledMesh
 from bpa.distributed._run import _reconstruct
 
 
-def reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=None,
+def reconstruct(source, radii=None, *, normals=None, viewpoints=None, colors=None, client=None,
                 tile: int | None = None, halo: float | None = None, workers: int | None = None,
                 radius_factor: float = DEFAULT_RADIUS_FACTOR, progress: bool = False,
                 seed: int = 0) -> Mesh:
@@ -16,9 +16,10 @@ def reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=Non
     The same as :func:`reconstruct_to_folder` (see there for every parameter), but the faces
     come back to this process, with the input points as vertices, in input order.
     """
-    return _reconstruct(source, radii, normals=normals, viewpoints=viewpoints, client=client,
-                        tile=tile, halo=halo, gather=True, out=None, workers=workers,
-                        radius_factor=radius_factor, progress=progress, seed=seed)
+    return _reconstruct(source, radii, normals=normals, viewpoints=viewpoints, colors=colors,
+                        client=client, tile=tile, halo=halo, gather=True, out=None,
+                        workers=workers, radius_factor=radius_factor, progress=progress,
+                        seed=seed)
 
 
 def reconstruct_to_folder(source, out, radii=None, *, normals=None, viewpoints=None, client=None,
@@ -84,8 +85,8 @@ _RAISES = """
     Raises
     ------
     ValueError
-        A malformed ``source``/``normals`` (shape, NaN, zero normals), a folder whose chunks
-        partly carry normals, ``viewpoints`` not one finite point, radii not positive and
+        A malformed ``source``/``normals`` (shape, NaN, zero normals) or ``colors`` (shape,
+        range), a folder whose chunks partly carry normals, ``viewpoints`` not one finite point, radii not positive and
         increasing, ``halo`` < 2·max(radii), ``tile`` < 1000; for
         :func:`reconstruct_to_folder`, an ``out`` that is not a new or empty folder.
 """
@@ -95,11 +96,19 @@ reconstruct.__doc__ = """Ball-Pivoting on a Dask cluster, gathered into one :cla
     Tiles with halos run on the workers, then the seams between them are stitched; the faces
     come back to this process, with the input points as vertices, in input order. For outputs
     too large for one process, see :func:`reconstruct_to_folder`.
-""" + _COMMON_PARAMETERS + """
+""" + _COMMON_PARAMETERS + """    colors : (n, 3) array_like, optional
+        sRGB vertex colours, 8-bit integers or floats 0..1, one per point. ``None``: the
+        colours ``source`` carries, if any (a cloud object :func:`bpa.as_cloud` reads, or a
+        folder whose every PLY file has ``red green blue``). Colours take no part in the
+        reconstruction (the faces are the same bit for bit with or without them): as the
+        vertices are the input points in input order, the mesh's colours are the input's,
+        read here when the mesh is gathered.
+
     Returns
     -------
     Mesh
-        Vertices: the input points in input order. Guarantees as :func:`bpa.reconstruct`: every
+        Vertices: the input points in input order; ``colors`` (n, 3) float64 in [0, 1], or
+        None when neither ``colors`` nor the source gave any. Guarantees as :func:`bpa.reconstruct`: every
         face has an empty ball of its radius (``face_radius``) and agrees with its vertex
         normals; edge-manifold and consistently oriented across the seams; no face appears
         twice. The faces are those of the tiles in cut order, then the seams'; the result does
@@ -127,7 +136,8 @@ reconstruct_to_folder.__doc__ = """Ball-Pivoting on a Dask cluster, written tile
     -------
     TiledMesh
         The folder, point and face counts and the manifest; the faces have the guarantees of
-        :func:`reconstruct`.
+        :func:`reconstruct`. The faces index the source's points, whose colours (like their
+        coordinates) stay in the source.
 """ + _RAISES + """
     Examples
     --------

@@ -10,13 +10,13 @@ import numpy as np
 
 from bpa._config import DEFAULT_RADIUS_FACTOR
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
-from bpa._validate import as_cloud, as_radii, cloud_kind
+from bpa._validate import _colors, as_cloud, as_radii, cloud_kind
 from bpa.audit import boundary_edge_count
 from bpa.pivoting import PhaseClock
 from bpa.distributed._client import get_client
 from bpa.distributed._folder import prepare_folder, write_manifest
 from bpa.distributed._normals import first_halo, normals_phase, oriented_tile_pieces, owned_normals
-from bpa.distributed._sources import gather_points, open_source, ship
+from bpa.distributed._sources import gather_colors, gather_points, open_source, ship
 from bpa.distributed._tiling import Plan, make_plan, split_pieces, submit_tiles_and_seams
 
 
@@ -108,8 +108,9 @@ def _stats_fields(ran, infos, estimate):
                 reason=reason)
 
 
-def _gathered_mesh(ran, stats_kw, source, src) -> Mesh:
-    """The tiles' and seams' faces as one Mesh over the input points, in input order."""
+def _gathered_mesh(ran, stats_kw, source, src, colors) -> Mesh:
+    """The tiles' and seams' faces as one Mesh over the input points, in input order, with
+    ``colors`` ((n, 3) float64 in [0, 1]) or, without them, the colours of a PLY folder."""
     faces = np.concatenate([r.faces for r in ran.results]).astype(np.int64)
     face_radius = np.concatenate([r.face_radius for r in ran.results]).astype(np.float64)
     radii = ran.plan.radii
@@ -122,10 +123,12 @@ def _gathered_mesh(ran, stats_kw, source, src) -> Mesh:
         vnormals = ran.normals
     else:
         vertices, vnormals = gather_points(source, src.normals, ran.pspecs)
-    return Mesh(vertices, faces, vnormals, stats, face_radius)
+    if colors is None:
+        colors = gather_colors(ran.pspecs)
+    return Mesh(vertices, faces, vnormals, stats, face_radius, colors)
 
 
-def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=None,
+def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, colors=None, client=None,
                  tile: int | None = None, halo: float | None = None, gather: bool = True, out=None,
                  workers: int | None = None, radius_factor: float = DEFAULT_RADIUS_FACTOR,
                  progress: bool = False, seed: int = 0, _normals_halo: float | None = None):
@@ -137,7 +140,11 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
     if cloud_kind(source) != "array":  # an Open3D or trimesh cloud, a DataFrame: its arrays
         cloud = as_cloud(source, name="source")
         source = cloud.points if cloud.normals is None else np.hstack([cloud.points, cloud.normals])
+        if colors is None:
+            colors = cloud.colors
     src = open_source(source, normals, viewpoints)
+    if colors is not None:
+        colors = _colors(colors, src.n, "colors")
     clock.lap("validate")
     client, cluster = get_client(client, workers)
     clock.lap("cluster")
@@ -159,7 +166,7 @@ def _reconstruct(source, radii=None, *, normals=None, viewpoints=None, client=No
         stats.timings["total"] = clock.total()
         return write_manifest(out, src.n, ran.plan, ran.results[:ntiles], ran.results[ntiles:],
                               infos, ran.ninfos, stats, ran.nrounds)
-    mesh = _gathered_mesh(ran, stats_kw, source, src)
+    mesh = _gathered_mesh(ran, stats_kw, source, src, colors)
     clock.lap("finish")
     mesh.stats.timings["total"] = clock.total()
     return mesh

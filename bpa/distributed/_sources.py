@@ -292,3 +292,17 @@ def gather_points(source, normals, pspecs, points_only=False):
         nrm = np.asarray(normals, dtype=np.float64)
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     return pts, nrm
+
+
+def gather_colors(pspecs):
+    """The colours of a folder whose every chunk is a PLY file with ``red green blue``, as
+    (n, 3) float64 in [0, 1] in vertex order; None for any other source."""
+    if not pspecs or any(s[0] != "ply" for s in pspecs):
+        return None
+    parts = []
+    for spec in pspecs:
+        colors = read_points(spec[1]).colors
+        if colors is None:
+            return None
+        parts.append(colors)
+    return np.concatenate(parts).astype(np.float64) / 255.0
