@@ -24,7 +24,7 @@ __all__ = ["COMMANDS", "COMPILING_COMMANDS", "CommandError", "build_parser", "ma
 
 #: Sub-commands that run Numba kernels: their kernels are compiled (when the cache is cold)
 #: before their work starts. ``bpa warmup`` compiles everything itself.
-COMPILING_COMMANDS = ("demo", "scan", "average", "reconstruct", "experiment", "bench")
+COMPILING_COMMANDS = ("demo", "scan", "fuse", "average", "reconstruct", "experiment", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

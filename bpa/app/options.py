@@ -192,6 +192,12 @@ def _mesh_scale(p, help: str) -> None:
     p.add_argument("--mesh-scale", type=float, default=None, metavar="S", help=help)
 
 
+def _close_holes(p) -> None:
+    p.add_argument("--close-holes", type=int, default=None, metavar="MAX_EDGES",
+                   help="close every hole of at most MAX_EDGES boundary edges with new triangles "
+                        "(bpa.close_holes; a count, dimensionless); default: leave holes open")
+
+
 _MESH_SCALE_HELP = ("scale factor for --mesh (dimensionless, e.g. 1000 for a mesh in metres); "
                     "default the automatic unit rule (10..200 mm as it is, else scaled to 100 mm)")
 
@@ -233,6 +239,15 @@ def _demo(p) -> None:
     p.add_argument("--warn-only", action="store_true",
                    help="exit with status 0 even when the mesh misses its acceptance target or "
                         "its laser lines are too far apart (the message is still printed)")
+    g = p.add_argument_group("several poses")
+    g.add_argument("--poses", type=int, default=1, metavar="N",
+                   help="scan the object in N resting poses (upright, then the most probable "
+                        "stable poses with another face down), register them with no hint and "
+                        "fuse them into one mesh (default 1: upright only). Writes DIR/poses/NAME/ "
+                        "per pose, averaged.ply, mesh.ply, report.json and preview.png; the "
+                        "target is >= 99 %% of the true surface within 0.5 mm of the mesh and "
+                        "truth->mesh Hausdorff <= 1 %% of the object size (else status 3)")
+    _close_holes(g)
 
 
 def _scan(p) -> None:
@@ -254,6 +269,10 @@ def _scan(p) -> None:
                         "at); otherwise the scan's own record is used")
     p.add_argument("--force", action="store_true",
                    help="overwrite a scan already in DIR (never --mesh or --calibration)")
+    p.add_argument("--pose", metavar="NAME",
+                   help="one pose of a scan in several poses: write it to DIR/poses/NAME/ (NAME: "
+                        "letters, digits, _ . -); scan each pose with its own NAME, turning the "
+                        "object by hand in between, then fuse them with `bpa fuse DIR`")
     v = p.add_argument_group("virtual rig")
     v.add_argument("--mesh", metavar="FILE",
                    help="object to scan: a mesh file trimesh reads, or a bundled sample (bunny, spot, "
@@ -261,6 +280,10 @@ def _scan(p) -> None:
     v.add_argument("--object", choices=["pencil-holder", "sphere"], default="pencil-holder",
                    help="built-in object when no --mesh is given (default pencil-holder)")
     _mesh_scale(v, _MESH_SCALE_HELP)
+    v.add_argument("--rest-pose", type=int, default=0, metavar="K",
+                   help="lay the object in its K-th most probable stable resting pose with another "
+                        "face down (trimesh.poses.compute_stable_poses; default 0: upright as "
+                        "placed); the upright placement fixes the scale, so the poses fit together")
     r = p.add_argument_group("real rig")
     r.add_argument("--port", metavar="P", help="serial port of the turntable/laser board")
     r.add_argument("--firmware", choices=["horus", "fabscan"], default="horus",
@@ -336,6 +359,34 @@ def _reconstruct(p) -> None:
                    help="with --distributed: a Dask scheduler to attach to (default: a local cluster)")
     p.add_argument("--workers", type=int, metavar="N",
                    help="with --distributed and no --scheduler: worker processes (default: all cores)")
+
+
+def _fuse(p) -> None:
+    """The description and options of ``bpa fuse`` on its sub-parser ``p``."""
+    p.description = (
+        "Fuse scans of one object taken in several poses into one mesh. Each SCAN_DIR is a "
+        "finished scan (camera1.ply, camera2.ply ...) or a scan folder whose poses/NAME/ "
+        "folders hold one pose each (bpa scan --pose NAME). Every pose is registered into the "
+        "frame of the first with no hint (averaging.register_poses), all the poses' camera "
+        "clouds are averaged as sources of one averaging (Koyuncu & Kullu, Section 5), "
+        "Ball-Pivoting runs with the paper's radius r = c*d(P'), and --close-holes fills what no "
+        "pose saw. Writes OUT and a report (registration RMS and overlap per pose, each pose's "
+        "share of the model, holes closed and left, watertight). A registration that fails "
+        "(too little overlap, a symmetric object) is an error and writes nothing. Lengths are "
+        "in the scans' units (mm for bpa scan's clouds).")
+    p.add_argument("scans", nargs="+", metavar="SCAN_DIR",
+                   help="scan folders, the reference pose first")
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="mesh file to write (.ply, .obj, .stl, .off)")
+    p.add_argument("--report", metavar="JSON",
+                   help="report file to write (default report.json beside OUT)")
+    _close_holes(p)
+    _radius_factor(p)
+    p.add_argument("--max-distance", type=_length, default=None, metavar="D",
+                   help="registration correspondence distance in the scans' units (mm for bpa "
+                        "scan's clouds); default the larger of 3 mean spacings and the scans' "
+                        "recorded laser-line gap; raise it for noisy scans")
+    p.add_argument("--force", action="store_true", help="overwrite OUT and the report (never an input)")
 
 
 def _experiment(p) -> None:
@@ -431,6 +482,8 @@ COMMANDS = {
              _demo, ("rig", "quiet", "json")),
     "scan": ("scan an object: virtual rig by default, real rig with --port/--camera", _scan,
              ("rig", "quiet", "json")),
+    "fuse": ("register scans of several poses with no hint and fuse them into one mesh", _fuse,
+             ("quiet", "json")),
     "average": ("average the cameras' point clouds into one reduced cloud P'", _average,
                 ("quiet", "json")),
     "reconstruct": ("point cloud -> triangle mesh (Ball-Pivoting)", _reconstruct, ("quiet", "json")),
@@ -468,12 +521,42 @@ def _scan_conflicts(args) -> str | None:
                 "--force discards it and scans again from the first step")
     if args.platform_deg is not None and not args.resume:
         return "--platform-deg applies to --resume only (a new scan starts where the platform stands)"
+    if args.rest_pose != 0 and args.port is not None:
+        return ("--rest-pose lays the virtual object down; on a real rig turn the object by hand "
+                "and give each pose its --pose NAME")
+    if args.rest_pose < 0:
+        return f"--rest-pose must be >= 0, got {args.rest_pose}"
+    return None
+
+
+def _demo_conflicts(args) -> str | None:
+    """Options of ``bpa demo`` that contradict each other, as a message (None: none)."""
+    if args.poses < 1:
+        return f"--poses must be >= 1, got {args.poses}"
+    if args.close_holes is not None and args.poses < 2:
+        return "--close-holes applies to --poses 2 or more (the fused model of several poses)"
+    problem = _fuse_conflicts(args)
+    if problem:
+        return problem
+    if args.poses >= 2:
+        for flag, given in (("--radius", args.radius is not None), ("--measured-d", args.measured_d)):
+            if given:
+                return (f"{flag} is not available with --poses: the fused model takes the paper's "
+                        f"r = c*d(P'), d(P') = 2*min d(P_i)")
+    return None
+
+
+def _fuse_conflicts(args) -> str | None:
+    """Options of ``bpa fuse`` that contradict each other, as a message (None: none)."""
+    if args.close_holes is not None and args.close_holes < 3:
+        return f"--close-holes must be >= 3 (a hole has at least 3 edges), got {args.close_holes}"
     return None
 
 
 #: Sub-command name -> a check of options that are each valid but contradict each other; the
 #: parser reports them as argparse reports any bad option (usage line, exit status 2).
-_CONFLICTS = {"reconstruct": _reconstruct_conflicts, "scan": _scan_conflicts}
+_CONFLICTS = {"reconstruct": _reconstruct_conflicts, "scan": _scan_conflicts,
+              "demo": _demo_conflicts, "fuse": _fuse_conflicts}
 
 
 class _CommandParser(argparse.ArgumentParser):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from bpa.app._checks import cli_positive, cli_scan_sizes, refuse_overwriting_inputs
 from bpa.app.pipeline import DEMO_FILES, scan_to_mesh
+from bpa.app.poses import DEMO_POSES_FILES, demo_poses, summary
 from bpa.io import json_safe
 
 
@@ -25,11 +26,19 @@ def check(args) -> None:
     out = Path(args.out)
     refuse_overwriting_inputs([("--out", out / name) for name in DEMO_FILES + ("scan.json",)],
                               [("--mesh", args.mesh)])
+    if args.poses > 1 and args.mesh is not None and Path(args.mesh).is_file() \
+            and Path(args.mesh).resolve().is_relative_to(out.resolve()):
+        raise ValueError(f"--mesh {args.mesh!r} lies in --out {str(out)!r}, which --poses fills "
+                         f"with its scans: give another folder")
+    refuse_overwriting_inputs([("--out", out / name) for name in DEMO_POSES_FILES],
+                              [("--mesh", args.mesh)])
 
 
 def run(args) -> int:
     """Run ``bpa demo`` with the parsed ``args``; returns the exit status."""
     check(args)
+    if args.poses > 1:
+        return _run_poses(args)
     res = scan_to_mesh(args.mesh, steps=args.steps, out=args.out, c=args.radius_factor,
                        d="measured" if args.measured_d else "estimate", width=args.width,
                        height=args.height, seed=args.seed, scale=args.mesh_scale,
@@ -82,3 +91,33 @@ def _summary(res) -> None:
                                   ("scan", "average", "reconstruct", "audit", "write", "preview", "total")
                                   if k in t))
     print(f"wrote   : {', '.join(str(p) for p in res.paths.values())}")
+
+
+def _run_poses(args) -> int:
+    """``bpa demo --poses N``: N resting poses scanned, registered, fused, measured."""
+    res = demo_poses(args.mesh, poses=args.poses, steps=args.steps, out=args.out,
+                     c=args.radius_factor, close_holes_max_edges=args.close_holes,
+                     width=args.width, height=args.height, seed=args.seed, scale=args.mesh_scale,
+                     preview=not args.no_preview, progress=not args.quiet, force=args.force)
+    report, truth = res.report, res.report["truth"]
+    if args.json:
+        print(json.dumps(json_safe({"report": report, "paths": {k: str(v) for k, v in res.paths.items()}}),
+                         indent=1, allow_nan=False))
+    elif not args.quiet:
+        print("\n".join(summary(report)))
+        size = truth["object_size_mm"]
+        for k, pose in enumerate(truth["poses"]):
+            error = "" if k == 0 else (f", registration error {pose['rotation_error_deg']:.3g} deg, "
+                                       f"{pose['max_displacement_mm']:.3g} mm")
+            print(f"truth   : pose {k} alone covers {100 * pose['covered_fraction']:.1f} %{error}")
+        print(f"truth   : the fused mesh covers {100 * truth['covered_fraction']:.1f} % of the true surface "
+              f"(within {truth['cover_tol_mm']:g} mm); truth->mesh Hausdorff "
+              f"{truth['truth_to_mesh']['hausdorff']:.3g} mm ({100 * truth['truth_to_mesh_hausdorff_relative']:.2f} "
+              f"% of {size:.1f} mm)")
+        print(f"wrote   : {', '.join(str(p) for p in res.paths.values())}")
+    if truth["covered_fraction"] < 0.99 or truth["truth_to_mesh_hausdorff_relative"] > 0.01:
+        print("bpa demo: the fused mesh misses the target (>= 99 % of the true surface within "
+              f"{truth['cover_tol_mm']:g} mm, truth->mesh Hausdorff <= 1 % of the object size); "
+              "see report.json", file=sys.stderr)
+        return 0 if args.warn_only else ACCEPTANCE_FAILED
+    return 0

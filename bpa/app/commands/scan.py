@@ -6,6 +6,7 @@ from pathlib import Path
 
 from bpa.app._checks import cli_positive, cli_scan_sizes, refuse_overwriting_inputs
 from bpa.app.errors import CommandError
+from bpa.app.poses import placed_in_rest_pose, pose_folder
 from bpa.io import json_safe
 from hardware import open_rig, pencil_holder, place_object, scan, sphere, virtual_rig
 
@@ -20,6 +21,23 @@ def _real_rig(args):
         raise CommandError(str(exc)) from exc
 
 
+def _scan_folder(args) -> Path:
+    """Where the scan goes: ``--out``, or ``--out/poses/NAME`` with ``--pose NAME``."""
+    return Path(args.out) if args.pose is None else pose_folder(args.out, args.pose)
+
+
+def _virtual_object(args):
+    """The virtual rig's object (a trimesh in mm, on the platform), in its ``--rest-pose``."""
+    placement = place_object(args.mesh, scale=args.mesh_scale) if args.mesh else None
+    if placement is not None:
+        mesh = placement.mesh
+    else:
+        mesh = pencil_holder() if args.object == "pencil-holder" else sphere()
+    if args.rest_pose == 0:
+        return mesh
+    return placed_in_rest_pose(placement or place_object(mesh), args.rest_pose).mesh
+
+
 def check(args) -> None:
     """Refuse bad options and outputs before any work: nothing is read, compiled or written.
 
@@ -28,7 +46,7 @@ def check(args) -> None:
     cli_scan_sizes(args.steps, args.width, args.height)
     cli_positive(args, "mesh_scale", "--mesh-scale")
     if not args.resume:  # a new scan replaces these files; a resumed one continues them
-        out = Path(args.out)
+        out = _scan_folder(args)
         cameras = max(2, len(args.camera or ()))
         written = [("--out", out / name) for name in
                    ("scan.json",) + tuple(f"camera{i}.ply" for i in range(1, cameras + 1))]
@@ -43,13 +61,10 @@ def run(args) -> int:
     if args.port:
         rig = _real_rig(args)
     else:
-        if args.mesh:
-            mesh = place_object(args.mesh, scale=args.mesh_scale).mesh
-        else:
-            mesh = pencil_holder() if args.object == "pencil-holder" else sphere()
-        rig = virtual_rig(mesh, width=args.width, height=args.height, seed=args.seed)
+        rig = virtual_rig(_virtual_object(args), width=args.width, height=args.height,
+                          seed=args.seed)
     try:
-        result = scan(rig, steps=args.steps, out=args.out, resume=args.resume, force=args.force,
+        result = scan(rig, steps=args.steps, out=_scan_folder(args), resume=args.resume, force=args.force,
                       progress=not args.quiet, platform_deg=args.platform_deg)
     finally:
         if args.port:
