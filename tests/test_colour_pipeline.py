@@ -437,8 +437,10 @@ def test_color_audit_of_exact_colours_is_near_zero_and_counts_what_has_none():
     assert rep["points"] == {"camera1": {"colored": 893, "without_color": 7},
                              "camera2": {"colored": 893, "without_color": 7}}
     used = np.unique(mesh.faces)
-    assert rep["mesh"]["vertices"] == len(used)
-    assert rep["mesh"]["without_color"] == int(np.count_nonzero(~av.color_valid[used]))
+    assert rep["mesh"]["vertices"] == rep["samples"] == len(used) < 5000   # all of them judged
+    assert rep["mesh_vertices"] == {"used": len(used),
+                                    "without_color": int(np.count_nonzero(~av.color_valid[used]))}
+    assert rep["mesh"]["without_color"] == rep["mesh_vertices"]["without_color"] > 0
     # 8-bit rounding of the measured and of the true colours only
     assert rep["mesh"]["delta_e00"]["mean"] < 0.5 and rep["mesh"]["meets_target"]
     # the two cameras saw each point under different light: with the shading divided out the
@@ -447,11 +449,23 @@ def test_color_audit_of_exact_colours_is_near_zero_and_counts_what_has_none():
     assert rep["albedo"]["delta_e00"]["median"] < 0.6 and rep["albedo"]["meets_target"]
 
 
-def test_color_audit_sees_wrong_colours():
+def test_color_audit_sees_wrong_colours_and_a_sample_gives_the_same_figures():
     vs = _coloured_scan(error=0.04)
     av = P.average(vs.clouds, vs.normals)
-    rep = P.color_audit(vs, av, P.mesh_from_cloud(av))
+    mesh = P.mesh_from_cloud(av)
+    rep = P.color_audit(vs, av, mesh)
     assert rep["mesh"]["delta_e00"]["mean"] > 2.0 and not rep["mesh"]["meets_target"]
+    # a sample of the vertices
+    part = P.color_audit(vs, av, mesh, samples=300, seed=1)
+    assert part["samples"] == part["mesh"]["vertices"] == 300
+    assert part["mesh_vertices"] == rep["mesh_vertices"]
+    assert abs(part["mesh"]["delta_e00"]["mean"] - rep["mesh"]["delta_e00"]["mean"]) < 0.6
+    # each sampled vertex gets the truth of all its members: exact colours stay exactly right
+    exact = _coloured_scan()
+    av = P.average(exact.clouds, exact.normals)
+    assert P.color_audit(exact, av, P.mesh_from_cloud(av), samples=300)["mesh"]["delta_e00"]["max"] == 0.0
+    with pytest.raises(ValueError, match="samples must be an integer >= 1"):
+        P.color_audit(vs, av, mesh, samples=0)
 
 
 def test_color_audit_needs_colour_and_a_scene():

@@ -805,11 +805,11 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         report = _demo_report(vs, av, d_union, m, aud, c=c, d=d)
         report["resolution"] = check
         report["color"] = None if av.colors is None else \
-            st.timed("color_audit", color_audit, vs, av, m, normals=normals, method=method)
+            st.timed("color_audit", color_audit, vs, av, m, normals=normals, method=method, seed=seed)
         if report["color"] is not None:
             de = report["color"]["mesh"]["delta_e00"]
             st.say(f"      colour: CIEDE2000 mean {de['mean']:.2f}, p95 {de['p95']:.2f}; "
-                   f"{report['color']['mesh']['without_color']} vertices without colour" if de else
+                   f"{report['color']['mesh_vertices']['without_color']} vertices without colour" if de else
                    "      colour: no vertex has a colour")
         if auto or radius is not None:
             report["ball"]["rule"] = ("auto: r = c * d(P') first, then the radii that the scan's line "
@@ -826,35 +826,45 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         return DemoResult(vs.clouds, av, m, placement.mesh, radii[0], report, paths, tuple(radii))
 
 
-def _true_point_colors(vs: VirtualScan) -> tuple:
-    """Per camera cloud, the true linear colour of each point as the camera recorded it (under
-    the rig's light, at its step) and its albedo: two lists of (n_i, 3) float64."""
-    recorded = [vs.scene.true_colors(cl.points, cl.camera, cl.frame) for cl in vs.clouds]
-    albedo = [vs.placement.albedo_at(cl.points) for cl in vs.clouds]
+def _member_truth(vs: VirtualScan, members: list) -> tuple:
+    """Per camera cloud, for the points where ``members[i]`` is true: the true linear colour the
+    camera recorded there (under the rig's light, at its step) and the albedo; zero elsewhere.
+    Two lists of (n_i, 3) float64."""
+    recorded, albedo = [], []
+    for cl, take in zip(vs.clouds, members):
+        rec, alb = np.zeros((len(cl), 3)), np.zeros((len(cl), 3))
+        if take.any():
+            rec[take] = vs.scene.true_colors(cl.points[take], cl.camera[take], cl.frame[take])
+            alb[take] = vs.placement.albedo_at(cl.points[take])
+        recorded.append(rec)
+        albedo.append(alb)
     return recorded, albedo
 
 
-def _averaged_truth(vs: VirtualScan, normals, method, truth: list) -> np.ndarray:
+def _averaged_truth(vs: VirtualScan, normals, method, truth: list, valid: list) -> np.ndarray:
     """The true colours of the averaged points: the cameras' true colours (8-bit sRGB) averaged
-    exactly as the measured ones were (the same members, weights and validity), in linear light."""
+    exactly as the measured ones were (the same members and weights), in linear light; only
+    outputs all of whose ``valid`` members carry their truth are meaningful."""
     kw = {} if method is None else {"method": method}
     av = average_clouds([cl.points for cl in vs.clouds], normals=normals,
-                        colors=[linear_to_srgb(t, dtype=np.uint8) for t in truth],
-                        color_valid=[cl.color_valid for cl in vs.clouds],
+                        colors=[linear_to_srgb(t, dtype=np.uint8) for t in truth], color_valid=valid,
                         view_dirs=[cl.view_dirs for cl in vs.clouds], **kw)
     return srgb_to_linear(av.colors)
 
 
-def color_audit(vs: VirtualScan, av: AveragedCloud, mesh: Mesh, *, normals=None, method=None) -> dict:
+def color_audit(vs: VirtualScan, av: AveragedCloud, mesh: Mesh, *, normals=None, method=None,
+                samples: int = 5000, seed: int = 0) -> dict:
     """The colours of a virtual scan's mesh against the truth (``report.json``'s ``color``).
 
     Each mesh vertex is an averaged point; its true colour is the cameras' true colours at its
     members (the colour each camera would have recorded there, noise-free, under the rig's
-    light at that step) averaged exactly as the measured colours were. The error is CIEDE2000
-    between the two (:func:`bpa.app.report.color_report`), over the vertices that the faces use.
-    ``albedo`` divides the shading out: the vertex colour times the ratio of the true albedo
-    to the true recorded colour at its members, against the albedo at the nearest true surface
-    point (:meth:`hardware.Placement.albedo_at`).
+    light at that step) averaged exactly as the measured colours were (the same averaging call
+    with the true colours in place of the measured ones). The error is CIEDE2000 between the
+    two (:func:`bpa.app.report.color_report`). ``albedo`` divides the shading out: the vertex
+    colour times the ratio of the true albedo to the true recorded colour of its members,
+    against the albedo at the nearest true surface point (:meth:`hardware.Placement.albedo_at`).
+    The vertices judged are a seeded sample of those the faces use (the true colours need the
+    nearest surface point of each member, about 0.2 ms each).
 
     Parameters
     ----------
@@ -868,39 +878,53 @@ def color_audit(vs: VirtualScan, av: AveragedCloud, mesh: Mesh, *, normals=None,
         The normals the averaging was given (default the scan's).
     method : str, optional
         The averaging method used.
+    samples : int
+        How many used vertices to judge (all of them when fewer are used), >= 1.
+    seed : int
+        Seed of the sample.
 
     Returns
     -------
     dict
         ``points``: per camera the points with and without a colour; ``mesh`` and ``albedo``:
-        :func:`~bpa.app.report.color_report` of the used vertices; ``target``.
+        :func:`~bpa.app.report.color_report` of the sampled vertices; ``mesh_vertices``: the
+        used vertices, and of them ``without_color``; ``samples``; ``target``.
 
     Raises
     ------
     ValueError
-        The scan or the averaged cloud has no colour, or no scene.
+        The scan or the averaged cloud has no colour, or no scene; a bad ``samples``.
     """
+    samples = positive_int("samples", samples)
     if av.colors is None or any(cl.colors is None for cl in vs.clouds):
         raise ValueError("color_audit needs a scan and an averaged cloud with colour")
     if vs.scene is None:
         raise ValueError("color_audit needs the scan's scene (a virtual scan) for the true colours")
     normals = vs.normals if normals is None else normals
-    recorded, albedo = _true_point_colors(vs)
-    true_recorded = _averaged_truth(vs, normals, method, recorded)
-    true_albedo = _averaged_truth(vs, normals, method, albedo)
     used = np.unique(mesh.faces) if mesh.n_faces else np.zeros(0, np.int64)
-    measured = srgb_to_linear(av.colors)
-    # shading divided out: measured x (albedo / recorded) of the same members
+    pick = used if len(used) <= samples else \
+        np.sort(np.random.default_rng(seed).choice(used, samples, replace=False))
+    chosen = np.zeros(len(av.points), bool)
+    chosen[pick] = True
+    members = [chosen[inv] for inv in av.inverse]
+    recorded, albedo = _member_truth(vs, members)
+    valid = [cl.color_valid & take for cl, take in zip(vs.clouds, members)]
+    true_recorded = _averaged_truth(vs, normals, method, recorded, valid)[pick]
+    true_albedo = _averaged_truth(vs, normals, method, albedo, valid)[pick]
+    measured = srgb_to_linear(av.colors[pick])
+    # the shading divided out: measured x (albedo / recorded) of the same members
     unshaded = np.clip(measured * true_albedo / np.maximum(true_recorded, 1e-6), 0.0, 1.0)
-    nearest_albedo = vs.placement.albedo_at(av.points)
+    nearest_albedo = vs.placement.albedo_at(av.points[pick])
     return {
-        "target": COLOR_TARGET,
+        "target": COLOR_TARGET, "samples": int(len(pick)),
         "points": {f"camera{i + 1}": {"colored": int(np.count_nonzero(cl.color_valid)),
                                       "without_color": int(np.count_nonzero(~cl.color_valid))}
                    for i, cl in enumerate(vs.clouds)},
-        "mesh": color_report(av.colors, true_recorded, color_valid=av.color_valid, vertices=used),
+        "mesh_vertices": {"used": int(len(used)),
+                          "without_color": int(np.count_nonzero(~av.color_valid[used]))},
+        "mesh": color_report(av.colors[pick], true_recorded, color_valid=av.color_valid[pick]),
         "albedo": color_report(linear_to_srgb(unshaded, dtype=np.uint8), nearest_albedo,
-                               color_valid=av.color_valid, vertices=used),
+                               color_valid=av.color_valid[pick]),
     }
 
 
@@ -967,7 +991,6 @@ def _color_title(color: dict | None) -> list:
     """The preview's caption line on colour: the CIEDE2000 error and the vertices without one."""
     if not color:
         return []
-    mesh = color["mesh"]
-    de = mesh["delta_e00"]
+    de, count = color["mesh"]["delta_e00"], color["mesh_vertices"]
     text = (f"colour: CIEDE2000 mean {de['mean']:.2f}, p95 {de['p95']:.2f}" if de else "colour: none measured")
-    return [f"{text}; {mesh['without_color']} of {mesh['vertices']} vertices without colour (grey-blue)"]
+    return [f"{text}; {count['without_color']} of {count['used']} vertices without colour (grey-blue)"]
