@@ -387,17 +387,17 @@ def test_bpa_reconstruct_keeps_the_colours_of_a_coloured_cloud(tmp_path, extra):
 # ---------------------------------------------------------------- the colour audit
 
 class _Scene:
-    """A stand-in renderer: the camera records albedo x a shade that depends on the step."""
+    """A stand-in renderer: the camera records albedo x a shade that varies over the surface."""
 
     def __init__(self, albedo_of):
         self.albedo_of = albedo_of
 
     @staticmethod
-    def shade(frame):
-        return 0.35 + 0.5 * (np.asarray(frame) % 2)
+    def shade(points):
+        return 0.3 + 0.6 * np.asarray(points)[:, 1] / 20.0
 
-    def true_colors(self, points, camera, frame):
-        return self.albedo_of(points) * self.shade(frame)[:, None]
+    def true_colors(self, points):
+        return self.albedo_of(points) * self.shade(points)[:, None]
 
 
 class _Placement:
@@ -417,10 +417,8 @@ def _coloured_scan(error=0.0, seed=9, n=900):
     scene = _Scene(_albedo_of)
     rng = np.random.default_rng(seed)
     out = []
-    for cam, cl in enumerate(clouds):
-        frame = np.full(len(cl), cam, np.int64)        # camera 1 at a dim step, camera 2 at a bright one
-        cl = cl._replace(frame=frame)
-        truth = scene.true_colors(cl.points, cl.camera, frame)
+    for cl in clouds:
+        truth = scene.true_colors(cl.points)
         noisy = np.clip(truth + error * rng.standard_normal(truth.shape), 0, 1)
         valid = np.ones(len(cl), bool)
         valid[:7] = False
@@ -443,9 +441,8 @@ def test_color_audit_of_exact_colours_is_near_zero_and_counts_what_has_none():
     assert rep["mesh"]["without_color"] == rep["mesh_vertices"]["without_color"] > 0
     # 8-bit rounding of the measured and of the true colours only
     assert rep["mesh"]["delta_e00"]["mean"] < 0.5 and rep["mesh"]["meets_target"]
-    # the two cameras saw each point under different light: with the shading divided out the
-    # colour is the albedo, except along the band edge where a vertex's nearest surface colour
-    # is the other band's
+    # with the shading divided out the colour is the albedo, except along the band edge where a
+    # vertex's nearest surface colour is the other band's
     assert rep["albedo"]["delta_e00"]["median"] < 0.6 and rep["albedo"]["meets_target"]
 
 

@@ -828,13 +828,14 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
 
 def _member_truth(vs: VirtualScan, members: list) -> tuple:
     """Per camera cloud, for the points where ``members[i]`` is true: the true linear colour the
-    camera recorded there (under the rig's light, at its step) and the albedo; zero elsewhere.
-    Two lists of (n_i, 3) float64."""
+    camera recorded there (:meth:`hardware.virtual.VirtualScene.true_colors`: under the rig's
+    light, at the platform angle where the point lies in the laser plane, the step that saw it)
+    and the albedo; zero elsewhere. Two lists of (n_i, 3) float64."""
     recorded, albedo = [], []
     for cl, take in zip(vs.clouds, members):
         rec, alb = np.zeros((len(cl), 3)), np.zeros((len(cl), 3))
         if take.any():
-            rec[take] = vs.scene.true_colors(cl.points[take], cl.camera[take], cl.frame[take])
+            rec[take] = vs.scene.true_colors(cl.points[take])   # at the angle it met the laser
             alb[take] = vs.placement.albedo_at(cl.points[take])
         recorded.append(rec)
         albedo.append(alb)
