@@ -365,9 +365,12 @@ def test_bpa_average_writes_the_averaged_colours(tmp_path, capsys):
     np.testing.assert_array_equal(g.points, data.points)
 
 
-@pytest.mark.parametrize("extra", [[], ["--estimate-normals"]])
+@pytest.mark.parametrize("extra", [[], ["--estimate-normals"], ["--distributed", "--workers", "1"]])
 def test_bpa_reconstruct_keeps_the_colours_of_a_coloured_cloud(tmp_path, extra):
     from bpa.app.cli import main
+
+    if "--distributed" in extra:
+        pytest.importorskip("distributed")
 
     g, up = _grid(20)
     rng = np.random.default_rng(8)
