@@ -633,16 +633,56 @@ def _shared_vertices(vertices: np.ndarray, faces: np.ndarray):
     return np.ascontiguousarray(vertices[keep]), rank[inverse.ravel()][faces], keep
 
 
+def _held_vertex_normals(parts) -> np.ndarray | None:
+    """The vertex normals that the file gave each of trimesh's meshes, stacked as
+    ``trimesh.util.concatenate`` stacks their vertices; None unless every part had them.
+
+    trimesh keeps a file's normals (OBJ ``vn``, glTF ``NORMAL``) in a mesh's cache and would
+    compute others from the faces on first access, so only normals already cached count. STL's
+    normals are per face, not per vertex: trimesh does not cache them as vertex normals.
+    """
+    held = []
+    for part in parts:
+        cache = getattr(part, "_cache", None)
+        if cache is None or "vertex_normals" not in cache or not len(part.vertices):
+            return None
+        held.append(np.asarray(part.vertex_normals, dtype=np.float64))
+    return np.concatenate(held) if held else None
+
+
+def _obj_listed_normals(path, n: int) -> np.ndarray | None:
+    """The ``vn`` lines of an OBJ without faces, paired with its ``v`` lines in order when
+    there are as many of each; None otherwise."""
+    rows = []
+    with open(path, "rb") as fh:
+        for line in fh:
+            if line.startswith(b"vn ") or line.startswith(b"vn\t"):
+                rows.append(line.split()[1:4])
+    if len(rows) != n or not n:
+        return None
+    try:
+        normals = np.array(rows, dtype=np.float64)
+    except ValueError as exc:
+        raise ValueError(f"{_name(path)}: a vn line holds no three numbers ({exc})") from None
+    return normals if normals.shape == (n, 3) else None
+
+
 def read_mesh(path) -> dict:
     """A mesh file through trimesh, as shared vertices (exact duplicates merged) and triangles;
-    a file with vertices and no faces reads as points."""
+    a file with vertices and no faces reads as points.
+
+    Normals: the vertex normals the file holds (OBJ ``vn`` matched to the vertices through the
+    faces, glTF ``NORMAL``); where it gives one vertex several (a hard edge), the first. An
+    OBJ without faces pairs its ``vn`` with its ``v`` lines in order when there are as many.
+    STL holds face normals, which are not vertex normals, and OFF none: no normals."""
     trimesh = _optional("trimesh", Path(path).suffix.lower(), None)
     try:
         loaded = trimesh.load(path, process=False)
+        parts = list(loaded.geometry.values()) if isinstance(loaded, trimesh.Scene) else [loaded]
+        normals = _held_vertex_normals(parts)
         if isinstance(loaded, trimesh.Scene):
-            geometry = list(loaded.geometry.values())
-            loaded = trimesh.util.concatenate(geometry) if len(geometry) > 1 else \
-                geometry[0] if geometry else trimesh.Trimesh()
+            loaded = trimesh.util.concatenate(parts) if len(parts) > 1 else \
+                parts[0] if parts else trimesh.Trimesh()
         vertices = np.asarray(loaded.vertices, dtype=np.float64)
         if vertices.ndim != 2 or (len(vertices) and vertices.shape[1] != 3):
             raise ValueError(f"{_name(path)}: vertices of shape {vertices.shape}, not (n, 3): "
@@ -661,7 +701,15 @@ def read_mesh(path) -> dict:
         raise
     except Exception as exc:  # noqa: BLE001 - a damaged file fails anywhere inside the loader
         raise _library_error(path, exc) from exc
+    if normals is not None and normals.shape != vertices.shape:
+        normals = None
+    if normals is None and not len(faces) and Path(path).suffix.lower() == ".obj":
+        normals = _obj_listed_normals(path, len(vertices))
     vertices, faces, keep = _shared_vertices(vertices, faces)
     if colors is not None:
         colors = colors_to_uint8(colors[keep], _name(path))
-    return _result(vertices, None, colors, {}, faces if len(faces) else None)
+    if normals is not None:
+        normals = np.ascontiguousarray(normals[keep])
+        if not np.isfinite(normals).all():
+            raise ValueError(f"{_name(path)}: vertex normals hold NaN or infinite values")
+    return _result(vertices, normals, colors, {}, faces if len(faces) else None)

@@ -150,7 +150,10 @@ def read_points(path, *, columns=None) -> PointData:
     ``.las`` ``.laz``         laspy (extra ``las``): scaled coordinates, colours, every dimension
     ``.e57``                  pye57 (extra ``e57``): every scan in the file's frame, colours, intensity
     ``.obj`` ``.stl``         trimesh: shared vertices (exact duplicates merged, in first-appearance
-    ``.off`` ``.glb``         order) and triangles; a file without faces reads as points
+    ``.off`` ``.glb``         order) and triangles; a file without faces reads as points; the
+                              vertex normals the file holds (OBJ ``vn`` through the faces, or in
+                              order in a file without faces; glTF ``NORMAL``); STL's are face
+                              normals, not vertex normals, and are not returned
     ========================  ===================================================================
 
     Text values are separated by commas or whitespace; ``#`` starts a comment. A text file whose

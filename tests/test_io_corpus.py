@@ -147,6 +147,86 @@ def test_trimesh_obj_without_faces_reads_as_points(tmp_path):
     assert got.faces is None and len(got.points) == len(points)
 
 
+# --- normals of mesh files read as clouds ------------------------------------------------
+
+def _trimesh_with_normals(trimesh):
+    """An icosphere whose vertex normals are not its face-derived ones (so a reader that
+    recomputes them is caught)."""
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    normals = mesh.vertices + RNG.normal(scale=0.2, size=mesh.vertices.shape)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    return trimesh.Trimesh(mesh.vertices, mesh.faces, vertex_normals=normals, process=False)
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".glb", ".ply"])
+def test_trimesh_mesh_files_give_the_vertex_normals_they_hold(tmp_path, suffix):
+    trimesh = pytest.importorskip("trimesh")
+    path = tmp_path / f"m{suffix}"
+    written = _trimesh_with_normals(trimesh)
+    written.export(path)
+    held = trimesh.load(path, process=False, force="mesh")
+    got = read_points(path)
+    np.testing.assert_allclose(got.points, held.vertices, rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(got.faces, held.faces)
+    assert got.normals is not None
+    # the normals trimesh wrote (as float32 in PLY and GLB, 8 decimals in OBJ): a mesh that
+    # trimesh.load hands back recomputes its vertex normals from the faces when asked
+    np.testing.assert_allclose(got.normals, written.vertex_normals, rtol=0, atol=1e-6)
+    # not the normals trimesh would compute from the faces
+    assert np.abs(got.normals - trimesh.Trimesh(held.vertices, held.faces).vertex_normals).max() > 0.05
+
+
+def test_open3d_obj_gives_its_vn_matched_to_the_vertices(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    trimesh = pytest.importorskip("trimesh")
+    source = _trimesh_with_normals(trimesh)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.array(source.vertices)),
+                                     o3d.utility.Vector3iVector(np.array(source.faces)))
+    mesh.vertex_normals = o3d.utility.Vector3dVector(np.array(source.vertex_normals))
+    path = tmp_path / "m.obj"
+    assert o3d.io.write_triangle_mesh(str(path), mesh, write_vertex_normals=True)
+    held = o3d.io.read_triangle_mesh(str(path))
+    got = read_points(path)
+    # match each vertex Open3D holds to the one read, by position
+    from scipy.spatial import cKDTree
+    dist, idx = cKDTree(got.points).query(np.asarray(held.vertices))
+    assert dist.max() < 1e-6 and len(got.points) == len(source.vertices)
+    np.testing.assert_allclose(got.normals[idx], np.asarray(held.vertex_normals), atol=1e-6)
+
+
+def test_an_obj_with_two_normals_at_one_vertex_gives_the_first(tmp_path):
+    path = tmp_path / "edge.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"
+                    "vn 0 0 1\nvn 0 1 0\n"
+                    "f 1//1 2//1 3//1\nf 1//2 3//2 4//2\n")
+    got = read_points(path)
+    np.testing.assert_array_equal(got.points, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    np.testing.assert_array_equal(got.normals, [[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 1, 0]])
+    np.testing.assert_array_equal(got.faces, [[0, 1, 2], [0, 2, 3]])
+
+
+def test_a_vertex_only_obj_pairs_its_vn_with_its_v_in_order(tmp_path):
+    points, normals, _ = _cloud(20)
+    path = tmp_path / "cloud.obj"
+    path.write_text("".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in points.tolist()) +
+                    "".join(f"vn {x!r} {y!r} {z!r}\n" for x, y, z in normals.tolist()))
+    got = read_points(path)
+    np.testing.assert_array_equal(got.points, points)
+    np.testing.assert_array_equal(got.normals, normals)
+    assert got.faces is None
+    # as many vn as v, or none: a partial list is not guessed at
+    path.write_text("".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in points.tolist()) + "vn 0 0 1\n")
+    assert read_points(path).normals is None
+
+
+@pytest.mark.parametrize("file_type", ["stl", "off"])
+def test_stl_face_normals_and_off_are_no_vertex_normals(tmp_path, file_type):
+    trimesh = pytest.importorskip("trimesh")
+    path = tmp_path / f"m.{file_type}"
+    _trimesh_with_normals(trimesh).export(path)
+    assert read_points(path).normals is None
+
+
 # --- clouds written by Open3D -------------------------------------------------------------
 
 def _open3d_cloud(o3d):
