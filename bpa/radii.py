@@ -39,7 +39,7 @@ from bpa.spacing import distinct_spacing, nearest_neighbour_distances, spatial_t
 __all__ = ["auto_radii", "resting_radii", "bridging_radius", "bridged_gap", "normal_reach",
            "normal_neighbours", "ResolutionWarning",
            "RADIUS_STEP", "MAX_RADIUS_FACTOR", "RESTING_QUANTILE", "RESTING_MARGIN",
-           "OBLIQUE_GAP_FACTOR"]
+           "OBLIQUE_GAP_FACTOR", "LOST_LINE_GAP_FACTOR"]
 
 class ResolutionWarning(UserWarning):
     """The cloud's lines lie farther apart than the ball (or the normals' neighbourhood) reaches:
@@ -67,10 +67,18 @@ RESTING_MARGIN = 1.05
 
 #: A line gap recorded by a scanner is the platform step times the distance from the axis:
 #: the gap seen across the rotation. On a surface that faces away from the axis by an angle α
-#: (a rib's flank, a chamfer) the lines lie 1/cos α farther apart, and where a line is lost to
-#: occlusion the gap doubles; the radii from a recorded gap go on to this factor times it
-#: (surfaces up to 48° off).
+#: (a rib's flank, a chamfer) the lines lie 1/cos α farther apart: :func:`auto_radii` adds
+#: larger radii to a recorded gap when the paper's ball does not bridge this factor times it
+#: (surfaces up to 48° off), and returns the paper's radius alone otherwise.
 OBLIQUE_GAP_FACTOR = 1.5
+
+#: Once larger radii are needed, they go on until they bridge this many recorded gaps: where
+#: a line is lost to occlusion (a rib hides the wall beside it from the laser or a camera) the
+#: gap doubles. Measured at 60 steps on the four bundled meshes (docs/resolution.md), going on
+#: to 2 gaps covers 0.3 to 4.9 percentage points more of what the 400-step scan covers than
+#: stopping at 1.5 gaps; 2.5 or 3 gaps add at most 0.7 points more on the pencil holder and
+#: the fandisk, for triangles that cut corners by up to 0.9 mm more.
+LOST_LINE_GAP_FACTOR = 2.0
 
 #: A larger radius is added only when the gaps need a ball this much larger than the paper's
 #: (a pass for a few per cent more radius adds next to nothing and costs a pass).
@@ -322,8 +330,10 @@ def auto_radii(points, *, c: float = DEFAULT_RADIUS_FACTOR, d=None, line_gap=Non
         :func:`bpa.reconstruct` takes).
     line_gap : float, optional
         The widest gap between scan lines to bridge, as a scanner records it (the platform
-        step times the distance from the axis, of the points farthest from it). The last
-        radius bridges :data:`OBLIQUE_GAP_FACTOR` times this gap. Default: measured on the
+        step times the distance from the axis, of the points farthest from it). Where the
+        paper's ball, give or take 10 %, bridges :data:`OBLIQUE_GAP_FACTOR` times this gap,
+        the paper's radius alone; otherwise the last radius bridges
+        :data:`LOST_LINE_GAP_FACTOR` times it (a lost line). Default: measured on the
         cloud (:func:`resting_radii`), the last radius :data:`RESTING_MARGIN` times the one
         that reaches across the gaps of :data:`RESTING_QUANTILE` of the points.
     line_spacing : float, optional
@@ -352,7 +362,7 @@ def auto_radii(points, *, c: float = DEFAULT_RADIUS_FACTOR, d=None, line_gap=Non
     >>> [round(r, 3) for r in auto_radii(lines)]    # 2.5 * 0.5, ..., 1.05 · ½·sqrt(4² + 0.5²)
     [1.25, 1.626, 2.116]
     >>> [round(r, 3) for r in auto_radii(lines, line_gap=4.0, line_spacing=0.5)]
-    [1.25, 1.676, 2.246, 3.01]
+    [1.25, 1.843, 2.718, 4.008]
     """
     c = _positive(c, "c")
     if line_spacing is not None and line_gap is None:
@@ -374,7 +384,9 @@ def auto_radii(points, *, c: float = DEFAULT_RADIUS_FACTOR, d=None, line_gap=Non
         if line_spacing is None:
             line_spacing = float(np.median(nearest_neighbour_distances(pts)))
         s = _positive(line_spacing, "line_spacing")
-        last = bridging_radius(OBLIQUE_GAP_FACTOR * gap, s)
+        if not bridging_radius(OBLIQUE_GAP_FACTOR * gap, s) > first * (1.0 + _LEAST_GAIN):
+            return (first,)
+        last = bridging_radius(LOST_LINE_GAP_FACTOR * gap, s)
     else:
         radii = _resting_distinct(pts) if len(pts) >= 3 else np.zeros(0)
         finite = radii[np.isfinite(radii)]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import bpa.radii as R
+from bpa import reconstruct
 from bpa.app import pipeline as P
 from bpa.radii import (MAX_RADIUS_FACTOR, RADIUS_STEP, ResolutionWarning, auto_radii, bridged_gap,
                        bridging_radius, normal_neighbours, normal_reach, resting_radii)
@@ -143,10 +144,49 @@ def test_auto_radii_of_lines_climb_to_the_bridging_radius(gap):
     ratios = np.array(radii[1:]) / np.array(radii[:-1])
     assert (ratios > 1.0).all() and (ratios <= RADIUS_STEP * (1 + 1e-12)).all()
     assert radii[-1] == pytest.approx(R.RESTING_MARGIN * bridging_radius(gap, s), rel=1e-9)
-    # from a recorded gap: up to the gap OBLIQUE_GAP_FACTOR times as wide
+    # from a recorded gap: up to the gap LOST_LINE_GAP_FACTOR times as wide (a lost line)
     recorded = auto_radii(pts, line_gap=gap, line_spacing=s)
-    assert recorded[-1] == pytest.approx(bridging_radius(R.OBLIQUE_GAP_FACTOR * gap, s))
+    assert recorded[-1] == pytest.approx(bridging_radius(R.LOST_LINE_GAP_FACTOR * gap, s))
     assert recorded[0] == pytest.approx(first)
+
+
+def _lines_with_a_lost_line(gap: float = 2.0, spacing: float = 0.25, length: float = 6.0):
+    """Lines ``gap`` apart in the plane z = 0 at x = 0, g, 2g, 4g, 5g, 6g: the line at 3g is
+    lost (an occlusion), so that one gap is twice the recorded one. The lines beyond the lost
+    one are shifted by half a spacing, so no four points lie on one circle across it."""
+    xs = [k * gap for k in (0, 1, 2, 4, 5, 6)]
+    return np.array([(x, y + (0.5 * spacing if x > 3 * gap else 0.0), 0.0) for x in xs
+                     for y in np.arange(0.0, length, spacing)])
+
+
+def test_auto_radii_from_a_recorded_gap_bridge_a_lost_line():
+    gap, s = 2.0, 0.25
+    pts = _lines_with_a_lost_line(gap, s)
+    radii = auto_radii(pts, line_gap=gap, line_spacing=s)
+    # the widest circle across the lost line: two neighbours of one line, the next line's
+    # point half a spacing off, 2 g away
+    across = ((2 * gap) ** 2 + (s / 2) ** 2) / (2 * (2 * gap))
+    assert radii[-1] > across
+    mesh = reconstruct(pts, radii, normals=np.tile([0.0, 0.0, 1.0], (len(pts), 1)))
+    x = pts[mesh.faces, 0]
+    spans = (x.min(axis=1) == 2 * gap) & (x.max(axis=1) == 4 * gap)
+    tri = pts[mesh.faces[spans]]
+    area = 0.5 * np.abs(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2]).sum()
+    # the strip between the lines at 2g and 4g is covered but for its two end cells
+    assert area >= 2 * gap * (pts[:, 1].max() - s - pts[:, 1].min()), area
+
+
+def test_auto_radii_from_a_recorded_gap_start_where_the_papers_ball_falls_short():
+    s, first = 0.5, 2.5   # d = 1: the paper's ball 2.5, a gain under 10 % adds no radius
+    pts = _lines(1.0, s, n_lines=3, length=3.0)   # not read: d, gap and spacing are given
+    # 1.5 gaps of 3.5 need a ball of 2.64 (no more than 2.75): the paper's radius alone,
+    # although a lost line (2 gaps, 3.51) would need more
+    assert bridging_radius(R.OBLIQUE_GAP_FACTOR * 3.5, s) <= 1.1 * first
+    assert auto_radii(pts, d=1.0, line_gap=3.5, line_spacing=s) == (first,)
+    # 1.5 gaps of 3.7 need 2.79: the radii go on to bridge 2 gaps (3.71, one step of 1.48)
+    radii = auto_radii(pts, d=1.0, line_gap=3.7, line_spacing=s)
+    assert radii[0] == first and len(radii) == 2
+    assert radii[-1] == pytest.approx(0.5 * math.hypot(2 * 3.7, s))
 
 
 def test_auto_radii_stop_at_the_largest_factor():
