@@ -96,6 +96,7 @@ def test_every_measured_number_states_its_unit(name):
     ("average", "region_size", "in the clouds' units"), ("average", "match_radius", "in the clouds' units"),
     ("scan", "platform_deg", "in degrees"), ("bench", "timeout", "seconds"),
     ("reconstruct", "max_memory", "in bytes"), ("demo", "width", "in pixels"),
+    ("fuse", "max_distance", "in the scans' units"),
 ])
 def test_lengths_name_the_unit_of_their_command(name, dest, unit):
     (action,) = [a for a in _options(COMMANDS[name]) if a.dest == dest]
@@ -111,7 +112,7 @@ def test_the_rig_image_options_are_one_group_shared_by_every_rig_command():
         assert len({id(rig[n][dest]) for n in users}) == 1, dest     # one action, one help text
 
 
-@pytest.mark.parametrize("name", ["demo", "scan", "average", "reconstruct", "experiment", "bench"])
+@pytest.mark.parametrize("name", ["demo", "scan", "fuse", "average", "reconstruct", "experiment", "bench"])
 def test_commands_with_a_result_offer_quiet_and_json(name):
     flags = {f for a in _options(COMMANDS[name]) for f in a.option_strings}
     assert {"--quiet", "-q", "--json"} <= flags
@@ -163,6 +164,8 @@ def test_defaults_of_shared_options_agree():
     (["demo", "--out", "{t}/d", "--radius-factor", "0"], "--radius-factor must be > 0"),
     (["scan", "--out", "{t}", "--mesh", "{t}/camera1.ply", "--force"], "is the input --mesh"),
     (["scan", "--out", "{t}/s", "--steps", "0"], "--steps must be > 0"),
+    (["fuse", "{t}", "-o", "{t}/camera1.ply", "--force"], "is the input SCAN_DIR"),
+    (["fuse", "{t}/nothing", "-o", "{t}/m.ply"], "does not exist"),
     (["experiment", "--out", "{t}", "--page", "{t}/in.ply.md", "--samples", "10"],
      "--samples must be >= 100"),
     (["experiment", "--out", "{t}/e", "--page", "{t}/page.txt"], "must be a .md file"),

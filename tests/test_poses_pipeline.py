@@ -30,7 +30,7 @@ def demo(tmp_path_factory):
 
 
 def _box():
-    return place_object(trimesh.creation.box(extents=(60.0, 20.0, 40.0)))
+    return trimesh.creation.box(extents=(60.0, 20.0, 40.0))
 
 
 def _down(rotation):
@@ -41,7 +41,7 @@ def _down(rotation):
 # ---------------------------------------------------------------- resting poses
 
 def test_rest_rotations_start_upright_then_turn_another_face_down():
-    rotations = P.rest_rotations(_box().mesh, 3)
+    rotations = P.rest_rotations(_box(), 3)
     assert np.array_equal(rotations[0], np.eye(3))
     for r in rotations:
         assert np.allclose(r @ r.T, np.eye(3), atol=1e-9) and np.linalg.det(r) == pytest.approx(1.0)
@@ -56,20 +56,23 @@ def test_rest_rotations_start_upright_then_turn_another_face_down():
 
 
 def test_a_pose_lies_flat_on_the_platform_and_its_truth_maps_it_back():
-    upright = _box()
-    placed = P.placed_in_rest_pose(upright, 2)
+    upright, placed = P.rest_pose_placement(_box(), 0), P.rest_pose_placement(_box(), 2)
     v = np.asarray(placed.mesh.vertices)
     assert v[:, 1].min() == pytest.approx(0.0, abs=1e-9)
     assert np.count_nonzero(np.abs(v[:, 1]) < 1e-9) == 4          # a whole face on the platform
     assert placed.scale == 1.0 and upright.scale == 1.0
     assert np.ptp(v[:, 1]) == pytest.approx(40.0)                    # the 40 mm side now stands up
+    t = P.true_transform(placed, upright)
+    assert np.abs(v @ t[:3, :3].T + t[:3, 3] - np.asarray(upright.mesh.vertices)).max() < 1e-9
+    with pytest.raises(ValueError, match="scaled differently"):
+        P.true_transform(P.rest_pose_placement(_box(), 2, scale=2.0), upright)
 
 
 def test_rest_rotations_refuse_more_poses_than_the_object_has():
     with pytest.raises(ValueError, match="distinct resting poses, fewer than the 7"):
-        P.rest_rotations(_box().mesh, 7)
+        P.rest_rotations(_box(), 7)
     with pytest.raises(ValueError, match="count must be an integer >= 1"):
-        P.rest_rotations(_box().mesh, 0)
+        P.rest_rotations(_box(), 0)
 
 
 @pytest.mark.parametrize("name", ["../up", "", "a/b", ".hidden", 3])

@@ -37,28 +37,28 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-import trimesh
 
 from averaging import (AveragedCloud, PoseRegistration, RegistrationError, average_clouds,
                        ball_radius, register_poses)
 from bpa import HoleClosing, Mesh, close_holes
 from bpa.app._checks import integer, positive_float, positive_int
 from bpa.app._config import DEFAULT_STEPS
-from bpa.app.pipeline import PREVIEW_VIEWS, mesh_from_cloud, read_scan_clouds, say, virtual_scan
+from bpa.app.pipeline import PREVIEW_VIEWS, mesh_from_cloud, read_scan_clouds, say
 from bpa.app.preview import save_preview
 from bpa.app.report import surface_distances
 from bpa.audit import edge_report
 from bpa.io import json_safe, write_points
 from bpa.spacing import mean_spacing
-from hardware import Placement, load_scan, place_object
+from hardware import Placement, load_scan, place_object, rest_poses, scan, virtual_rig
+from hardware.scan_loop import POSES_DIR
 
-__all__ = ["PoseScan", "FusedModel", "PosesResult", "rest_rotations", "placed_in_rest_pose", "pose_folder",
-           "scan_poses", "find_pose_folders", "read_pose_scans", "fuse_poses", "truth_report",
+__all__ = ["PoseScan", "FusedModel", "PosesResult", "rest_rotations", "rest_pose_placement",
+           "true_transform", "pose_folder", "scan_poses", "find_pose_folders", "read_pose_scans", "fuse_poses", "truth_report",
            "write_model", "demo_poses", "summary", "COVER_TOL_MM", "POSES_FOLDER", "DEMO_POSES_FILES",
            "RegistrationError"]
 
 #: Folder of a scan that holds its poses: ``OUT/poses/NAME/`` (``bpa scan --pose NAME``).
-POSES_FOLDER = "poses"
+POSES_FOLDER = POSES_DIR
 
 #: A truth sample within this distance of the mesh counts as covered (mm).
 COVER_TOL_MM = 0.5
@@ -76,8 +76,8 @@ POSES_PREVIEW_VIEWS = (PREVIEW_VIEWS[0], (210.0, -35.0))
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
-#: Takes trimesh's resting frame (+z up, resting on z = 0) to the turntable's (+y up).
-_Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+#: Resting poses of :func:`hardware.rest_poses` searched for distinct faces down.
+_REST_POSES_SEARCHED = 64
 
 
 # ----------------------------------------------------------------------------------------------
@@ -166,39 +166,36 @@ class PosesResult:
 # ----------------------------------------------------------------------------------------------
 # poses of the virtual object
 
-def rest_rotations(mesh, count: int) -> list:
-    """Rotations that lay ``mesh`` in its resting poses: upright first, then the stable poses
-    in which another face is down, most probable first.
+def rest_rotations(mesh=None, count: int = 2) -> list:
+    """Rotations that lay an object in its resting poses: upright first, then the stable poses
+    (:func:`hardware.rest_poses`) in which another face is down, most probable first.
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
-        The object in the turntable frame (+y up), e.g. ``hardware.place_object(...).mesh``.
+    mesh : None, str, Path or trimesh.Trimesh
+        What :func:`hardware.place_object` takes (None: the pencil holder), +y up.
     count : int
         How many rotations (>= 1).
 
     Returns
     -------
     list of (3, 3) float64
-        Proper rotations; the first is the identity. Apply one to the vertices
-        (``v @ R.T``) and place the result on the platform.
+        Proper rotations, the first the identity; give one to :func:`hardware.place_object` as
+        ``rotation``. Two poses whose faces down are less than :data:`SAME_POSE_DEGREES` apart
+        count once (a spin about the vertical changes nothing the turntable sees).
 
     Raises
     ------
     ValueError
-        ``count`` < 1, or the mesh has fewer distinct resting poses than ``count``
-        (:func:`trimesh.poses.compute_stable_poses`).
+        ``count`` < 1, or the object has fewer distinct resting poses than ``count``.
     """
     count = positive_int("count", count)
     rotations = [np.eye(3)]
     if count == 1:
         return rotations
-    transforms, probabilities = trimesh.poses.compute_stable_poses(mesh)
-    order = np.argsort(-np.asarray(probabilities), kind="stable")
     down = np.array([0.0, -1.0, 0.0])
     faces_down = [down]
-    for k in order:
-        rotation = _Z_UP_TO_Y_UP @ np.asarray(transforms[k], dtype=np.float64)[:3, :3]
+    for rotation in rest_poses(mesh, n=_REST_POSES_SEARCHED):
         turned_down = rotation.T @ down       # the object's direction that this pose turns down
         if min(_degrees_between(turned_down, d) for d in faces_down) < SAME_POSE_DEGREES:
             continue
@@ -215,36 +212,44 @@ def _degrees_between(a, b) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
-def _pose_placement(upright: Placement, rotation) -> tuple:
-    """The object of ``upright`` turned by ``rotation`` and placed on the platform by the
-    placement rule (at the upright pose's scale), and the true transform from the new pose's
-    frame into the upright one's."""
-    rotation = np.asarray(rotation, dtype=np.float64)
-    turned = trimesh.Trimesh(np.asarray(upright.mesh.vertices) @ rotation.T,
-                             np.asarray(upright.mesh.faces), process=False)
-    placed = place_object(turned, scale=1.0)   # the upright pose fixed the scale
-    placed.source = upright.source
-    back = np.eye(4)
-    back[:3, :3] = rotation.T
-    back[:3, 3] = -rotation.T @ np.asarray(placed.offset, dtype=np.float64)
-    return placed, back
+def true_transform(placement: Placement, reference: Placement) -> np.ndarray:
+    """The rigid transform from ``placement``'s frame into ``reference``'s: two placements of
+    one object (:func:`hardware.place_object` with the same scale, other rotations).
 
-
-def placed_in_rest_pose(upright: Placement, k: int) -> Placement:
-    """The object of ``upright`` laid in its ``k``-th resting pose (:func:`rest_rotations`; 0 is
-    upright), placed on the platform at the upright pose's scale.
+    Returns
+    -------
+    (4, 4) float64
+        ``T`` with ``reference.mesh.vertices == placement.mesh.vertices @ T[:3, :3].T + T[:3, 3]``.
 
     Raises
     ------
     ValueError
-        ``k`` < 0, or the object has no ``k``-th resting pose.
+        The placements differ in scale (then no rigid transform relates them).
+    """
+    if not math.isclose(placement.scale, reference.scale, rel_tol=1e-12):
+        raise ValueError(f"the placements are scaled differently ({placement.scale:g} and "
+                         f"{reference.scale:g}): no rigid transform takes one onto the other")
+    rotation = np.asarray(reference.rotation) @ np.asarray(placement.rotation).T
+    out = np.eye(4)
+    out[:3, :3] = rotation
+    out[:3, 3] = np.asarray(reference.offset) - rotation @ np.asarray(placement.offset)
+    return out
+
+
+def rest_pose_placement(mesh=None, k: int = 0, *, scale=None) -> Placement:
+    """The object placed on the platform in its ``k``-th resting pose (:func:`rest_rotations`;
+    0 is upright), scaled as the upright object is.
+
+    Raises
+    ------
+    ValueError
+        ``k`` < 0, the object has no ``k``-th resting pose, or what
+        :func:`hardware.place_object` refuses.
     """
     k = positive_int("k", k, 0)
-    if not isinstance(upright, Placement):
-        raise TypeError(f"upright must be a hardware.Placement, got {type(upright).__name__}")
     if k == 0:
-        return upright
-    return _pose_placement(upright, rest_rotations(upright.mesh, k + 1)[k])[0]
+        return place_object(mesh, scale=scale)
+    return place_object(mesh, scale=scale, rotation=rest_rotations(mesh, k + 1)[k])
 
 
 def pose_folder(out, name: str) -> Path:
@@ -253,10 +258,10 @@ def pose_folder(out, name: str) -> Path:
     Raises
     ------
     ValueError
-        ``name`` is not a plain folder name (letters, digits, ``_ . -``, starting with a letter
-        or digit).
+        ``name`` is not a plain folder name (1 to 100 letters, digits, ``_ . -``, starting with
+        a letter or digit; what :func:`hardware.scan` takes as ``pose``).
     """
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or len(name) > 100:
         raise ValueError(f"pose name must be a plain folder name (letters, digits, '_', '.', '-', "
                          f"starting with a letter or digit), got {name!r}")
     return Path(out) / POSES_FOLDER / name
@@ -267,16 +272,17 @@ def scan_poses(mesh=None, poses: int = 2, *, steps: int = DEFAULT_STEPS, out, wi
                force: bool = False) -> list:
     """Scan an object on the virtual rig in its ``poses`` resting poses (:func:`rest_rotations`).
 
-    Pose ``k`` is scanned into ``out/poses/pose<k>/`` (:func:`bpa.app.pipeline.virtual_scan`).
+    Pose ``k`` is placed by :func:`hardware.place_object` with its rotation (every pose scaled
+    alike) and scanned into ``out/poses/pose<k>/`` (:func:`hardware.scan` with ``pose``).
 
     Parameters
     ----------
     mesh, scale
-        What :func:`hardware.place_object` takes; the upright pose fixes the scale of all.
+        What :func:`hardware.place_object` takes.
     poses : int
         Number of poses (>= 1).
     steps, width, height, seed, progress, force
-        As for :func:`bpa.app.pipeline.virtual_scan`; every pose uses ``seed + k``.
+        As for :func:`bpa.app.pipeline.virtual_scan`; pose ``k`` uses the noise seed ``seed + k``.
 
     Returns
     -------
@@ -285,17 +291,20 @@ def scan_poses(mesh=None, poses: int = 2, *, steps: int = DEFAULT_STEPS, out, wi
     """
     poses = positive_int("poses", poses)
     seed = integer("seed", seed)
-    upright = place_object(mesh, scale=scale)
-    scans = []
-    for k, rotation in enumerate(rest_rotations(upright.mesh, poses)):
-        placement, truth = (upright, np.eye(4)) if k == 0 else _pose_placement(upright, rotation)
+    if out is None:
+        raise ValueError("out must be a folder for the scans")
+    scans, upright = [], None
+    for k, rotation in enumerate(rest_rotations(mesh, poses)):
+        placement = place_object(mesh, scale=scale, rotation=None if k == 0 else rotation)
+        if k == 0:
+            upright = placement
         name = f"pose{k}"
         say(progress, f"      pose {k + 1}/{poses} ({name}): {_rotation_words(rotation)}")
-        vs = virtual_scan(placement, steps=steps, out=pose_folder(out, name), width=width,
-                          height=height, seed=seed + k, progress=progress, force=force)
-        gap = None if vs.resolution is None else _finite_or_none(vs.resolution.line_gap_mm)
-        scans.append(PoseScan(name, [c.points for c in vs.clouds], list(vs.normals),
-                              pose_folder(out, name), gap, truth, placement))
+        rig = virtual_rig(mesh=placement.mesh, width=width, height=height, seed=seed + k)
+        res = scan(rig, steps=steps, out=out, pose=name, progress=progress, force=force)
+        gap = None if res.resolution is None else _finite_or_none(res.resolution.line_gap_mm)
+        scans.append(PoseScan(name, [c.points for c in res.clouds], list(res.normals), res.out, gap,
+                              true_transform(placement, upright), placement))
     return scans
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from bpa.app._checks import cli_positive, cli_scan_sizes, refuse_overwriting_inputs
 from bpa.app.errors import CommandError
-from bpa.app.poses import placed_in_rest_pose, pose_folder
+from bpa.app.poses import pose_folder, rest_pose_placement
 from bpa.io import json_safe
 from hardware import open_rig, pencil_holder, place_object, scan, sphere, virtual_rig
 
@@ -28,14 +28,12 @@ def _scan_folder(args) -> Path:
 
 def _virtual_object(args):
     """The virtual rig's object (a trimesh in mm, on the platform), in its ``--rest-pose``."""
-    placement = place_object(args.mesh, scale=args.mesh_scale) if args.mesh else None
-    if placement is not None:
-        mesh = placement.mesh
-    else:
-        mesh = pencil_holder() if args.object == "pencil-holder" else sphere()
     if args.rest_pose == 0:
-        return mesh
-    return placed_in_rest_pose(placement or place_object(mesh), args.rest_pose).mesh
+        if args.mesh:
+            return place_object(args.mesh, scale=args.mesh_scale).mesh
+        return pencil_holder() if args.object == "pencil-holder" else sphere()
+    source = args.mesh or (None if args.object == "pencil-holder" else sphere())
+    return rest_pose_placement(source, args.rest_pose, scale=args.mesh_scale).mesh
 
 
 def check(args) -> None:
@@ -64,8 +62,8 @@ def run(args) -> int:
         rig = virtual_rig(_virtual_object(args), width=args.width, height=args.height,
                           seed=args.seed)
     try:
-        result = scan(rig, steps=args.steps, out=_scan_folder(args), resume=args.resume, force=args.force,
-                      progress=not args.quiet, platform_deg=args.platform_deg)
+        result = scan(rig, steps=args.steps, out=args.out, pose=args.pose, resume=args.resume,
+                      force=args.force, progress=not args.quiet, platform_deg=args.platform_deg)
     finally:
         if args.port:
             rig.close()
