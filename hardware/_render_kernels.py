@@ -377,3 +377,105 @@ def _face_shading(verts, faces, normals, light, eye, floor, top, shade, face_cos
         vz = eye[2] - cz / 3.0
         ln = math.sqrt(vx * vx + vy * vy + vz * vz)
         face_cos[f] = abs(nx * vx + ny * vy + nz * vz) / ln if ln > 0.0 else 1.0
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _encode_lut(lut, lin):
+    """sRGB code value (0..255, float) of linear ``lin`` from ``lut`` (L + 1 entries over 0..1),
+    linearly interpolated; saturates at 1."""
+    n = lut.shape[0] - 1
+    if not lin > 0.0:
+        return lut[0]
+    if lin >= 1.0:
+        return lut[n]
+    x = lin * n
+    k = int(x)
+    t = x - k
+    return lut[k] + t * (lut[k + 1] - lut[k])
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _ambient_rgb(remap, bu, bv, fid_flat, uv, depth, faces, albedo, face_light, background, lut,
+                 out):
+    """Noise-free colour ambient image: per-vertex albedo, interpolated perspective-correctly at
+    each output pixel's exact undistorted position, times its face's light, sRGB-encoded.
+
+    remap (h*w,) i4 flat z-buffer index per output pixel (-1 outside); bu, bv (h*w,) f8 the exact
+    undistorted buffer position of each output pixel; fid_flat (H*W,) i4 face drawn per buffer
+    pixel; uv (n, 2), depth (n,) f8 vertex projections into the buffer; faces (m, 3) i4;
+    albedo (n, 3) f8 linear RGB; face_light (m,) f8 linear light factor; background: code value
+    where no face is drawn; lut: :func:`_encode_lut`'s table. Writes out (h, w, 3) f4 code values.
+    """
+    h, w = out.shape[0], out.shape[1]
+    for r in range(h):
+        for c in range(w):
+            p = r * w + c
+            j = remap[p]
+            f = -1
+            if j >= 0:
+                f = fid_flat[j]
+            if f < 0:
+                out[r, c, 0] = background
+                out[r, c, 1] = background
+                out[r, c, 2] = background
+                continue
+            i0 = faces[f, 0]
+            i1 = faces[f, 1]
+            i2 = faces[f, 2]
+            x = bu[p]
+            y = bv[p]
+            x0 = uv[i0, 0]
+            y0 = uv[i0, 1]
+            x1 = uv[i1, 0]
+            y1 = uv[i1, 1]
+            x2 = uv[i2, 0]
+            y2 = uv[i2, 1]
+            area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+            w0 = 1.0 / 3.0
+            w1 = 1.0 / 3.0
+            if area != 0.0:
+                w0 = ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) / area
+                w1 = ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) / area
+            w2 = 1.0 - w0 - w1
+            w0 = max(w0, 0.0)
+            w1 = max(w1, 0.0)
+            w2 = max(w2, 0.0)
+            q0 = w0 / depth[i0]
+            q1 = w1 / depth[i1]
+            q2 = w2 / depth[i2]
+            s = q0 + q1 + q2
+            e = face_light[f]
+            for ch in range(3):
+                a = (q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]) / s
+                out[r, c, ch] = _encode_lut(lut, a * e)
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _compose_rgb(ambient, stripe, use_stripe, noise, offset, sd_lut, full_scale, out):
+    """Colour frame: ambient (h, w, 3) f4 + the stripe (h, w) f4 in the red channel (when
+    use_stripe) + sensor noise per channel, saturated and rounded to uint8 (h, w, 3).
+
+    The noise model is :func:`_compose`'s, read from the table at ``offset + 3 * pixel +
+    channel``.
+    """
+    h, w = out.shape[0], out.shape[1]
+    mask = noise.shape[0] - 1
+    top = sd_lut.shape[0] - 1
+    for r in range(h):
+        for c in range(w):
+            base = offset + 3 * (r * w + c)
+            for ch in range(3):
+                val = ambient[r, c, ch]
+                if use_stripe and ch == 0:
+                    val += stripe[r, c]
+                level = int(val)
+                if level > top:
+                    level = top
+                elif level < 0:
+                    level = 0
+                val += sd_lut[level] * noise[(base + ch) & mask]
+                if val < 0.0:
+                    val = 0.0
+                elif val > full_scale:
+                    val = full_scale
+                out[r, c, ch] = np.uint8(int(val + np.float32(0.5)))

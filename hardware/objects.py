@@ -1,5 +1,12 @@
 """Objects to scan: the paper's test object (a pencil holder), a sphere, and the one rule that
-places any mesh (file, bundled sample or trimesh) on the platform.
+places any mesh (file, bundled sample or trimesh) on the platform, with its known colour.
+
+Colour. Every placed object carries an albedo per vertex (linear RGB, 0..1), interpolated
+barycentrically over each triangle: that *is* the object's true colour, which the virtual rig
+renders and :meth:`Placement.albedo_at` reports. It comes from the mesh's own vertex colours,
+else from its texture image (sampled at the vertices' UV coordinates), else from
+:func:`procedural_albedo`: smooth colour bands along the object's height and a soft checker
+around it, so that colour put on the wrong point shows.
 
 All objects are in millimetres in the object frame of the turntable: standing on the platform
 (``y = 0``), centred on the rotation axis (the y axis).
@@ -12,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bpa.colour import srgb_to_linear
 from bpa.samples import MESHES, mesh_path
 
-__all__ = ["pencil_holder", "sphere", "place_object", "rest_poses", "Placement", "PLACE_TOL_MM",
-           "MM_RANGE", "FIT_SIZE_MM", "ROTATION_TOL"]
+__all__ = ["pencil_holder", "sphere", "place_object", "rest_poses", "procedural_albedo",
+           "Placement", "PLACE_TOL_MM", "MM_RANGE", "FIT_SIZE_MM", "ROTATION_TOL"]
 
 #: A mesh "already stands on the platform" when its lowest point is within this of y = 0 and the
 #: centre of its bounding box within this of the rotation axis (x = z = 0), in mm.
@@ -188,6 +196,11 @@ class Placement:
         Rotation applied to the input's coordinates before scaling and translation (the
         identity unless ``place_object(rotation=...)`` gave one): a point ``x`` of the input is
         at ``scale * rotation @ x + offset`` on the platform.
+    albedo : (n, 3) float64
+        Linear-RGB albedo (0..1) of every vertex of ``mesh``, interpolated over the triangles;
+        it moves with the object in every pose.
+    coloring : str
+        Where the albedo came from, in words.
     """
 
     mesh: object
@@ -196,6 +209,39 @@ class Placement:
     offset: np.ndarray
     rule: str
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    albedo: np.ndarray | None = None
+    coloring: str = ""
+
+    def __post_init__(self):
+        if self.albedo is None:
+            self.albedo = procedural_albedo(np.asarray(self.mesh.vertices, dtype=np.float64))
+            self.coloring = self.coloring or "procedural bands and checker"
+
+    def albedo_at(self, points) -> np.ndarray:
+        """The true albedo at the surface point nearest each of ``points``.
+
+        Parameters
+        ----------
+        points : (k, 3) array_like of float
+            Platform-frame positions (mm), e.g. the vertices of a reconstructed mesh.
+
+        Returns
+        -------
+        (k, 3) float64
+            Linear RGB in 0..1: :attr:`albedo` interpolated barycentrically at the nearest
+            point of :attr:`mesh` (found exactly, by :func:`trimesh.proximity.closest_point`).
+
+        Raises
+        ------
+        ValueError
+            ``points`` not (k, 3) finite numbers.
+        """
+        pts = _query_points(points)
+        if len(pts) == 0:
+            return np.zeros((0, 3))
+        face, bary = nearest_surface(self.mesh, pts)
+        corners = self.albedo[np.asarray(self.mesh.faces)[face]]          # (k, 3 corners, 3)
+        return np.clip(np.einsum("kc,kcj->kj", bary, corners), 0.0, 1.0)
 
     @property
     def size(self) -> float:
@@ -208,6 +254,7 @@ class Placement:
         return {"source": self.source, "scale": float(self.scale),
                 "offset_mm": [float(x) for x in self.offset], "rule": self.rule,
                 "rotation": [[float(x) for x in row] for row in np.asarray(self.rotation)],
+                "coloring": self.coloring,
                 "size_mm": self.size, "bounds_mm": [[float(x) for x in lo], [float(x) for x in hi]],
                 "true_area_mm2": float(self.mesh.area), "true_faces": int(len(self.mesh.faces))}
 
@@ -280,6 +327,7 @@ def place_object(mesh=None, *, scale=None, rotation=None) -> Placement:
             return Placement(pencil_holder(), _BUILT_IN, 1.0, np.zeros(3),
                              "built-in object, already standing on the platform")
     tm, source = _load_input(mesh)
+    albedo, coloring = mesh_albedo(tm)
     v = np.asarray(tm.vertices, dtype=np.float64)
     faces = np.asarray(tm.faces, dtype=np.int64)
     if not np.isfinite(v).all():
@@ -297,7 +345,7 @@ def place_object(mesh=None, *, scale=None, rotation=None) -> Placement:
             return Placement(trimesh.Trimesh(v.copy(), faces, process=False), source, 1.0,
                              np.zeros(3), f"already stands on the platform (within "
                                           f"{PLACE_TOL_MM} mm) and is {extent:.4g} mm: scanned where it is",
-                             rot)
+                             rot, albedo, coloring)
         if MM_RANGE[0] <= extent <= MM_RANGE[1]:
             factor, why = 1.0, f"taken as mm ({extent:.4g} mm)"
         else:
@@ -309,12 +357,12 @@ def place_object(mesh=None, *, scale=None, rotation=None) -> Placement:
     v = v * factor
     if not turned and _stands(v):
         return Placement(trimesh.Trimesh(v, faces, process=False), source, factor, np.zeros(3),
-                         why + "; already stands on the platform: not moved", rot)
+                         why + "; already stands on the platform: not moved", rot, albedo, coloring)
     lo, hi = v.min(0), v.max(0)
     offset = -np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
     return Placement(trimesh.Trimesh(v + offset, faces, process=False), source, factor, offset,
                      turned + why + "; moved to stand on the platform centre (min y = 0, bbox "
-                     "centre on the axis)", rot)
+                     "centre on the axis)", rot, albedo, coloring)
 
 
 def _checked_rotation(rotation):
@@ -382,6 +430,95 @@ def rest_poses(mesh=None, n: int = 4) -> list:
         u, _, vt = np.linalg.svd(r)             # re-orthonormalise the float noise away
         out.append(u @ vt)
     return out
+
+
+#: The two ends of the procedural colour bands (linear RGB): a terracotta and a teal.
+_BAND_ENDS = (np.array([0.55, 0.16, 0.06]), np.array([0.06, 0.30, 0.38]))
+
+
+def procedural_albedo(vertices) -> np.ndarray:
+    """The default colouring of an object without colour of its own, per vertex.
+
+    Three smooth colour bands along the object's height (its own y, so the colour moves with
+    the object into any pose), between a terracotta and a teal, times a soft checker of eight
+    columns around the y axis by four rows up it (shade factor 0.45..1). The pattern is
+    scale-free: it depends on the position relative to the bounding box only.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+
+    Returns
+    -------
+    (n, 3) float64
+        Linear RGB albedo in [0.027, 0.55].
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0 or not np.isfinite(v).all():
+        raise ValueError(f"vertices must be (n >= 1, 3) finite numbers, got shape {v.shape}")
+    lo, hi = v.min(0), v.max(0)
+    extent = max(float(np.max(hi - lo)), 1e-300)
+    p = (v - (lo + hi) / 2) / extent
+    t = (v[:, 1] - lo[1]) / max(float(hi[1] - lo[1]), 1e-300)      # 0..1 up the object
+    band = 0.5 + 0.5 * np.cos(2 * np.pi * 1.5 * t)                   # 3 half-periods
+    phi = np.arctan2(p[:, 2], p[:, 0])
+    checker = 0.5 + 0.5 * np.tanh(2.0 * np.sin(4 * phi) * np.sin(2 * np.pi * 2 * t))
+    a, b = _BAND_ENDS
+    base = band[:, None] * a + (1.0 - band[:, None]) * b
+    return base * (0.45 + 0.55 * checker)[:, None]
+
+
+def mesh_albedo(tm):
+    """(albedo (n, 3) float64 linear RGB, where it came from) of a trimesh as read.
+
+    The mesh's vertex colours; else its texture image sampled at the vertices' UVs (an image of
+    16 pixels or fewer is trimesh's placeholder for a material without one, and does not count);
+    else :func:`procedural_albedo`.
+    """
+    visual = getattr(tm, "visual", None)
+    kind = getattr(visual, "kind", None)
+    rgb, coloring = None, ""
+    try:
+        if kind == "vertex":
+            rgb, coloring = np.asarray(visual.vertex_colors)[:, :3], "the mesh's vertex colours"
+        elif kind == "texture" and _real_image(getattr(getattr(visual, "material", None), "image", None)):
+            rgb = np.asarray(visual.to_color().vertex_colors)[:, :3]
+            coloring = "the mesh's texture, sampled at its vertices"
+    except (AttributeError, ValueError, IndexError, TypeError):   # a broken texture: no colour
+        rgb = None
+    if rgb is not None and rgb.shape == (len(tm.vertices), 3):
+        return srgb_to_linear(rgb.astype(np.uint8)), coloring
+    return procedural_albedo(tm.vertices), "procedural bands and checker"
+
+
+def _real_image(image) -> bool:
+    """A texture image, not the tiny placeholder trimesh makes for a material without one."""
+    size = getattr(image, "size", None)
+    return image is not None and size is not None and int(np.prod(size)) > 16
+
+
+def _query_points(points) -> np.ndarray:
+    try:
+        pts = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError("points must be (k, 3) numbers") from None
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (k, 3), got {pts.shape}")
+    if not np.isfinite(pts).all():
+        raise ValueError("points must be finite")
+    return pts
+
+
+def nearest_surface(mesh, points):
+    """(face (k,) int64, barycentric (k, 3) float64) of the point of ``mesh`` nearest each point."""
+    import trimesh  # heavy (~0.3 s): only objects need it, not `import hardware`
+
+    closest, _, face = trimesh.proximity.closest_point(mesh, points)
+    face = np.asarray(face, dtype=np.int64)
+    tri = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[face]]
+    bary = trimesh.triangles.points_to_barycentric(tri, closest)
+    bary = np.clip(np.nan_to_num(bary, nan=1.0 / 3.0), 0.0, 1.0)
+    return face, bary / bary.sum(axis=1, keepdims=True)
 
 
 def _load_input(mesh):

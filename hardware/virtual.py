@@ -24,6 +24,21 @@ How a frame is rendered (per platform angle, then per camera):
 
 The laser-off frame is the same without step 4 and with its own noise. The platform is modelled
 as dark, non-reflecting felt: the stripe is seen on the object only.
+
+Colour (the default of :func:`virtual_rig`; ``color=False`` renders the grey frames above, bit
+for bit as before colour existed). The object carries a linear-RGB albedo per vertex
+(:class:`hardware.Placement`), interpolated perspective-correctly over each triangle at each
+pixel's exact undistorted position. A frame is ``(h, w, 3)`` uint8 sRGB: in each channel the
+recorded linear value is ``albedo * E``, where ``E = srgb_to_linear(shade / 255)`` and ``shade``
+is the grey model's flat face shading in DN, so that a white face renders exactly the grey
+model's level in every channel; it is sRGB-encoded, then the grey model's sensor noise is
+added per channel. The laser adds its stripe to the red channel only, as in step 4, so the
+profiler (red channel) sees what it saw in the grey frames. With the rig's light on (the lit
+colour pass, ``scan(..., color_pass=True)``), ``E`` is multiplied by the gain that takes a white
+face from ``RenderSettings.ambient`` to ``RenderSettings.color_pass_level`` DN.
+:meth:`VirtualScene.true_colors` gives the noise-free truth of what the camera records at a
+surface point, :meth:`VirtualScene.shading_at` its ``E`` and :meth:`VirtualScene.albedo_at`
+the albedo (the shading divided out).
 """
 from __future__ import annotations
 
@@ -34,19 +49,25 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from triangulation import CameraModel, LaserPlane, TurntableAxis
+from bpa.colour import linear_to_srgb, srgb_to_linear
+from triangulation import CameraModel, LaserPlane, TurntableAxis, rotation_about_axis
 
 from . import _config as cfg
 from ._render_kernels import (
-    _ambient, _compose, _face_shading, _laser_lit, _project_pinhole, _rasterize, _slice_plane,
-    _splat, _visible_from_camera,
+    _ambient, _ambient_rgb, _compose, _compose_rgb, _face_shading, _laser_lit, _project_pinhole,
+    _rasterize, _slice_plane, _splat, _visible_from_camera,
 )
-from .objects import pencil_holder
+from .objects import Placement, mesh_albedo, nearest_surface, pencil_holder
 from .limits import MAX_IMAGE_SIDE
 from .protocols import Rig, RigCalibration
 
 __all__ = ["RigGeometry", "RenderSettings", "VirtualScene", "VirtualCamera", "VirtualLaser",
-           "VirtualTurntable", "VirtualRig", "virtual_rig", "object_fingerprint", "MAX_IMAGE_SIDE"]
+           "VirtualLight", "VirtualTurntable", "VirtualRig", "virtual_rig", "object_fingerprint",
+           "MAX_IMAGE_SIDE", "SRGB_LUT_SIZE"]
+
+#: Entries of the table that sRGB-encodes the colour ambient image (linear interpolation
+#: between them is within 0.01 code values of the exact curve).
+SRGB_LUT_SIZE = 4096
 
 @dataclass(frozen=True)
 class RigGeometry:
@@ -154,6 +175,9 @@ class RenderSettings:
     seed : int
         Seed of the sensor noise. A frame's noise depends only on (seed, camera, platform
         angle, laser state), so re-rendering a state gives the same image (resumed scans match).
+    color_pass_level : float
+        Level (DN) of a white face turned to the light in a frame of the lit colour pass (the
+        rig's light on); ``ambient`` is that level without it.
     """
 
     stripe_sigma_px: float = 1.5
@@ -166,6 +190,7 @@ class RenderSettings:
     full_scale: float = 255.0
     light_direction: tuple = (0.4, 1.0, 0.7)
     seed: int = 0
+    color_pass_level: float = 200.0
 
     def __post_init__(self):
         if not self.stripe_sigma_px > 0.3:
@@ -174,6 +199,9 @@ class RenderSettings:
                      "shot_gain"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.full_scale >= self.color_pass_level >= self.ambient:
+            raise ValueError(f"color_pass_level must be in [ambient, full_scale] = [{self.ambient}, "
+                             f"{self.full_scale}], got {self.color_pass_level}")
 
 
 @dataclass
@@ -200,10 +228,13 @@ class VirtualScene:
         never changed.
     geometry : RigGeometry
     settings : RenderSettings
+    albedo : (n, 3) array_like of float, optional
+        Linear-RGB albedo (0..1) of every vertex: frames are then ``(h, w, 3)`` sRGB colour;
+        without it ``(h, w)`` grey, as before colour existed.
     """
 
     def __init__(self, mesh, geometry: RigGeometry | None = None,
-                 settings: RenderSettings | None = None):
+                 settings: RenderSettings | None = None, *, albedo=None):
         self.geometry = geometry or RigGeometry()
         self.settings = settings or RenderSettings()
         vertices = np.ascontiguousarray(np.asarray(mesh.vertices, dtype=np.float64)).copy()
@@ -216,6 +247,8 @@ class VirtualScene:
             raise ValueError("mesh faces index vertices that do not exist")
         if not np.isfinite(vertices).all():
             raise ValueError("mesh has non-finite vertices")
+        self.albedo = None if albedo is None else _checked_albedo(albedo, len(vertices))
+        self.color = self.albedo is not None
         self.vertices = vertices
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         e1 = vertices[self.faces[:, 1]] - vertices[self.faces[:, 0]]
@@ -243,6 +276,11 @@ class VirtualScene:
         self._light = light / np.linalg.norm(light)
         levels = np.arange(1024, dtype=np.float64) + 0.5
         self._sd_lut = np.sqrt(self.settings.read_noise ** 2 + self.settings.shot_gain * levels).astype(np.float32)
+        self._srgb_lut = 255.0 * linear_to_srgb(np.linspace(0.0, 1.0, SRGB_LUT_SIZE + 1))
+        s = self.settings
+        self._lit_gain = float(srgb_to_linear(min(s.color_pass_level / s.full_scale, 1.0))
+                               / max(float(srgb_to_linear(min(s.ambient / s.full_scale, 1.0))), 1e-12))
+        self._mesh_for_queries = None
 
     # -- per camera, once ---------------------------------------------------------------------
     def _build_remap(self, cam):
@@ -262,7 +300,9 @@ class VirtualScene:
         ok &= (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
         remap = np.full(h * w, -1, dtype=np.int32)
         remap[ok] = (iv[ok] * W + iu[ok]).astype(np.int32)
-        return {"remap": remap, "mx": float(mx), "my": float(my), "W": W, "H": H}
+        return {"remap": remap, "mx": float(mx), "my": float(my), "W": W, "H": H,
+                "bu": np.ascontiguousarray(np.where(ok, up + mx, 0.0)),
+                "bv": np.ascontiguousarray(np.where(ok, vp + my, 0.0))}
 
     # -- per platform angle -------------------------------------------------------------------
     def _prepare(self, angle_rad: float):
@@ -359,10 +399,27 @@ class VirtualScene:
                       float(self.settings.ambient_floor), float(self.settings.ambient), shade, face_cos)
         t1 = time.perf_counter()
         self.times.zbuffer += t1 - t0
-        ambient = np.empty((cam.height, cam.width), dtype=np.float32)
-        _ambient(rm["remap"], fid.ravel(), shade, np.float32(self.settings.background), ambient)
-        out = {"zbuf": zbuf, "fid": fid, "shade": shade, "face_cos": face_cos, "ambient": ambient}
+        out = {"zbuf": zbuf, "fid": fid, "shade": shade, "face_cos": face_cos, "uv": uv,
+               "depth": depth}
+        if self.color:
+            out["light"] = srgb_to_linear(np.clip(shade.astype(np.float64) / self.settings.full_scale,
+                                                  0.0, 1.0))
+            out["ambient"] = self._ambient_rgb(index, out, 1.0)
+        else:
+            ambient = np.empty((cam.height, cam.width), dtype=np.float32)
+            _ambient(rm["remap"], fid.ravel(), shade, np.float32(self.settings.background), ambient)
+            out["ambient"] = ambient
         self._cam_cache[index] = out
+        return out
+
+    def _ambient_rgb(self, index: int, cs: dict, gain: float) -> np.ndarray:
+        """The noise-free colour image of camera ``index`` (h, w, 3) float32 code values, under
+        the room light times ``gain``."""
+        cam, rm = self.cameras[index], self._remaps[index]
+        out = np.empty((cam.height, cam.width, 3), dtype=np.float32)
+        _ambient_rgb(rm["remap"], rm["bu"], rm["bv"], cs["fid"].ravel(), cs["uv"], cs["depth"],
+                     self.faces, self.albedo, np.ascontiguousarray(cs["light"] * gain),
+                     np.float32(self.settings.background), self._srgb_lut, out)
         return out
 
     def stripe_image(self, index: int, angle_rad: float):
@@ -398,12 +455,17 @@ class VirtualScene:
         self.times.stripe += time.perf_counter() - t0
         return img, pts
 
-    def render(self, index: int, angle_rad: float, laser_on: bool) -> np.ndarray:
-        """One camera frame, (h, w) uint8."""
+    def render(self, index: int, angle_rad: float, laser_on: bool, *, lit: bool = False) -> np.ndarray:
+        """One camera frame: (h, w) uint8 grey, or (h, w, 3) uint8 sRGB for a coloured scene.
+
+        ``lit``: the rig's light is on (the lit colour pass; a grey scene ignores it).
+        """
         if not 0 <= index < len(self.cameras):
             raise ValueError(f"camera index must be in 0..{len(self.cameras) - 1}, got {index}")
         state = self._prepare(float(angle_rad))
         cs = self._camera_state(index, state)
+        if self.color:
+            return self._render_rgb(index, float(angle_rad), bool(laser_on), bool(lit), cs)
         if laser_on:
             stripe, _ = self.stripe_image(index, float(angle_rad))
         else:
@@ -419,6 +481,136 @@ class VirtualScene:
                  np.float32(s.full_scale), out)
         self.times.compose += time.perf_counter() - t0
         return out
+
+    def _render_rgb(self, index: int, angle_rad: float, laser_on: bool, lit: bool, cs: dict):
+        if laser_on:
+            stripe, _ = self.stripe_image(index, angle_rad)
+        else:
+            stripe = np.zeros((1, 1), dtype=np.float32)
+        t0 = time.perf_counter()
+        if lit:
+            if "ambient_lit" not in cs:
+                cs["ambient_lit"] = self._ambient_rgb(index, cs, self._lit_gain)
+            ambient = cs["ambient_lit"]
+        else:
+            ambient = cs["ambient"]
+        cam = self.cameras[index]
+        out = np.empty((cam.height, cam.width, 3), dtype=np.uint8)
+        key = [int(self.settings.seed), int(index), int(round(angle_rad * 1e9)) & (2**62 - 1),
+               2 if lit else int(laser_on)]
+        offset = int(np.random.default_rng(key).integers(0, cfg.NOISE_TABLE))
+        _compose_rgb(ambient, stripe, laser_on, self._noise, offset, self._sd_lut,
+                     np.float32(self.settings.full_scale), out)
+        self.times.compose += time.perf_counter() - t0
+        return out
+
+    # -- the truth of the colours ---------------------------------------------------------------
+    def _surface(self, points):
+        """(face, barycentric, platform angle in rad) of the surface point nearest each point,
+        the angle being the one at which that point lies in the laser plane on the cameras' side."""
+        import trimesh  # heavy (~0.3 s): only the colour truth needs it here
+
+        if self._mesh_for_queries is None:
+            self._mesh_for_queries = trimesh.Trimesh(self.vertices, self.faces, process=False)
+        try:
+            pts = np.asarray(points, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("points must be (k, 3) numbers") from None
+        if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
+            raise ValueError(f"points must be (k, 3) finite numbers, got shape {pts.shape}")
+        if len(pts) == 0:
+            return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
+        face, bary = nearest_surface(self._mesh_for_queries, pts)
+        on_surface = np.einsum("kc,kcj->kj", bary, self.vertices[self.faces[face]])
+        return face, bary, self._angle_in_laser_plane(on_surface)
+
+    def _angle_in_laser_plane(self, points):
+        """Platform angle (rad) at which each object-frame point lies in the laser plane; of the
+        two, the one nearer the laser source (a point the plane never meets: the nearest)."""
+        tt, n, d = self.turntable, np.asarray(self.plane.normal, float), float(self.plane.offset)
+        k = np.asarray(tt.axis_direction, float)
+        k = k / np.linalg.norm(k)
+        a = np.asarray(tt.axis_point, float)
+        v = points - a
+        kv = v @ k
+        A = v @ n - (n @ k) * kv
+        B = np.cross(k, v) @ n
+        C = n @ a + (n @ k) * kv - d
+        rho = np.hypot(A, B)
+        base = np.arctan2(B, A)
+        half = np.arccos(np.clip(-C / np.where(rho > 0, rho, 1.0), -1.0, 1.0))
+        best = np.zeros(len(points))
+        best_dist = np.full(len(points), np.inf)
+        src = self.geometry.laser_origin
+        for theta in (base + half, base - half):
+            world = a + np.einsum("kij,kj->ki", rotation_about_axis(k, theta), v)
+            dist = np.linalg.norm(world - src, axis=1)
+            better = dist < best_dist
+            best[better], best_dist[better] = theta[better], dist[better]
+        return best
+
+    def shading_at(self, points, *, angles_rad=None, lit: bool = False) -> np.ndarray:
+        """The light factor ``E`` (linear, white = 1 at full scale) at the surface point nearest
+        each point, as the cameras record it in the laser-off frame (or the lit pass).
+
+        Parameters
+        ----------
+        points : (k, 3) array_like of float
+            Object-frame positions (mm).
+        angles_rad : (k,) array_like of float, optional
+            The platform angle at which each point was seen; default the angle at which it
+            lies in the laser plane (where a stripe point is sampled).
+        lit : bool
+            The lit colour pass's light instead of the room light.
+
+        Returns
+        -------
+        (k,) float64
+        """
+        face, _, theta = self._surface(points)
+        return self._shading(face, theta, angles_rad, lit)
+
+    def _shading(self, face, theta, angles_rad, lit):
+        if angles_rad is not None:
+            theta = np.broadcast_to(np.asarray(angles_rad, dtype=np.float64), theta.shape)
+        s = self.settings
+        rot = rotation_about_axis(self.turntable.axis_direction, np.asarray(theta, dtype=np.float64))
+        normals = np.einsum("kij,kj->ki", rot.reshape(-1, 3, 3), self.face_normals[face]) \
+            if len(face) else np.zeros((0, 3))
+        shade = s.ambient_floor + (s.ambient - s.ambient_floor) * np.maximum(normals @ self._light, 0.0)
+        e = srgb_to_linear(np.clip(shade / s.full_scale, 0.0, 1.0))
+        return e * (self._lit_gain if lit else 1.0)
+
+    def albedo_at(self, points) -> np.ndarray:
+        """The albedo (linear RGB, 0..1) at the surface point nearest each point: the colour with
+        the shading divided out. Raises ValueError for a grey scene (it has none)."""
+        if not self.color:
+            raise ValueError("this scene is grey (no albedo): make it with color=True")
+        face, bary, _ = self._surface(points)
+        return np.einsum("kc,kcj->kj", bary, self.albedo[self.faces[face]])
+
+    def true_colors(self, points, *, angles_rad=None, lit: bool = False) -> np.ndarray:
+        """What the camera records at the surface point nearest each point, without noise.
+
+        ``albedo_at(points) * shading_at(points)``, clipped at 1 (saturation), in linear RGB:
+        the truth to compare a scan's colours with (CIEDE2000 after ``bpa.colour``'s conversion),
+        under the same light. Parameters as :meth:`shading_at`.
+
+        Returns
+        -------
+        (k, 3) float64
+            Linear RGB in 0..1.
+
+        Raises
+        ------
+        ValueError
+            A grey scene, or ``points`` not (k, 3) finite numbers.
+        """
+        if not self.color:
+            raise ValueError("this scene is grey (no colours): make it with color=True")
+        face, bary, theta = self._surface(points)
+        albedo = np.einsum("kc,kcj->kj", bary, self.albedo[self.faces[face]])
+        return np.clip(albedo * self._shading(face, theta, angles_rad, lit)[:, None], 0.0, 1.0)
 
 
 class VirtualTurntable:
@@ -476,23 +668,30 @@ class VirtualLaser:
         return self._on
 
 
+class VirtualLight(VirtualLaser):
+    """The virtual rig's light for the lit colour pass (``rig.light``): on, the cameras record
+    the object under ``RenderSettings.color_pass_level``."""
+
+
 class VirtualCamera:
     """One camera of the virtual rig (a :class:`hardware.protocols.Camera`).
 
     ``capture()`` renders what the camera sees now: the platform at the turntable's angle, the
-    laser on or off.
+    laser on or off, the light (when the rig has one) on or off.
     """
 
     def __init__(self, scene: VirtualScene, index: int, turntable: VirtualTurntable,
-                 lasers: list):
+                 lasers: list, light: VirtualLight | None = None):
         self.scene = scene
         self.index = int(index)
         self.turntable = turntable
         self.lasers = lasers
+        self.light = light
 
     def capture(self) -> np.ndarray:
         angle = math.radians(self.turntable.angle_deg)
-        return self.scene.render(self.index, angle, any(las.is_on for las in self.lasers))
+        lit = self.light is not None and self.light.is_on
+        return self.scene.render(self.index, angle, any(las.is_on for las in self.lasers), lit=lit)
 
 
 class VirtualRig(Rig):
@@ -502,35 +701,57 @@ class VirtualRig(Rig):
     mesh: object = None
 
 
-def object_fingerprint(mesh) -> str:
-    """SHA-256 of a mesh's vertices (float64) and faces (int64): which object a scan is of."""
+def object_fingerprint(mesh, albedo=None) -> str:
+    """SHA-256 of a mesh's vertices (float64) and faces (int64), and of its albedo (float64)
+    when it is coloured: which object a scan is of."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    if albedo is not None:
+        h.update(np.ascontiguousarray(albedo, dtype=np.float64).tobytes())
     return h.hexdigest()
+
+
+def _checked_albedo(albedo, n: int) -> np.ndarray:
+    try:
+        a = np.array(albedo, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError("albedo must be (n, 3) numbers in 0..1") from None
+    if a.shape != (n, 3):
+        raise ValueError(f"albedo must be ({n}, 3), one linear RGB per vertex, got {a.shape}")
+    if not (np.isfinite(a).all() and a.min() >= 0.0 and a.max() <= 1.0):
+        raise ValueError("albedo must be linear RGB in 0..1 (finite)")
+    return np.ascontiguousarray(a)
 
 
 def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
                 settings: RenderSettings | None = None, width: int | None = None,
-                height: int | None = None, seed: int | None = None) -> VirtualRig:
+                height: int | None = None, seed: int | None = None,
+                color: bool = True) -> VirtualRig:
     """The default virtual rig: two cameras either side of one laser, the pencil holder on the platform.
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh, optional
-        Object in mm, standing on ``y = 0`` (see :func:`hardware.place_object`); the
-        pencil holder by default.
+    mesh : hardware.Placement or trimesh.Trimesh, optional
+        Object in mm, standing on ``y = 0`` (see :func:`hardware.place_object`, whose
+        Placement brings the object's colour); the pencil holder by default. A trimesh is
+        coloured by its own vertex colours or texture, else the procedural pattern.
     geometry : RigGeometry, optional
     settings : RenderSettings, optional
     width, height : int, optional
         Shortcut for ``geometry`` with another image size (the focal length scales with it).
     seed : int, optional
         Shortcut for ``settings`` with another noise seed.
+    color : bool
+        Colour cameras ((h, w, 3) sRGB frames, the object's albedo) or, False, the grey
+        (h, w) frames of the rig before colour, bit for bit.
 
     Returns
     -------
     VirtualRig
-        ``rig.calibration`` is the rig's *true* calibration.
+        ``rig.calibration`` is the rig's *true* calibration; ``rig.scene`` the renderer (its
+        ``true_colors``, ``shading_at`` and ``albedo_at`` are the colour truth); ``rig.light``
+        the light of the lit colour pass.
 
     Examples
     --------
@@ -539,6 +760,13 @@ def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
     """
     if mesh is None:
         mesh = pencil_holder()
+    albedo = None
+    if isinstance(mesh, Placement):
+        mesh, albedo = mesh.mesh, mesh.albedo
+    elif color:
+        albedo, _ = mesh_albedo(mesh)
+    if not color:
+        albedo = None
     geometry = geometry or RigGeometry()
     if width is not None or height is not None:
         geometry = replace(geometry, width=int(width or geometry.width),
@@ -546,13 +774,16 @@ def virtual_rig(mesh=None, *, geometry: RigGeometry | None = None,
     settings = settings or RenderSettings()
     if seed is not None:
         settings = replace(settings, seed=int(seed))
-    scene = VirtualScene(mesh, geometry, settings)
+    scene = VirtualScene(mesh, geometry, settings, albedo=albedo)
     turntable = VirtualTurntable()
     lasers = [VirtualLaser()]
-    cameras = [VirtualCamera(scene, i, turntable, lasers) for i in range(len(scene.cameras))]
+    light = VirtualLight()
+    cameras = [VirtualCamera(scene, i, turntable, lasers, light) for i in range(len(scene.cameras))]
     rig = VirtualRig(cameras, lasers, turntable, scene.calibration, name="virtual",
                      info={"geometry": asdict(geometry), "settings": asdict(settings),
-                           "faces": int(scene.faces.shape[0]), "object": object_fingerprint(mesh)})
+                           "faces": int(scene.faces.shape[0]),
+                           "object": object_fingerprint(mesh, scene.albedo), "color": scene.color},
+                     light=light)
     rig.scene = scene
     rig.mesh = mesh
     return rig

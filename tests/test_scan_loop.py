@@ -240,7 +240,7 @@ def _tinted(rig, **kw):
 def test_grey_cameras_give_a_scan_without_colour(tmp_path):
     from bpa.io import read_points
 
-    result = scan(_rig(), steps=4, out=tmp_path / "g", progress=False)
+    result = scan(_rig(color=False), steps=4, out=tmp_path / "g", progress=False)
     assert all(c.colors is None and c.color_valid is None for c in result.clouds)
     assert result.points_without_color == result.n_points
     data = read_points(result.paths[0])
@@ -255,8 +255,8 @@ def test_colour_comes_from_the_laser_off_frame_at_the_stripe_position(tmp_path):
     from bpa.io import read_points
     from triangulation import sample_colors
 
-    grey = scan(_rig(), steps=4, out=tmp_path / "g", progress=False)
-    rig = _rig()
+    grey = scan(_rig(color=False), steps=4, out=tmp_path / "g", progress=False)
+    rig = _rig(color=False)
     result = scan(_tinted(rig), steps=4, out=tmp_path / "c", progress=False)
     for c, (a, b) in enumerate(zip(grey.clouds, result.clouds)):
         assert np.array_equal(a.points, b.points)            # the red channel is the grey frame
@@ -276,13 +276,13 @@ def test_colour_comes_from_the_laser_off_frame_at_the_stripe_position(tmp_path):
 
 
 def test_colours_survive_an_interrupted_and_resumed_scan(tmp_path):
-    full = scan(_tinted(_rig()), steps=6, out=tmp_path / "full", progress=False)
-    rig = _rig()
+    full = scan(_tinted(_rig(color=False)), steps=6, out=tmp_path / "full", progress=False)
+    rig = _rig(color=False)
     cams = [TintedCamera(rig.cameras[0]), Exploding(TintedCamera(rig.cameras[1]), 5)]
     broken = Rig(cams, rig.lasers, rig.turntable, rig.calibration, name=rig.name, info=rig.info)
     with pytest.raises(OSError, match="camera unplugged"):
         scan(broken, steps=6, out=tmp_path / "cut", progress=False)
-    resumed = scan(_tinted(_rig()), steps=6, out=tmp_path / "cut", resume=True, progress=False)
+    resumed = scan(_tinted(_rig(color=False)), steps=6, out=tmp_path / "cut", resume=True, progress=False)
     assert resumed.steps_scanned < 6
     for a, b in zip(full.clouds, resumed.clouds):
         assert np.array_equal(a.colors, b.colors) and np.array_equal(a.color_valid, b.color_valid)
@@ -300,13 +300,13 @@ def test_lit_colour_pass_switches_the_light_and_is_recorded(tmp_path):
             self.is_on = False
 
     light = Light()
-    result = scan(_tinted(_rig(), light=light), steps=3, out=tmp_path / "p", progress=False,
+    result = scan(_tinted(_rig(color=False), light=light), steps=3, out=tmp_path / "p", progress=False,
                   color_pass=True)
     assert light.switches == 3 and not light.is_on
     assert json.loads(result.sidecar.read_text())["settings"]["color_pass"] is True
     assert all(c.color_valid.all() for c in result.clouds)
     with pytest.raises(TypeError, match="light must have on"):
-        _tinted(_rig(), light=object())
+        _tinted(_rig(color=False), light=object())
 
 
 def test_pose_scans_go_to_their_own_folder(tmp_path):

@@ -1,0 +1,206 @@
+"""The coloured virtual rig: object colours, colour frames, the colour truth, and a coloured scan."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+
+from bpa.colour import delta_e_2000, linear_to_lab, linear_to_srgb, srgb_to_lab
+from hardware import place_object, scan, virtual_rig
+from hardware.objects import pencil_holder, procedural_albedo
+from hardware.virtual import RenderSettings, RigGeometry, VirtualScene
+from triangulation import sample_colors
+
+GEOMETRY = RigGeometry(width=480, height=360)
+QUIET = RenderSettings(read_noise=0.0, shot_gain=0.0)
+
+
+@pytest.fixture(scope="module")
+def placed():
+    return place_object()
+
+
+@pytest.fixture(scope="module")
+def quiet_scene(placed):
+    return VirtualScene(placed.mesh, GEOMETRY, QUIET, albedo=placed.albedo)
+
+
+# -- object colours ---------------------------------------------------------------------------
+
+def test_objects_carry_a_default_procedural_colouring(placed):
+    assert placed.coloring == "procedural bands and checker"
+    assert placed.albedo.shape == (len(placed.mesh.vertices), 3)
+    assert 0.02 < placed.albedo.min() and placed.albedo.max() < 0.6
+    # bands and a checker: hue changes up the object and around it
+    assert np.ptp(placed.albedo[:, 0]) > 0.3 and np.ptp(placed.albedo[:, 2]) > 0.2
+    for name in ("bunny", "spot", "fandisk"):     # spot's material has no real texture image
+        assert place_object(name).coloring == "procedural bands and checker"
+
+
+def test_vertex_colours_of_a_mesh_are_its_albedo():
+    box = trimesh.creation.box(extents=(40.0, 40.0, 40.0))
+    box.visual.vertex_colors = np.tile([188, 0, 255, 255], (len(box.vertices), 1))
+    placed = place_object(box)
+    assert placed.coloring == "the mesh's vertex colours"
+    assert np.allclose(placed.albedo, [[0.50289, 0.0, 1.0]] * len(box.vertices), atol=1e-5)
+
+
+def test_albedo_moves_with_the_object_into_a_pose(placed):
+    turn = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    lying = place_object(rotation=turn)
+    assert np.array_equal(lying.albedo, placed.albedo)      # the same vertex, the same colour
+    k = np.arange(0, len(placed.mesh.vertices), 97)
+    assert np.allclose(lying.albedo_at(lying.mesh.vertices[k]), placed.albedo[k], atol=1e-9)
+
+
+def test_albedo_at_interpolates_at_the_nearest_surface_point(placed):
+    mesh = placed.mesh
+    f = np.array([5, 900, 4000])
+    bary = np.array([[0.2, 0.3, 0.5], [0.6, 0.2, 0.2], [1 / 3, 1 / 3, 1 / 3]])
+    corners = mesh.vertices[mesh.faces[f]]
+    on = np.einsum("kc,kcj->kj", bary, corners)
+    off = on + 0.01 * mesh.face_normals[f]                 # a hair off the surface
+    expected = np.einsum("kc,kcj->kj", bary, placed.albedo[mesh.faces[f]])
+    assert np.allclose(placed.albedo_at(off), expected, atol=1e-6)
+    with pytest.raises(ValueError, match=r"points must have shape \(k, 3\)"):
+        placed.albedo_at(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="finite"):
+        placed.albedo_at(np.full((1, 3), np.nan))
+
+
+def test_procedural_albedo_rejects_bad_input():
+    with pytest.raises(ValueError, match="vertices must be"):
+        procedural_albedo(np.zeros((0, 3)))
+
+
+# -- colour frames -----------------------------------------------------------------------------
+
+def test_grey_rig_is_the_rig_before_colour(placed):
+    grey = virtual_rig(color=False, width=320, height=240)
+    assert grey.scene.color is False and grey.info["color"] is False
+    plain = VirtualScene(pencil_holder(), replace(grey.scene.geometry))
+    for laser in (False, True):
+        assert np.array_equal(grey.scene.render(1, 0.7, laser), plain.render(1, 0.7, laser))
+    with pytest.raises(ValueError, match="grey"):
+        grey.scene.true_colors(np.zeros((1, 3)))
+
+
+def test_white_object_renders_the_grey_levels_in_every_channel(placed):
+    white = VirtualScene(placed.mesh, GEOMETRY, QUIET, albedo=np.ones((len(placed.mesh.vertices), 3)))
+    grey = VirtualScene(placed.mesh, GEOMETRY, QUIET)
+    rgb, g = white.render(0, 0.4, False), grey.render(0, 0.4, False)
+    assert rgb.shape == (360, 480, 3) and rgb.dtype == np.uint8
+    for ch in range(3):
+        diff = np.abs(rgb[..., ch].astype(int) - g.astype(int))
+        # the colour image takes each pixel's exact position, the grey one the nearest buffer
+        # pixel: they can differ where that moves across a face edge
+        assert diff.max() <= 40 and np.mean(diff == 0) > 0.99
+
+
+def test_the_laser_lights_the_red_channel_only(quiet_scene):
+    off, on = quiet_scene.render(0, 0.4, False), quiet_scene.render(0, 0.4, True)
+    d = on.astype(int) - off.astype(int)
+    assert d[..., 0].max() > 100 and d[..., 1:].max() == 0 and d[..., 1:].min() == 0
+    stripe, _ = quiet_scene.stripe_image(0, 0.4)
+    exact = np.clip(np.rint(off[..., 0] + stripe), 0, 255)
+    assert np.abs(on[..., 0] - exact).max() <= 1
+
+
+def test_lit_pass_is_brighter_by_its_gain(quiet_scene):
+    off = quiet_scene.render(1, 0.4, False).astype(float)
+    lit = quiet_scene.render(1, 0.4, False, lit=True).astype(float)
+    obj = off.sum(axis=2) > 3 * 8
+    assert lit[obj].mean() > 2.5 * off[obj].mean()
+
+
+def _smooth_neighbourhood(scene, index, rows, cols):
+    """Whether the 2 x 2 pixels a bilinear sample reads all show the object under the same light
+    (within 1 %): no crease, silhouette or background among them."""
+    cs, rm = scene._cam_cache[index], scene._remaps[index]
+    w = scene.cameras[index].width
+    fid = cs["fid"].ravel()
+    light = np.concatenate([cs["light"], [np.nan]])          # index -1: no face
+    r0, c0 = np.floor(rows).astype(int), np.floor(cols).astype(int)
+    lights = []
+    for dr in (0, 1):
+        for dc in (0, 1):
+            j = rm["remap"][(r0 + dr) * w + (c0 + dc)]
+            lights.append(light[np.where(j >= 0, fid[np.maximum(j, 0)], -1)])
+    lights = np.stack(lights)
+    return np.all(np.isfinite(lights), axis=0) & (np.ptp(lights, axis=0) <= 0.01 * lights.min(axis=0))
+
+
+@pytest.mark.parametrize("cam_index", [0, 1])
+def test_sampling_at_the_stripe_centre_matches_the_analytic_colour(placed, cam_index):
+    """Noise-free frame at full size, sampled at the exact sub-pixel projection of lit, visible
+    surface points: within 0.5 grey levels RMS of the true recorded colour (8-bit rounding
+    alone is 0.29) wherever the pixels read see one smooth surface; creases and silhouettes,
+    where the four pixels mix two surfaces, are few."""
+    scene = VirtualScene(placed.mesh, RigGeometry(), QUIET, albedo=placed.albedo)
+    errors, smooth_share = [], []
+    for angle in (0.3, 1.9, 4.0):
+        off = scene.render(cam_index, angle, False)
+        _, world = scene.stripe_image(cam_index, angle)
+        pix = scene.cameras[cam_index].project(world)
+        colors, valid = sample_colors(off, pix[:, 1], pix[:, 0])
+        smooth = valid & _smooth_neighbourhood(scene, cam_index, pix[:, 1], pix[:, 0])
+        obj = scene.turntable.to_object(world[smooth], angle)
+        truth = 255.0 * linear_to_srgb(scene.true_colors(obj, angles_rad=angle))
+        errors.append(colors[smooth].astype(float) - truth)
+        smooth_share.append(smooth.sum() / valid.sum())
+    err = np.concatenate(errors)
+    assert len(err) > 2000 and min(smooth_share) > 0.9
+    rms = float(np.sqrt(np.mean(err ** 2)))
+    assert rms < 0.5, rms
+
+
+def test_truth_is_albedo_times_shading(quiet_scene, placed):
+    pts = placed.mesh.vertices[::211]
+    a, e = quiet_scene.albedo_at(pts), quiet_scene.shading_at(pts)
+    assert np.allclose(a, placed.albedo[::211], atol=1e-9)
+    assert np.allclose(quiet_scene.true_colors(pts), np.clip(a * e[:, None], 0, 1), atol=1e-12)
+    assert np.all(e > 0) and np.all(e <= 1)
+    lit = quiet_scene.shading_at(pts, lit=True)
+    assert np.allclose(lit / e, lit[0] / e[0]) and lit[0] > 5 * e[0]
+    # the angle the point is sampled at puts it in the laser plane, on the cameras' side
+    theta = quiet_scene._angle_in_laser_plane(pts)
+    world = np.stack([quiet_scene.turntable.to_world(p[None], t)[0] for p, t in zip(pts, theta)])
+    assert np.allclose(world[:, 0], 0.0, atol=1e-9)
+
+
+def test_bad_albedo_is_refused(placed):
+    n = len(placed.mesh.vertices)
+    with pytest.raises(ValueError, match=r"albedo must be \(\d+, 3\)"):
+        VirtualScene(placed.mesh, GEOMETRY, albedo=np.ones((n - 1, 3)))
+    with pytest.raises(ValueError, match="linear RGB in 0..1"):
+        VirtualScene(placed.mesh, GEOMETRY, albedo=np.full((n, 3), 2.0))
+
+
+# -- a coloured scan ---------------------------------------------------------------------------
+
+def test_coloured_scan_matches_the_truth(tmp_path):
+    rig = virtual_rig(width=320, height=240)
+    result = scan(rig, steps=12, out=tmp_path / "s", progress=False)
+    for cloud in result.clouds:
+        assert cloud.colors is not None and cloud.color_valid.all()
+        angles = np.radians(result.angles_deg[cloud.frame])
+        truth = rig.scene.true_colors(cloud.points, angles_rad=angles)
+        de = delta_e_2000(srgb_to_lab(cloud.colors), linear_to_lab(truth))
+        assert float(np.mean(de)) < 2.0 and float(np.percentile(de, 95)) < 5.0
+    assert result.points_without_color == [0, 0]
+
+
+def test_an_object_larger_than_the_view_loses_colour_at_the_border_only(tmp_path):
+    big = place_object(scale=2.2)             # the holder, 2.2 times: it leaves the frame
+    rig = virtual_rig(big, width=64, height=48)
+    result = scan(rig, steps=4, out=tmp_path / "b", progress=False)
+    h, w = 48, 64
+    for cloud in result.clouds:
+        assert len(cloud) > 0
+        inside = (cloud.row >= 0) & (cloud.row <= h - 1) & (cloud.col >= 0) & (cloud.col <= w - 1)
+        assert np.array_equal(cloud.color_valid, inside)
+    assert result.points_without_color == [int(np.sum(~c.color_valid)) for c in result.clouds]
+    assert math.isfinite(float(result.clouds[0].points.sum()))
