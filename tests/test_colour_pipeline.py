@@ -11,7 +11,7 @@ import trimesh
 import bpa
 from bpa.app import pipeline as P
 from bpa.app import report
-from bpa.app.preview import FRONT_COLOUR, render, save_preview
+from bpa.app.preview import DISPLAY_LEVEL, FRONT_COLOUR, MAX_DISPLAY_GAIN, render, save_preview
 from bpa.colour import linear_to_srgb, srgb_to_linear
 from bpa.io import read_points, write_points
 
@@ -139,9 +139,12 @@ def test_render_shades_the_surface_with_its_vertex_colours():
     plain = render(v, f, azimuth=0.0, elevation=0.0, width=40, height=40, supersample=1)
     centre, grey = img[20, 20].astype(int), plain[20, 20].astype(int)
     assert centre[0] > centre[1] + 80 and centre[0] > centre[2] + 80
-    # the shade is the uncoloured one's: red's linear intensity times the same light
+    # the shade is the uncoloured one's: red's linear intensity, brightened to the display level,
+    # times the same light
     shade = srgb_to_linear(grey / 255.0)[2] / FRONT_COLOUR[2]
-    expect = linear_to_srgb(np.clip(srgb_to_linear(red[0]) * shade, 0, 1), dtype=np.uint8)
+    linear = srgb_to_linear(red[0])
+    gain = DISPLAY_LEVEL / linear.max()
+    expect = linear_to_srgb(np.clip(linear * gain * shade, 0, 1), dtype=np.uint8)
     np.testing.assert_allclose(centre, expect, atol=2)
     # float colours (bpa.Mesh.colors) draw the same as 8-bit ones
     same = render(v, f, colors=red / 255.0, azimuth=0.0, elevation=0.0, width=40, height=40, supersample=1)
@@ -150,6 +153,24 @@ def test_render_shades_the_surface_with_its_vertex_colours():
     none = render(v, f, colors=red, color_valid=np.zeros(4, bool), azimuth=0.0, elevation=0.0,
                   width=40, height=40, supersample=1)
     np.testing.assert_array_equal(none, plain)
+
+
+def test_render_brightens_dark_colours_by_one_gain_and_never_darkens():
+    v, f = _square()
+    kw = dict(azimuth=0.0, elevation=0.0, width=40, height=40, supersample=1)
+    plain = render(v, f, **kw)[20, 20]
+    shade = srgb_to_linear(plain[2]) / FRONT_COLOUR[2]
+    dim = np.tile(np.array([[60, 40, 25]], np.uint8), (4, 1))
+    # one gain: a dim colour is drawn as the same colour brighter (its channels' ratios kept),
+    # its brightest channel at the display level
+    drawn = srgb_to_linear(render(v, f, colors=dim, **kw)[20, 20])
+    linear = srgb_to_linear(dim[0])
+    assert DISPLAY_LEVEL / linear.max() < MAX_DISPLAY_GAIN
+    np.testing.assert_allclose(drawn, linear * DISPLAY_LEVEL / linear.max() * shade, rtol=0.03)
+    # a colour brighter than the display level is not darkened
+    white = np.full((4, 3), 255, np.uint8)
+    lit = render(v, f, colors=white, **kw)[20, 20].astype(int)
+    assert (lit >= plain.astype(int) - 1).all()
 
 
 def test_render_interpolates_colours_in_linear_light():
@@ -399,8 +420,8 @@ class _Scene:
     def shade(points):
         return 0.3 + 0.6 * np.asarray(points)[:, 1] / 20.0
 
-    def true_colors(self, points):
-        return self.albedo_of(points) * self.shade(points)[:, None]
+    def true_colors(self, points, *, lit=False):
+        return self.albedo_of(points) * self.shade(points)[:, None] * (2.0 if lit else 1.0)
 
 
 class _Placement:

@@ -124,6 +124,7 @@ def test_average_and_mesh_from_cloud_reject_bad_input():
     (dict(c=0), "c must be a positive"),
     (dict(d="other"), "d must be 'estimate' or 'measured'"),
     (dict(samples=5), "samples must be an integer >= 100"),
+    (dict(color_pass=1), "color_pass must be True or False"),
 ])
 def test_scan_to_mesh_validates_before_work(kw, match):
     with pytest.raises(ValueError, match=match):

@@ -191,11 +191,16 @@ def say(progress: bool, text: str) -> None:
 # ----------------------------------------------------------------------------------------------
 # steps
 
-def _scan_settings(steps, width, height, seed) -> dict:
-    return {"steps": positive_int("steps", steps, 1, MAX_STEPS),
-            "width": positive_int("width", width, 16, MAX_IMAGE_SIDE),
-            "height": positive_int("height", height, 16, MAX_IMAGE_SIDE),
-            "seed": integer("seed", seed)}
+def _scan_settings(steps, width, height, seed, color_pass=False) -> dict:
+    if not isinstance(color_pass, (bool, np.bool_)):
+        raise ValueError(f"color_pass must be True or False, got {color_pass!r}")
+    settings = {"steps": positive_int("steps", steps, 1, MAX_STEPS),
+                "width": positive_int("width", width, 16, MAX_IMAGE_SIDE),
+                "height": positive_int("height", height, 16, MAX_IMAGE_SIDE),
+                "seed": integer("seed", seed)}
+    if color_pass:   # recorded only when on: the report of a scan without it is as before
+        settings["color_pass"] = True
+    return settings
 
 
 def _virtual_scan(placement: Placement, settings: dict, out, *, progress: bool, force: bool,
@@ -203,7 +208,8 @@ def _virtual_scan(placement: Placement, settings: dict, out, *, progress: bool, 
     """The scan of checked settings (see :func:`virtual_scan`)."""
     rig = virtual_rig(mesh=placement.mesh, width=settings["width"], height=settings["height"],
                       seed=settings["seed"])
-    res = scan(rig, steps=settings["steps"], out=out, progress=progress, resume=resume, force=force)
+    res = scan(rig, steps=settings["steps"], out=out, progress=progress, resume=resume, force=force,
+               color_pass=settings.get("color_pass", False))
     return VirtualScan(list(res.clouds), list(res.normals), placement, list(res.paths),
                        {k: float(v) for k, v in asdict(res.timings).items()}, dict(settings),
                        res.resolution, rig.scene)
@@ -211,7 +217,7 @@ def _virtual_scan(placement: Placement, settings: dict, out, *, progress: bool, 
 
 def virtual_scan(mesh=None, *, steps: int = DEFAULT_STEPS, out, width: int = 1280, height: int = 960,
                  seed: int = 0, scale=None, progress: bool = False, force: bool = False,
-                 resume: bool = False) -> VirtualScan:
+                 resume: bool = False, color_pass: bool = False) -> VirtualScan:
     """Scan an object on the virtual two-camera rig (:func:`hardware.scan`).
 
     Parameters
@@ -230,12 +236,15 @@ def virtual_scan(mesh=None, *, steps: int = DEFAULT_STEPS, out, width: int = 128
         See :func:`hardware.place_object` (ignored when ``mesh`` is a Placement).
     progress, force, resume : bool
         Passed to :func:`hardware.scan`; a finished scan in ``out`` is refused without ``force``.
+    color_pass : bool
+        Take each step's colour from a frame lit by the rig's light (``hardware.scan``'s lit
+        colour pass) instead of the laser-off frame under the dim room light.
 
     Returns
     -------
     VirtualScan
     """
-    settings = _scan_settings(steps, width, height, seed)
+    settings = _scan_settings(steps, width, height, seed, color_pass)
     if out is None:
         raise ValueError("out must be a folder for the scan")
     placement = mesh if isinstance(mesh, Placement) else place_object(mesh, scale=scale)
@@ -697,7 +706,7 @@ def _auto_ball(vs: VirtualScan, av: AveragedCloud, c: float, d: str) -> tuple:
 def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 2.5,
                  d: str = "estimate", method=None, width: int = 1280, height: int = 960, seed: int = 0,
                  scale=None, samples: int = 20_000, preview: bool = True, progress: bool = False,
-                 force: bool = False, radius=None) -> DemoResult:
+                 force: bool = False, radius=None, color_pass: bool = False) -> DemoResult:
     """Scan an object on the virtual rig and turn it into a mesh: what ``bpa demo`` does.
 
     Stages: place the object (:func:`hardware.place_object`), scan it (:func:`virtual_scan`),
@@ -737,6 +746,9 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         larger radii that the scan's recorded line gap needs (:func:`bpa.radii.auto_radii`),
         with the camera clouds' normals refitted over enough neighbours to reach the next
         line (:func:`bpa.radii.normal_neighbours`); see ``docs/resolution.md``.
+    color_pass : bool
+        Colour from a lit colour pass per step (see :func:`virtual_scan`). Either way a scan
+        with colour gets ``report.json``'s ``color`` (:func:`color_audit`).
 
     Returns
     -------
@@ -755,7 +767,7 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
     FileExistsError
         ``out`` holds a finished demo or an earlier run's files and ``force`` is false.
     """
-    settings = _scan_settings(steps, width, height, seed)
+    settings = _scan_settings(steps, width, height, seed, color_pass)
     c = positive_float("c", c)
     auto = _auto_check(radius)
     if radius is not None and not auto:
@@ -835,7 +847,8 @@ def _member_truth(vs: VirtualScan, members: list) -> tuple:
     for cl, take in zip(vs.clouds, members):
         rec, alb = np.zeros((len(cl), 3)), np.zeros((len(cl), 3))
         if take.any():
-            rec[take] = vs.scene.true_colors(cl.points[take])   # at the angle it met the laser
+            # at the angle where the point met the laser plane, under the light that coloured it
+            rec[take] = vs.scene.true_colors(cl.points[take], lit=vs.settings.get("color_pass", False))
             alb[take] = vs.placement.albedo_at(cl.points[take])
         recorded.append(rec)
         albedo.append(alb)

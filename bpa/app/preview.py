@@ -26,6 +26,14 @@ __all__ = ["render", "save_preview", "tile"]
 FRONT_COLOUR = (0.78, 0.80, 0.86)
 BACK_COLOUR = (0.85, 0.45, 0.30)
 
+#: Vertex colours are drawn brightened by one gain, so that a scan taken under dim light is
+#: seen: the gain takes the :data:`DISPLAY_QUANTILE` quantile of the shown vertices' brightest
+#: linear channel to :data:`DISPLAY_LEVEL` (never darkens, at most :data:`MAX_DISPLAY_GAIN`).
+#: Only the picture: the mesh and its files keep the colours as recorded.
+DISPLAY_LEVEL = 0.8
+DISPLAY_QUANTILE = 0.95
+MAX_DISPLAY_GAIN = 64.0
+
 
 @njit(**NUMBA_OPTS)
 def _raster(sx, sy, sz, corner, back, faces, width, height, zbuf, ibuf, bbuf):
@@ -103,7 +111,8 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     colors : (n, 3) uint8 or (n, 3) float in [0, 1], optional
         sRGB vertex colours (8-bit, or 8-bit divided by 255 as :attr:`bpa.Mesh.colors` holds
         them). The outside of the surface is then shaded with them, interpolated across each
-        face in linear light.
+        face in linear light, brightened by one gain when they are dark (see
+        :data:`DISPLAY_LEVEL`).
     color_valid : (n,) bool, optional
         False for vertices without a colour: they are drawn in the uncoloured grey-blue.
         Default: every colour is valid.
@@ -146,8 +155,8 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     if isinstance(supersample, bool) or not isinstance(supersample, (int, np.integer)) \
             or not 1 <= supersample <= 4:
         raise ValueError(f"supersample must be an integer in 1..4, got {supersample!r}")
-    albedo = _linear_vertex_colours(colors, color_valid, len(v))
     used = np.unique(f) if len(f) else np.zeros(0, np.int64)
+    albedo = _linear_vertex_colours(colors, color_valid, len(v), used)
     if len(used) and not np.isfinite(v[used]).all():
         raise ValueError("vertices used by faces must be finite")
     W, H = int(width) * supersample, int(height) * supersample
@@ -196,9 +205,9 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     return linear_to_srgb(_downsample(image, supersample), dtype=np.uint8)
 
 
-def _linear_vertex_colours(colors, color_valid, n: int):
-    """(n, 3) float64 linear RGB of checked sRGB vertex colours, :data:`FRONT_COLOUR` where a
-    vertex has none; None without colours."""
+def _linear_vertex_colours(colors, color_valid, n: int, used):
+    """(n, 3) float64 linear RGB of checked sRGB vertex colours, brightened by one display gain
+    (:data:`DISPLAY_LEVEL`), :data:`FRONT_COLOUR` where a vertex has none; None without colours."""
     if colors is None:
         if color_valid is not None:
             raise ValueError("color_valid given without colors")
@@ -216,13 +225,17 @@ def _linear_vertex_colours(colors, color_valid, n: int):
         srgb = c.astype(np.float64)
         if not (np.isfinite(srgb).all() and (srgb >= 0).all() and (srgb <= 1).all()):
             raise ValueError("float colors must lie in [0, 1] (sRGB, 8-bit values / 255)")
-    linear = srgb_to_linear(srgb)
+    valid = np.ones(n, bool)
     if color_valid is not None:
         valid = np.asarray(color_valid)
         if valid.dtype != np.bool_ or valid.shape != (n,):
             raise TypeError(f"color_valid must be ({n},) bool, got {valid.dtype} {valid.shape}")
-        linear = np.where(valid[:, None], linear, np.asarray(FRONT_COLOUR))
-    return linear
+    linear = srgb_to_linear(srgb)
+    shown = used[valid[used]]
+    if len(shown):
+        level = np.quantile(linear[shown].max(axis=1), DISPLAY_QUANTILE)
+        linear = linear * min(max(DISPLAY_LEVEL / max(level, 1e-12), 1.0), MAX_DISPLAY_GAIN)
+    return np.where(valid[:, None], linear, np.asarray(FRONT_COLOUR))
 
 
 def _shading(v, f, normals, R):
