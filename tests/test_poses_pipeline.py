@@ -249,3 +249,23 @@ def test_writing_is_all_or_nothing(demo, tmp_path):
     assert sorted(paths) == ["mesh.ply", "r.json"]
     with pytest.raises(FileExistsError, match="pass --force"):
         P.write_model(demo.model, tmp_path / "mesh.ply")
+
+
+def test_the_fused_mesh_keeps_the_scans_colours(demo):
+    model = demo.model
+    assert all(p.colors is not None for p in demo.poses)        # the virtual rig records colour
+    assert model.averaged.colors is not None and model.averaged.colors.dtype == np.uint8
+    assert demo.report["color"]["points_with_color"] > 0.9
+    assert model.pivoted.colors is not None
+    assert model.mesh.colors.shape == model.mesh.vertices.shape   # new hole vertices included
+    n = len(model.pivoted.vertices)
+    assert np.array_equal(model.mesh.colors[:n], model.pivoted.colors)
+    assert np.allclose(model.mesh.colors[n:], 128 / 255)
+
+
+def test_colour_does_not_change_the_geometry(demo):
+    plain = [p._replace(colors=None, color_valid=None) for p in demo.poses]
+    model = P.fuse_poses(plain)
+    assert model.averaged.colors is None and model.mesh.colors is None
+    assert np.array_equal(model.mesh.faces, demo.model.pivoted.faces)
+    assert np.array_equal(model.averaged.points, demo.model.averaged.points)

@@ -43,11 +43,12 @@ from averaging import (AveragedCloud, PoseRegistration, RegistrationError, avera
 from bpa import HoleClosing, Mesh, close_holes
 from bpa.app._checks import integer, positive_float, positive_int
 from bpa.app._config import DEFAULT_STEPS
-from bpa.app.pipeline import PREVIEW_VIEWS, mesh_from_cloud, read_scan_clouds, say
+from bpa.app.pipeline import (NO_COLOR, PREVIEW_VIEWS, average, mesh_from_cloud, read_scan_clouds,
+                              read_scan_colors, say, write_averaged)
 from bpa.app.preview import save_preview
 from bpa.app.report import surface_distances
 from bpa.audit import edge_report
-from bpa.io import json_safe, write_points
+from bpa.io import json_safe
 from bpa.spacing import mean_spacing
 from hardware import Placement, load_scan, place_object, rest_poses, scan, virtual_rig
 from hardware.scan_loop import POSES_DIR
@@ -102,6 +103,11 @@ class PoseScan(NamedTuple):
         On the virtual rig: the true transform from this pose's frame into the first pose's.
     placement : hardware.Placement or None
         On the virtual rig: the object as it lay in this pose.
+    colors : list of (n_i, 3) uint8 or None
+        sRGB per point, one entry per camera (None for a camera without colour); None when the
+        scan has no colour.
+    color_valid : list of (n_i,) bool or None
+        False where a point has no colour; None exactly when ``colors`` is.
     """
 
     name: str
@@ -111,6 +117,8 @@ class PoseScan(NamedTuple):
     line_gap: float | None = None
     truth: np.ndarray | None = None
     placement: Placement | None = None
+    colors: list | None = None
+    color_valid: list | None = None
 
 
 @dataclass
@@ -303,8 +311,11 @@ def scan_poses(mesh=None, poses: int = 2, *, steps: int = DEFAULT_STEPS, out, wi
         rig = virtual_rig(mesh=placement.mesh, width=width, height=height, seed=seed + k)
         res = scan(rig, steps=steps, out=out, pose=name, progress=progress, force=force)
         gap = None if res.resolution is None else _finite_or_none(res.resolution.line_gap_mm)
+        colored = any(c.colors is not None for c in res.clouds)
         scans.append(PoseScan(name, [c.points for c in res.clouds], list(res.normals), res.out, gap,
-                              true_transform(placement, upright), placement))
+                              true_transform(placement, upright), placement,
+                              [c.colors for c in res.clouds] if colored else None,
+                              [c.color_valid for c in res.clouds] if colored else None))
     return scans
 
 
@@ -398,7 +409,9 @@ def read_pose_scans(folders) -> list:
     for name, folder in found:
         clouds = read_scan_clouds(folder, cameras=_camera_count(folder))
         gap = _finite_or_none((clouds.settings.get("resolution") or {}).get("line_gap_mm"))
-        scans.append(PoseScan(name, list(clouds.clouds), list(clouds.normals), folder, gap))
+        colors = read_scan_colors(folder, cameras=len(clouds.clouds))
+        scans.append(PoseScan(name, list(clouds.clouds), list(clouds.normals), folder, gap,
+                              colors=colors.colors, color_valid=colors.color_valid))
     return scans
 
 
@@ -505,9 +518,9 @@ def fuse_poses(poses, *, c: float = 2.5, close_holes_max_edges=None, max_distanc
     t = time.perf_counter()
     sources = [s for pose in kept for s in pose]
     say(progress, f"[2/4] average {len(sources)} camera clouds of {len(poses)} poses")
-    av = average_clouds([_moved(poses[i].clouds[j], reg.transforms[i]) for i, j in sources],
-                        normals=[_moved(poses[i].normals[j], reg.transforms[i], False)
-                                 for i, j in sources])
+    av = average([_moved(poses[i].clouds[j], reg.transforms[i]) for i, j in sources],
+                 [_moved(poses[i].normals[j], reg.transforms[i], False) for i, j in sources],
+                 **_source_colors(poses, sources))
     timings["average"] = time.perf_counter() - t
     radius = float(ball_radius(c, av.d_estimate))
     say(progress, f"[3/4] Ball-Pivoting: {len(av.points)} points, r = {c:g} * {av.d_estimate:.4g} "
@@ -521,10 +534,31 @@ def fuse_poses(poses, *, c: float = 2.5, close_holes_max_edges=None, max_distanc
         t = time.perf_counter()
         holes = close_holes(mesh, max_edges=close_holes_max_edges)
         timings["close_holes"] = time.perf_counter() - t
-        mesh = holes.mesh
+        mesh = _with_colors_of(holes.mesh, pivoted)
     report = _fusion_report(poses, reg, av, sources, mesh, holes, c, radius, close_holes_max_edges)
     report["timings_s"] = timings
     return FusedModel(reg, av, sources, mesh, holes, pivoted, radius, report)
+
+
+def _source_colors(poses, sources) -> dict:
+    """``colors`` and ``color_valid`` of :func:`bpa.app.pipeline.average`, one entry per
+    (pose, camera) source; nothing when no pose has colour (the averaging then runs as it
+    always did)."""
+    if all(p.colors is None for p in poses):
+        return {}
+    colors = [None if poses[i].colors is None else poses[i].colors[j] for i, j in sources]
+    valid = [None if poses[i].color_valid is None else poses[i].color_valid[j] for i, j in sources]
+    return {"colors": colors, "color_valid": valid}
+
+
+def _with_colors_of(closed: Mesh, pivoted: Mesh) -> Mesh:
+    """``closed`` (hole closing's mesh: ``pivoted``'s vertices, then new ones) with
+    ``pivoted``'s vertex colours, and the no-colour grey on the new vertices."""
+    if pivoted.colors is None or closed.colors is not None:
+        return closed
+    extra = len(closed.vertices) - len(pivoted.vertices)
+    grey = np.tile(np.asarray(NO_COLOR, dtype=np.float64) / 255.0, (extra, 1))
+    return replace(closed, colors=np.concatenate([np.asarray(pivoted.colors, dtype=np.float64), grey]))
 
 
 def _correspondence_distance(reference, poses) -> float:
@@ -573,6 +607,8 @@ def _fusion_report(poses, reg, av, sources, mesh, holes, c, radius, max_edges) -
                                                    "every camera cloud of every pose (the paper)"},
         "mesh": _mesh_summary(mesh),
         "holes": None,
+        "color": None if av.colors is None else {
+            "points_with_color": float(np.mean(av.color_valid)) if len(av.points) else 0.0},
     }
     if holes is not None:
         report["holes"] = {"max_edges": max_edges, "closed": len(holes.closed),
@@ -751,9 +787,7 @@ def _write_one(key: str, model: FusedModel, path: Path, title) -> None:
     if key == "mesh":
         model.mesh.save(path, force=True)
     elif key == "averaged":
-        av = model.averaged
-        props = {f"count_{k}": av.counts[:, k].astype(np.int32) for k in range(av.counts.shape[1])}
-        write_points(path, av.points, av.normals, props, force=True)
+        write_averaged(path, model.averaged, force=True)
     elif key == "preview":
         save_preview(model.mesh, path, title=title, force=True, views=POSES_PREVIEW_VIEWS,
                      width=560, height=600)
