@@ -9,8 +9,9 @@ from ._config import NORMAL_EPS, NUMBA_FLAGS, NUMBA_LEAF_FLAGS
 
 @nb.njit(**NUMBA_FLAGS)
 def _less(points, a, b):
-    """Lexicographic (x, y, z) order of rows a and b of ``points``; ties broken by index."""
-    for k in range(3):
+    """Lexicographic order of rows a and b of ``points`` ((x, y, z) for points; any number of
+    columns); equal rows are not less."""
+    for k in range(points.shape[1]):
         if points[a, k] < points[b, k]:
             return True
         if points[a, k] > points[b, k]:
@@ -22,7 +23,9 @@ def _less(points, a, b):
 def _sort_groups(points, order, starts):
     """Sort the members of every group lexicographically by coordinates, in place.
 
-    ``order[starts[g]:starts[g + 1]]`` are the point indices of group g. After the call each
+    ``points`` (N, 3) float64, or any (N, K) float64 rows to sort by (the colour means sort by
+    coordinates, colour and weight). ``order[starts[g]:starts[g + 1]]`` are the point indices
+    of group g. After the call each
     group lists its members in (x, y, z) order, which does not depend on the input order, so
     sums taken in that order are bit-for-bit independent of how the points were given.
     Small groups (the usual case: at most one point per cloud) use insertion sort; large ones
@@ -226,33 +229,50 @@ def _coincident_runs(points, order, min_run, out):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _colour_sums(group, linear, weight, n_groups):
-    """Per-output sums of the members' linear colours, weighted and plain, in the order given.
+def _mean_colours(linear, weight, order, starts):
+    """The weighted mean of the members' linear colours in every group.
 
-    ``group`` (N,) int64: the output of each member; ``linear`` (N, 3) float64: its colour in
-    linear light; ``weight`` (N,) float64 >= 0. Members are added in the order given (callers
-    pass a canonical order, so that the sums do not depend on the order of the input points).
+    ``linear`` (N, 3) float64 colours in linear light and ``weight`` (N,) float64 >= 0 of the
+    members; ``order[starts[g]:starts[g + 1]]`` the members of group g, summed in that order
+    (callers sort them canonically with :func:`_sort_groups`). A group whose weights are all
+    zero takes the plain mean of its members.
 
     Returns
     -------
-    weighted : (n_groups, 3) float64
-        Sum of ``weight * linear``.
-    weight_sum : (n_groups,) float64
-    plain : (n_groups, 3) float64
-        Sum of ``linear``, for outputs whose weights are all zero.
-    count : (n_groups,) int64
-        Members per output.
+    mean : (m, 3) float64
+        Zero for groups without members.
+    has : (m,) bool
+        Whether the group has members.
     """
-    weighted = np.zeros((n_groups, 3), dtype=np.float64)
-    weight_sum = np.zeros(n_groups, dtype=np.float64)
-    plain = np.zeros((n_groups, 3), dtype=np.float64)
-    count = np.zeros(n_groups, dtype=np.int64)
-    for i in range(len(group)):
-        g = group[i]
-        w = weight[i]
+    n_groups = len(starts) - 1
+    mean = np.zeros((n_groups, 3), dtype=np.float64)
+    has = np.zeros(n_groups, dtype=np.bool_)
+    for g in range(n_groups):
+        lo = starts[g]
+        hi = starts[g + 1]
+        if hi == lo:
+            continue
+        has[g] = True
+        total = 0.0
+        wr = 0.0
+        wg = 0.0
+        wb = 0.0
+        for i in range(lo, hi):
+            p = order[i]
+            w = weight[p]
+            total += w
+            wr += w * linear[p, 0]
+            wg += w * linear[p, 1]
+            wb += w * linear[p, 2]
+        if total > 0.0:
+            mean[g, 0] = wr / total
+            mean[g, 1] = wg / total
+            mean[g, 2] = wb / total
+            continue
+        for i in range(lo, hi):
+            p = order[i]
+            for c in range(3):
+                mean[g, c] += linear[p, c]
         for c in range(3):
-            weighted[g, c] += w * linear[i, c]
-            plain[g, c] += linear[i, c]
-        weight_sum[g] += w
-        count[g] += 1
-    return weighted, weight_sum, plain, count
+            mean[g, c] /= hi - lo
+    return mean, has

@@ -31,7 +31,7 @@ from bpa.colour import linear_to_srgb, srgb_to_linear
 
 from . import _config
 from ._checks import _as_list, as_clouds, as_options
-from ._kernels import (_accumulate, _coincident_runs, _colour_sums, _greedy_clusters,
+from ._kernels import (_accumulate, _coincident_runs, _greedy_clusters, _mean_colours,
                        _sort_groups)
 
 __all__ = ["AveragedCloud", "average_clouds", "MAX_COINCIDENT_PAIRS"]
@@ -418,25 +418,22 @@ def _incidence_weights(view_dirs, nrm, sizes):
 def _colour_means(allp, linear, valid, weight, group, m):
     """The colour of every output: the weighted mean of its members' valid linear colours.
 
-    Members are summed in a canonical order (output, coordinates, colour, weight), so that the
-    result depends neither on the order of the points nor on how they were tiled. An output
-    whose valid members all have weight 0 (every camera saw it edge-on) takes their plain mean.
+    Members are summed in a canonical order (by coordinates, then colour and weight: the sort
+    of :func:`_sort_groups`), so that the result depends neither on the order of the points nor
+    on how they were tiled. An output whose valid members all have weight 0 (every camera saw
+    it edge-on) takes their plain mean.
 
     Returns (m, 3) uint8 sRGB ((0, 0, 0) where invalid) and (m,) bool validity.
     """
     keep = np.flatnonzero(valid)
-    g, p, lin = group[keep], allp[keep], linear[keep]
-    w = np.ones(len(keep)) if weight is None else weight[keep]
-    order = np.lexsort((w, lin[:, 2], lin[:, 1], lin[:, 0], p[:, 2], p[:, 1], p[:, 0], g))
-    weighted, weight_sum, plain, count = _colour_sums(
-        np.ascontiguousarray(g[order], dtype=np.int64), np.ascontiguousarray(lin[order]),
-        np.ascontiguousarray(w[order]), m)
-    has = count > 0
-    mean = np.zeros((m, 3))
-    by_weight = weight_sum > 0.0
-    mean[by_weight] = weighted[by_weight] / weight_sum[by_weight, None]
-    flat = has & ~by_weight
-    mean[flat] = plain[flat] / count[flat, None]
+    g = group[keep]
+    lin = np.ascontiguousarray(linear[keep])
+    w = np.ones(len(keep)) if weight is None else np.ascontiguousarray(weight[keep])
+    order = np.argsort(g, kind="stable").astype(np.int64)
+    starts = np.concatenate(([0], np.cumsum(np.bincount(g, minlength=m)))).astype(np.int64)
+    keys = np.ascontiguousarray(np.column_stack([allp[keep], lin, w]))
+    _sort_groups(keys, order, starts)
+    mean, has = _mean_colours(lin, w, order, starts)
     colours = linear_to_srgb(mean, dtype=np.uint8)
     colours[~has] = 0
     return colours, has
