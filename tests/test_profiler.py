@@ -1,6 +1,10 @@
 """Laser-line profiler: exactness, Cramér–Rao efficiency, robustness, dtypes and errors."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from hypothesis import example, given, settings, strategies as st
@@ -222,3 +226,39 @@ def test_ambient_gradient_without_background():
     assert abs(err_flat.mean()) > 0.03
     with pytest.raises(ValueError, match="baseline must be"):
         find_laser_line(img, baseline="none")
+
+
+_ONE_COMPILE = r'''
+import sys
+import numpy as np
+from numba.core import event
+import triangulation._profiler_kernels as k
+from triangulation import find_laser_line
+from triangulation.synthetic import stripe_image
+seen = []
+class Listener(event.Listener):
+    def on_start(self, ev):
+        fn = ev.data["dispatcher"].py_func
+        if fn.__module__ == k.__name__:
+            seen.append((fn.__name__, str(ev.data["args"])))
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Listener())
+img = stripe_image(6, 40, np.full(6, 20.3), sigma=1.6, amplitude=100.0)
+img[2, 3] = np.nan                      # a missing sample: the bridging path runs
+find_laser_line(img)
+for name, sig in seen:
+    print(name, sig)
+'''
+
+
+def test_each_profiler_kernel_compiles_once_per_image_dtype(tmp_path):
+    """One call compiles each kernel once: no second specialisation for a literal argument
+    (``_bridge_missing`` was compiled for ``Literal[int](0)`` as well as int64)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    out = subprocess.run([sys.executable, "-c", _ONE_COMPILE], capture_output=True, text=True,
+                         env=env, check=True, timeout=600).stdout.splitlines()
+    names = [line.split(" ", 1)[0] for line in out]
+    assert "_bridge_missing" in names and "_gauss_fit" in names
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    assert repeated == [], "\n".join(line for line in out if line.split(" ", 1)[0] in repeated)

@@ -656,8 +656,10 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
                         v += weights[ch] * raw
                 p[j] = v
                 sat[j] = s_
+        # an int64 from the start: a literal 0 here made Numba compile _bridge_missing a second
+        # time, for the argument type Literal[int](0), before it settled on int64
+        n_miss = np.int64(0)
         if check_finite:
-            n_miss = 0
             for j in range(n):
                 if not math.isfinite(p[j]):
                     miss[n_miss] = j
@@ -667,8 +669,6 @@ def _profile_rows(img, bg, has_bg, weights, sat_level, r0, r1, c0, c1, method, m
                 if n_miss == n:
                     continue
                 _bridge_missing(p, n, miss, n_miss)
-        else:
-            n_miss = 0
         if _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, min_width, max_width,
                          window, steger_sigma, flat, res):
             if n_miss > 0:
