@@ -9,6 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
+import trimesh
 
 import bpa.radii as R
 from bpa import reconstruct
@@ -187,6 +188,78 @@ def test_auto_radii_from_a_recorded_gap_start_where_the_papers_ball_falls_short(
     radii = auto_radii(pts, d=1.0, line_gap=3.7, line_spacing=s)
     assert radii[0] == first and len(radii) == 2
     assert radii[-1] == pytest.approx(0.5 * math.hypot(2 * 3.7, s))
+
+
+# A ribbed cylinder as the demo's pencil holder has it: a wall 36 mm from the axis and eight
+# ribs out to 40 mm, 8 degrees wide with flanks of 0.6 degrees, scanned along vertical lines.
+_WALL, _RIB, _RIB_DEG, _FLANK_DEG, _RIBS = 36.0, 40.0, 8.0, 0.6, 8
+
+
+def _rib_profile(theta_deg):
+    """Distance from the axis of the ribbed cylinder's surface at ``theta_deg`` (degrees)."""
+    u = np.mod(theta_deg, 360.0 / _RIBS)    # a rib from 0 to _RIB_DEG
+    rise = np.where(u < _RIB_DEG / 2, np.clip(u / _FLANK_DEG, 0.0, 1.0),
+                    np.clip((_RIB_DEG - u) / _FLANK_DEG, 0.0, 1.0))
+    return _WALL + (_RIB - _WALL) * rise
+
+
+def _on_profile(theta_deg, y):
+    t = np.radians(theta_deg)
+    r = _rib_profile(theta_deg)
+    return np.stack([r * np.cos(t), y, r * np.sin(t)], -1)
+
+
+def _ribbed_line_scan(steps: int, spacing: float = 0.2, height: float = 6.0, phase: float = 1.7):
+    """One vertical line per step, points ``spacing`` apart along it, with outward normals."""
+    angles = phase + np.arange(steps) * 360.0 / steps
+    t, y = (a.ravel() for a in np.meshgrid(angles, np.arange(0.0, height, spacing), indexing="ij"))
+    pts = _on_profile(t, y)
+    h = 1e-4   # the profile's tangent in the x-z plane, by central differences
+    tangent = _on_profile(t + h, y) - _on_profile(t - h, y)
+    normals = np.stack([tangent[:, 2], np.zeros(len(t)), -tangent[:, 0]], -1)
+    return pts, normals / np.linalg.norm(normals, axis=1)[:, None], angles
+
+
+def _ribbed_samples(n: int, height: float, rng):
+    """``n`` points uniform over the ribbed surface's middle (by arc length, rejection)."""
+    t = rng.uniform(0.0, 360.0, 40 * n)
+    h = 1e-4
+    length = np.linalg.norm(_on_profile(t + h, 0.0 * t) - _on_profile(t - h, 0.0 * t), axis=1)
+    t = t[rng.uniform(0.0, length.max(), len(t)) < length][:n]
+    return _on_profile(t, rng.uniform(0.3 * height, 0.7 * height, len(t))), t
+
+
+def _chord_covered(samples, sample_angles, line_angles, tol):
+    """Naive reference: whether each sample lies within ``tol`` of the chord between the lines
+    on either side of it. Every triangle between two vertical lines lies in the vertical plane
+    through both, so this is what any mesh with its vertices on the lines can cover here."""
+    step = line_angles[1] - line_angles[0]
+    k = np.floor((sample_angles - line_angles[0]) / step)
+    a = _on_profile(line_angles[0] + k * step, 0.0 * k)[:, [0, 2]]
+    b = _on_profile(line_angles[0] + (k + 1) * step, 0.0 * k)[:, [0, 2]]
+    q = samples[:, [0, 2]]
+    u = np.clip(np.einsum("ij,ij->i", q - a, b - a) / np.einsum("ij,ij->i", b - a, b - a), 0.0, 1.0)
+    return np.linalg.norm(q - (a + u[:, None] * (b - a)), axis=1) <= tol
+
+
+@pytest.mark.parametrize("steps", [60, 90])
+def test_auto_radii_cover_what_any_mesh_on_the_lines_can_on_a_ribbed_cylinder(steps):
+    pts, normals, angles = _ribbed_line_scan(steps)
+    gap = _RIB * math.radians(360.0 / steps)   # as a scanner records it: at the farthest points
+    samples, sample_angles = _ribbed_samples(3000, 6.0, np.random.default_rng(steps))
+    best = _chord_covered(samples, sample_angles, angles, 0.5)
+    covered = {}
+    for name, radii in (("auto", auto_radii(pts, line_gap=gap, line_spacing=0.2)),
+                        ("to one gap", auto_radii(pts, line_gap=gap / R.LOST_LINE_GAP_FACTOR,
+                                                  line_spacing=0.2))):
+        mesh = reconstruct(pts, radii, normals=normals).to_trimesh(drop_unused=True)
+        _, distance, _ = trimesh.proximity.closest_point(mesh, samples)
+        covered[name] = np.mean(distance <= 0.5)
+    # the corners between a rib and the wall hold no line: no mesh on the lines covers them
+    assert 0.6 < best.mean() < 0.9
+    assert covered["auto"] >= best.mean() - 0.005, (covered, best.mean())
+    # radii that only bridge the gap itself leave the flanks' triangles out
+    assert covered["to one gap"] < best.mean() - 0.05, (covered, best.mean())
 
 
 def test_auto_radii_stop_at_the_largest_factor():
