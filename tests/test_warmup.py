@@ -305,6 +305,20 @@ def test_compile_table_sums_own_time_per_module():
     assert table.index("_pivot") < table.index("advance") < table.index("_ball")  # by own time
 
 
+def test_compile_table_names_kernels_compiled_more_than_once():
+    rows = [benchmarking.KernelCompile("triangulation._k._bridge", "(int64,)", 0.5, 0.5, 1),
+            benchmarking.KernelCompile("triangulation._k._bridge", "(Literal[int](0),)", 0.4, 0.4, 1),
+            benchmarking.KernelCompile("bpa._kernels.advance", "(int64,)", 3.0, 4.0, 0),
+            benchmarking.KernelCompile("numba.np.arrayobj.impl", "(int64,)", 0.1, 0.1, 1),
+            benchmarking.KernelCompile("numba.np.arrayobj.impl", "(bool,)", 0.1, 0.1, 1)]
+    profile = benchmarking.CompileProfile(["demo"], 0, 6.0, 4.0, rows)
+    assert benchmarking.repeated_compiles(profile) == {
+        "triangulation._k._bridge": ["(int64,)", "(Literal[int](0),)"]}   # Numba's own: not ours
+    table = benchmarking.format_compile_table(profile)
+    assert "  2 x  triangulation._k._bridge\n         (int64,)\n         (Literal[int](0),)" in table
+    assert "advance" not in table.split("compiled more than once")[1]
+
+
 def test_profiler_arguments_are_checked():
     with pytest.raises(ValueError, match="rounds must be a positive integer, got 0"):
         benchmarking.first_run_times(["demo"], rounds=0)

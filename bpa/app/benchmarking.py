@@ -751,7 +751,29 @@ def format_compile_table(profile: CompileProfile, top: int = 25) -> str:
         lines.append(f"{r.self_s:7.2f} {r.inclusive_s:7.2f}  {'  ' * r.depth}{r.kernel}")
     lines += ["", f"{'self s':>7}  module"]
     lines += [f"{v:7.2f}  {k}" for k, v in sorted(per_module.items(), key=lambda kv: -kv[1])]
+    repeated = repeated_compiles(profile)
+    if repeated:
+        lines += ["", "compiled more than once (one specialisation per argument type list):"]
+        for name, sigs in repeated.items():
+            lines.append(f"{len(sigs):>3} x  {name}")
+            lines += [f"         {sig}" for sig in sigs]
     return "\n".join(lines)
+
+
+def repeated_compiles(profile: CompileProfile) -> dict:
+    """Our kernels that a :class:`CompileProfile` compiled for more than one argument type list.
+
+    Returns
+    -------
+    dict
+        ``module.qualname`` -> the signatures, in the order they were compiled. Each is a
+        candidate for one type at the call sites (an int64 where a literal or an int32 crept in).
+    """
+    sigs: dict = {}
+    for r in profile.kernels:
+        if r.kernel.split(".")[0] in ("bpa", "averaging", "triangulation", "hardware"):
+            sigs.setdefault(r.kernel, []).append(r.signature)
+    return {k: v for k, v in sigs.items() if len(v) > 1}
 
 
 def _compare(repeats: int, bench_argv) -> int:
