@@ -54,9 +54,9 @@ from hardware import Placement, load_scan, place_object, rest_poses, scan, virtu
 from hardware.scan_loop import POSES_DIR
 
 __all__ = ["PoseScan", "FusedModel", "PosesResult", "rest_rotations", "rest_pose_placement",
-           "true_transform", "pose_folder", "scan_poses", "find_pose_folders", "read_pose_scans", "fuse_poses", "truth_report",
-           "write_model", "demo_poses", "summary", "COVER_TOL_MM", "POSES_FOLDER", "DEMO_POSES_FILES",
-           "RegistrationError"]
+           "true_transform", "pose_folder", "scan_poses", "find_pose_folders", "read_pose_scans",
+           "fuse_poses", "truth_report", "write_model", "demo_poses", "summary", "COVER_TOL_MM",
+           "POSES_FOLDER", "DEMO_POSES_FILES", "RegistrationError"]
 
 #: Folder of a scan that holds its poses: ``OUT/poses/NAME/`` (``bpa scan --pose NAME``).
 POSES_FOLDER = POSES_DIR
@@ -558,7 +558,8 @@ def _with_colors_of(closed: Mesh, pivoted: Mesh) -> Mesh:
         return closed
     extra = len(closed.vertices) - len(pivoted.vertices)
     grey = np.tile(np.asarray(NO_COLOR, dtype=np.float64) / 255.0, (extra, 1))
-    return replace(closed, colors=np.concatenate([np.asarray(pivoted.colors, dtype=np.float64), grey]))
+    colors = np.concatenate([np.asarray(pivoted.colors, dtype=np.float64), grey])
+    return replace(closed, colors=colors)
 
 
 def _correspondence_distance(reference, poses) -> float:
@@ -651,7 +652,8 @@ def truth_report(model: FusedModel, poses, truth, *, per_pose_meshes: bool = Tru
         ``covered_fraction`` (truth samples within :data:`COVER_TOL_MM` of the mesh),
         ``truth_to_mesh`` and ``mesh_to_truth`` distances, ``object_size_mm``,
         ``truth_to_mesh_hausdorff_relative``, ``before_holes`` (the coverage and distances of
-        the mesh before hole closing; None when no hole was closed), and per pose: ``rotation_error_deg``,
+        the mesh before hole closing; None when no hole was closed), and per pose:
+        ``rotation_error_deg``,
         ``translation_error_mm``, ``max_displacement_mm`` of the registration against the true
         transform, and (``per_pose_meshes``) ``covered_fraction`` of that pose alone.
     """
@@ -716,7 +718,11 @@ def summary(report: dict) -> list:
                  f"r = {ball['c']:g} * {av['d_estimate']:.4g} = {ball['radius']:.4g}")
     lines.append(f"mesh    : {m['faces']} faces, {m['boundary_edges']} boundary edges, "
                  f"{m['holes']} holes, {m['non_manifold_edges']} non-manifold, "
-                 f"{m['misoriented_edges']} misoriented edges; watertight: {'yes' if m['watertight'] and m['winding_consistent'] else 'no'}")
+                 f"{m['misoriented_edges']} misoriented edges; watertight: "
+                 f"{'yes' if m['watertight'] and m['winding_consistent'] else 'no'}")
+    if report.get("color") is not None:
+        lines.append(f"colour  : {100 * report['color']['points_with_color']:.1f} % of the averaged "
+                     f"points carry a colour")
     holes = report.get("holes")
     if holes is not None:
         lines.append(f"holes   : {holes['closed']} closed, {holes['left']} left (up to "

@@ -101,8 +101,8 @@ def _run_poses(args) -> int:
                      preview=not args.no_preview, progress=not args.quiet, force=args.force)
     report, truth = res.report, res.report["truth"]
     if args.json:
-        print(json.dumps(json_safe({"report": report, "paths": {k: str(v) for k, v in res.paths.items()}}),
-                         indent=1, allow_nan=False))
+        paths = {k: str(v) for k, v in res.paths.items()}
+        print(json.dumps(json_safe({"report": report, "paths": paths}), indent=1, allow_nan=False))
     elif not args.quiet:
         print("\n".join(summary(report)))
         size = truth["object_size_mm"]
@@ -110,10 +110,10 @@ def _run_poses(args) -> int:
             error = "" if k == 0 else (f", registration error {pose['rotation_error_deg']:.3g} deg, "
                                        f"{pose['max_displacement_mm']:.3g} mm")
             print(f"truth   : pose {k} alone covers {100 * pose['covered_fraction']:.1f} %{error}")
-        print(f"truth   : the fused mesh covers {100 * truth['covered_fraction']:.1f} % of the true surface "
-              f"(within {truth['cover_tol_mm']:g} mm); truth->mesh Hausdorff "
-              f"{truth['truth_to_mesh']['hausdorff']:.3g} mm ({100 * truth['truth_to_mesh_hausdorff_relative']:.2f} "
-              f"% of {size:.1f} mm)")
+        print(f"truth   : the fused mesh covers {100 * truth['covered_fraction']:.1f} % of the true "
+              f"surface (within {truth['cover_tol_mm']:g} mm); truth->mesh Hausdorff "
+              f"{truth['truth_to_mesh']['hausdorff']:.3g} mm "
+              f"({100 * truth['truth_to_mesh_hausdorff_relative']:.2f} % of {size:.1f} mm)")
         print(f"wrote   : {', '.join(str(p) for p in res.paths.values())}")
     if truth["covered_fraction"] < 0.99 or truth["truth_to_mesh_hausdorff_relative"] > 0.01:
         print("bpa demo: the fused mesh misses the target (>= 99 % of the true surface within "
