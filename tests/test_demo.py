@@ -126,3 +126,38 @@ def test_demo_other_mesh_force_and_scale(tmp_path, capsys):
     # --force re-runs in the same folder
     assert main(["demo", "--mesh", str(path), "--out", str(out), "--scale", "1000", "--force",
                  *_SMALL]) == 0
+
+
+def test_demo_mesh_and_preview_are_coloured_and_trimesh_and_open3d_read_the_colours(demo_dir):
+    import trimesh
+    from PIL import Image
+
+    from bpa.app.pipeline import NO_COLOR, point_colors
+    from bpa.app.preview import save_preview
+
+    r = json.loads((demo_dir / "report.json").read_text())
+    color = r["color"]
+    assert color is not None and color["mesh"]["delta_e00"] is not None
+    assert color["mesh"]["vertices"] == color["samples"] > 1000
+    assert color["points"]["camera1"]["colored"] > 0.9 * r["scan"]["points"]["camera1"]
+    # the averaged cloud's colours are the mesh's, NO_COLOR where a point has none
+    av_colors, av_valid = point_colors(read_points(demo_dir / "averaged.ply"))
+    expect = np.where(av_valid[:, None], av_colors, np.array(NO_COLOR, np.uint8))
+    tm = trimesh.load(demo_dir / "mesh.ply", process=False, force="mesh")
+    np.testing.assert_array_equal(np.asarray(tm.visual.vertex_colors)[:, :3], expect)
+    assert len(np.unique(expect[av_valid], axis=0)) > 50   # a coloured object, not one grey
+    o3d = pytest.importorskip("open3d")
+    om = o3d.io.read_triangle_mesh(str(demo_dir / "mesh.ply"))
+    assert om.has_vertex_colors()
+    np.testing.assert_array_equal(np.rint(np.asarray(om.vertex_colors) * 255).astype(np.uint8), expect)
+    # the preview shows those colours: it is nearer the mesh file drawn with its colours than
+    # the same drawn uncoloured
+    def drawn(name, **kw):
+        path = save_preview(tm, demo_dir.parent / name, views=((30.0, 25.0), (210.0, 25.0)),
+                            width=560, height=600, force=True, **kw)
+        return np.asarray(Image.open(path).convert("RGB")).astype(int)
+
+    shown = np.asarray(Image.open(demo_dir / "preview.png").convert("RGB")).astype(int)
+    coloured, plain = drawn("coloured.png"), drawn("plain.png", colors=None)
+    far, near = np.abs(shown - plain).sum(axis=2).mean(), np.abs(shown - coloured).sum(axis=2).mean()
+    assert np.abs(coloured - plain).sum(axis=2).mean() > 5 and near < 0.5 * far
