@@ -199,9 +199,9 @@ class RenderSettings:
                      "shot_gain"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not self.full_scale >= self.color_pass_level >= self.ambient:
-            raise ValueError(f"color_pass_level must be in [ambient, full_scale] = [{self.ambient}, "
-                             f"{self.full_scale}], got {self.color_pass_level}")
+        if not self.full_scale >= self.color_pass_level > 0:
+            raise ValueError(f"color_pass_level must be in (0, full_scale = {self.full_scale}], got "
+                             f"{self.color_pass_level}")
 
 
 @dataclass

@@ -177,6 +177,8 @@ def test_bad_albedo_is_refused(placed):
         VirtualScene(placed.mesh, GEOMETRY, albedo=np.ones((n - 1, 3)))
     with pytest.raises(ValueError, match="linear RGB in 0..1"):
         VirtualScene(placed.mesh, GEOMETRY, albedo=np.full((n, 3), 2.0))
+    with pytest.raises(ValueError, match="color_pass_level must be in"):
+        RenderSettings(color_pass_level=300.0)
 
 
 # -- a coloured scan ---------------------------------------------------------------------------
