@@ -79,7 +79,7 @@ def _mix(key):
 def _fill_table(cell_keys, table_keys, table_cells):
     mask = np.uint64(table_keys.shape[0] - 1)
     for c in range(cell_keys.shape[0]):
-        slot = _mix(cell_keys[c]) & mask
+        slot = _mix(np.uint64(cell_keys[c])) & mask   # one specialisation of _mix: uint64
         while table_keys[slot] != -1:
             slot = (slot + np.uint64(1)) & mask
         table_keys[slot] = cell_keys[c]
@@ -90,7 +90,7 @@ def _fill_table(cell_keys, table_keys, table_cells):
 def lookup_cell(key, table_keys, table_cells):
     """Cell index of a linear cell key, or -1 when the cell holds no point."""
     mask = np.uint64(table_keys.shape[0] - 1)
-    slot = _mix(key) & mask
+    slot = _mix(np.uint64(key)) & mask
     while True:
         k = table_keys[slot]
         if k == key:

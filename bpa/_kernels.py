@@ -67,6 +67,14 @@ HE_NEXT = 2
 HE_STATE = 3
 HE_OPP = 4
 
+#: "No cell known" for the hints of :func:`_cells_around`. An int64 value, not the literal -1, so
+#: that the helper compiles once for every caller (Numba specialises on literals and on int32
+#: against int64 arguments: every vertex index the kernels pass to a helper is an int64).
+NO_CELL = np.int64(-1)
+
+#: Points a pivot tests per chunk of a cell (its scratch array's length).
+PIVOT_CHUNK = 64
+
 STATUS_DONE = 0
 STATUS_FULL = 1      # out of room for faces, half-edges or queue: grow and call again
 STATUS_BUDGET = 2    # work budget spent: report progress and call again
@@ -99,6 +107,21 @@ def _cell_coords(x, y, z, g):
     j = c0 if p[1] == 0 else (c1 if p[1] == 1 else c2)
     k = c0 if p[2] == 0 else (c1 if p[2] == 1 else c2)
     return i, j, k
+
+
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _within_reach(points, s0, s1, mx, my, mz, reach2, out):
+    """Positions s in ``s0 .. s1`` (at most ``len(out)``) whose point lies within ``reach2`` (a
+    squared distance) of (mx, my, mz), into ``out`` in ascending order; returns how many.
+    Branch-free: the position is always written and the count advances by the comparison."""
+    k = 0
+    for s in range(s0, s1):
+        dx = points[s, 0] - mx
+        dy = points[s, 1] - my
+        dz = points[s, 2] - mz
+        out[k] = s
+        k += dx * dx + dy * dy + dz * dz <= reach2
+    return k
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
@@ -247,7 +270,7 @@ def _ball_center(points, a, b, c, rho2, slack, out):
 def _ball_is_empty(cx, cy, cz, rho, a, b, c, hint, g, cells):
     """True when no point other than a, b, c lies strictly inside the ρ-ball at (cx, cy, cz)."""
     lim = rho * rho * (1.0 - EMPTY_BALL_RTOL)
-    m = _cells_around(cx, cy, cz, hint, -1, g, cells)
+    m = _cells_around(cx, cy, cz, hint, NO_CELL, g, cells)
     for t in range(m):
         cell = cells[t]
         for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
@@ -286,17 +309,42 @@ def _normals_agree(points, normals, i, j, k):
     return True
 
 
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _nearest_first(d2, m, k, order):
+    """``order[:k]``: the indices of the k smallest of ``d2[:m]``, ascending, equal values in
+    index order (the first k of a stable argsort). Insertion into a sorted prefix of at most k:
+    O(m·k) steps, no allocation, and none of the compile time of Numba's ``argsort``. Returns k.
+    """
+    count = 0
+    for i in range(m):
+        v = d2[i]
+        if count == k and not v < d2[order[k - 1]]:
+            continue
+        j = count if count < k else k - 1
+        while j > 0 and d2[order[j - 1]] > v:
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = i
+        if count < k:
+            count += 1
+    return count
+
+
 @nb.njit(**NUMBA_OPTS)
-def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, center, cells):
-    """Look for a seed triangle at unused point p; returns (found, b, c) with face (p, b, c)."""
+def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, nearest, center, cells):
+    """Look for a seed triangle at unused point p; returns (found, b, c) with face (p, b, c).
+
+    ``nearest`` ((SEED_MAX_NEIGHBOURS,) int64) is scratch for the order of the nearest
+    neighbours.
+    """
     rho2 = rho * rho
     lim = 4.0 * rho2
     px = points[p, 0]
     py = points[p, 1]
     pz = points[p, 2]
-    hint = g.point_cell[p]
-    ncell = _cells_around(px, py, pz, hint, -1, g, cells)
-    m = 0
+    hint = np.int64(g.point_cell[p])
+    ncell = _cells_around(px, py, pz, hint, NO_CELL, g, cells)
+    m = np.int64(0)   # not the literal 0: Numba would compile _nearest_first for it too
     for t in range(ncell):
         cell = cells[t]
         for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
@@ -313,12 +361,11 @@ def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, cent
                 m += 1
     if m < 2:
         return False, -1, -1
-    order = np.argsort(nb_d2[:m], kind="mergesort")
-    kmax = min(m, SEED_MAX_NEIGHBOURS)
+    kmax = _nearest_first(nb_d2, m, min(m, SEED_MAX_NEIGHBOURS), nearest)
     for jj in range(1, kmax):
         for ii in range(jj):
-            b = nb_ids[order[ii]]
-            c = nb_ids[order[jj]]
+            b = nb_ids[nearest[ii]]
+            c = nb_ids[nearest[jj]]
             # orient the face to agree with p's normal, then require all three to agree
             nx, ny, nz = _face_normal(points, p, b, c)
             if nx * normals[p, 0] + ny * normals[p, 1] + nz * normals[p, 2] < 0.0:
@@ -343,7 +390,7 @@ def _glues(q, a, b, owner, me, f):
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
-def _pivot(e, points, rho, g, owner, me, f, center, cells):
+def _pivot(e, points, rho, g, owner, me, f, center, cells, near):
     """Roll the ρ-ball of half-edge e about its edge; return the first point hit.
 
     The ball centre moves on the circle γ (centre m = edge midpoint, radius r_γ = |c - m|) in
@@ -352,10 +399,11 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
     the start and a point can only get in by crossing the sphere. The opposite vertex stays a
     candidate (the ball meets it again after nearly a full turn). Contacts are ordered by a
     trig-free pseudo-angle. Returns -1 when nothing is hit, -2 when the edge cannot pivot.
+    ``near`` ((PIVOT_CHUNK,) int64) is scratch.
     """
-    a = f.he[e, HE_FROM]
-    b = f.he[e, HE_TO]
-    o = f.he[e, HE_OPP]
+    a = np.int64(f.he[e, HE_FROM])
+    b = np.int64(f.he[e, HE_TO])
+    o = np.int64(f.he[e, HE_OPP])
     rho2 = rho * rho
     if not _ball_center(points, a, b, o, rho2, 1e-9, center):
         return -2
@@ -389,7 +437,7 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
     reach = rg + rho
     reach2 = reach * reach
     inv_2rg = 0.5 / rg
-    best = -1
+    best = np.int64(-1)   # not the literal -1: Numba would compile _glues for it too
     best_t = np.inf
     best_glue = -1
     # A point that enters the ball at angle θ is within ρ + (chord of γ from the start to θ) of
@@ -400,67 +448,77 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells):
     cy = center[1]
     cz = center[2]
     bound2 = np.inf
-    ncell = _cells_around(mx, my, mz, g.point_cell[a], g.point_cell[b], g, cells)
+    ncell = _cells_around(mx, my, mz, np.int64(g.point_cell[a]), np.int64(g.point_cell[b]), g,
+                          cells)
+    # Each cell's points go in chunks through two passes: the first keeps the positions of those
+    # within reach without a branch (a third of them in a merged, dense cloud, in no pattern a
+    # branch predictor could learn), the second tests those, in the order one pass would.
     for t_ in range(ncell):
         cell = cells[t_]
-        for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
-            xx = g.points[s, 0] - mx
-            xy = g.points[s, 1] - my
-            xz = g.points[s, 2] - mz
-            d2 = xx * xx + xy * xy + xz * xz
-            if d2 > reach2:
-                continue
-            q = g.ids[s]
-            if q == a or q == b:
-                continue
-            dcx = g.points[s, 0] - cx
-            dcy = g.points[s, 1] - cy
-            dcz = g.points[s, 2] - cz
-            if dcx * dcx + dcy * dcy + dcz * dcz > bound2:
-                continue
-            xu = xx * ux + xy * uy + xz * uz
-            xv = xx * vx + xy * vy + xz * vz
-            r2 = xu * xu + xv * xv
-            if r2 <= 1e-24 * rho2:
-                continue  # on the edge's line: never touched
-            kk = (rg * rg + d2 - rho2) * inv_2rg
-            if kk * kk > r2:
-                continue  # the sphere around q never meets γ
-            sq = math.sqrt(r2 - kk * kk)
-            # direction of the entry point φ - α on γ, (cos, sin) times r2 > 0: the pseudo-
-            # angle does not depend on the length, so neither trigonometry nor division
-            c_ = xu * kk + xv * sq
-            s_ = xv * kk - xu * sq
-            # a monotone, trig-free stand-in for the angle of (c_, s_) in [0, 4) (the 'diamond
-            # angle'); it depends on the direction only, so (c_, s_) need not be normalised
-            if s_ >= 0.0:
-                t = s_ / (c_ + s_) if c_ >= 0.0 else 1.0 - c_ / (s_ - c_)
-            else:
-                t = 2.0 - s_ / (-c_ - s_) if c_ < 0.0 else 3.0 + c_ / (c_ - s_)
-            if t > 4.0 - ANGLE_TIE:
-                t -= 4.0   # entry just before the start: a co-spherical point, hit at once
-            if t < best_t - ANGLE_TIE:
-                best = q
-                best_t = t
-                best_glue = -1   # not known yet: only ties need it, and it costs chain walks
-                if t < 2.0:      # θ < π: the chord bound prunes
-                    cos_t = c_ / math.sqrt(c_ * c_ + s_ * s_)
-                    if t < 0.0:
-                        cos_t = 1.0
-                    chord = 2.0 * rg * math.sqrt(max(0.5 * (1.0 - cos_t), 0.0))
-                    lim = (rho + chord) * (1.0 + 1e-9) + 1e-12 * rho
-                    bound2 = lim * lim
-            elif t <= best_t + ANGLE_TIE:
-                # co-spherical tie: prefer a point that glues to the front, then the lowest
-                # index, so that lattices give the same mesh every time
-                if best_glue < 0:
-                    best_glue = _glues(best, a, b, owner, me, f)
-                glue = _glues(q, a, b, owner, me, f)
-                if glue > best_glue or (glue == best_glue and q < best):
+        s0 = g.cell_start[cell]
+        s1 = g.cell_start[cell + 1]
+        while s0 < s1:
+            s_end = min(s1, s0 + near.shape[0])
+            kept = _within_reach(g.points, s0, s_end, mx, my, mz, reach2, near)
+            s0 = s_end
+            for j_ in range(kept):
+                s = near[j_]
+                q = g.ids[s]
+                if q == a or q == b:
+                    continue
+                dcx = g.points[s, 0] - cx
+                dcy = g.points[s, 1] - cy
+                dcz = g.points[s, 2] - cz
+                if dcx * dcx + dcy * dcy + dcz * dcz > bound2:
+                    continue
+                xx = g.points[s, 0] - mx
+                xy = g.points[s, 1] - my
+                xz = g.points[s, 2] - mz
+                d2 = xx * xx + xy * xy + xz * xz
+                xu = xx * ux + xy * uy + xz * uz
+                xv = xx * vx + xy * vy + xz * vz
+                r2 = xu * xu + xv * xv
+                if r2 <= 1e-24 * rho2:
+                    continue  # on the edge's line: never touched
+                kk = (rg * rg + d2 - rho2) * inv_2rg
+                if kk * kk > r2:
+                    continue  # the sphere around q never meets γ
+                sq = math.sqrt(r2 - kk * kk)
+                # direction of the entry point φ - α on γ, (cos, sin) times r2 > 0: the pseudo-
+                # angle does not depend on the length, so neither trigonometry nor division
+                c_ = xu * kk + xv * sq
+                s_ = xv * kk - xu * sq
+                # a monotone, trig-free stand-in for the angle of (c_, s_) in [0, 4) (the
+                # 'diamond angle'); it depends on the direction only, so (c_, s_) need not be
+                # normalised
+                if s_ >= 0.0:
+                    t = s_ / (c_ + s_) if c_ >= 0.0 else 1.0 - c_ / (s_ - c_)
+                else:
+                    t = 2.0 - s_ / (-c_ - s_) if c_ < 0.0 else 3.0 + c_ / (c_ - s_)
+                if t > 4.0 - ANGLE_TIE:
+                    t -= 4.0   # entry just before the start: a co-spherical point, hit at once
+                if t < best_t - ANGLE_TIE:
                     best = q
-                    best_glue = glue
-                if t < best_t:
                     best_t = t
+                    best_glue = -1   # not known yet: only ties need it, and it costs chain walks
+                    if t < 2.0:      # θ < π: the chord bound prunes
+                        cos_t = c_ / math.sqrt(c_ * c_ + s_ * s_)
+                        if t < 0.0:
+                            cos_t = 1.0
+                        chord = 2.0 * rg * math.sqrt(max(0.5 * (1.0 - cos_t), 0.0))
+                        lim = (rho + chord) * (1.0 + 1e-9) + 1e-12 * rho
+                        bound2 = lim * lim
+                elif t <= best_t + ANGLE_TIE:
+                    # co-spherical tie: prefer a point that glues to the front, then the lowest
+                    # index, so that lattices give the same mesh every time
+                    if best_glue < 0:
+                        best_glue = _glues(best, a, b, owner, me, f)
+                    glue = _glues(q, a, b, owner, me, f)
+                    if glue > best_glue or (glue == best_glue and q < best):
+                        best = q
+                        best_glue = glue
+                    if t < best_t:
+                        best_t = t
     return best
 
 
@@ -474,6 +532,8 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
     """
     center = np.empty(3)
     cells = np.empty(27, dtype=np.int64)
+    nearest = np.empty(SEED_MAX_NEIGHBOURS, dtype=np.int64)
+    near = np.empty(PIVOT_CHUNK, dtype=np.int64)
     work = 0
     sc = f.sc
     while True:
@@ -491,9 +551,9 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
             he = f.he
             if he[e, HE_STATE] != ACTIVE:
                 continue
-            a = he[e, HE_FROM]
-            b = he[e, HE_TO]
-            k = _pivot(e, points, rho, g, owner, me, f, center, cells)
+            a = np.int64(he[e, HE_FROM])
+            b = np.int64(he[e, HE_TO])
+            k = _pivot(e, points, rho, g, owner, me, f, center, cells, near)
             if k == -2:
                 he[e, HE_STATE] = BOUNDARY
                 f.counters[C_DEGENERATE] += 1
@@ -540,7 +600,7 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
                     p = g.ids[s]
                     f.counters[C_SEED_TRIED] += 1
                     ok, b, c2 = _try_seed(p, points, normals, rho, g, owner, me, f.v_used,
-                                          f.nb_ids, f.nb_d2, center, cells)
+                                          f.nb_ids, f.nb_d2, nearest, center, cells)
                     if ok:
                         f.counters[C_SEEDS] += 1
                         _add_face(p, b, c2, f)
@@ -578,14 +638,14 @@ def reactivate(points, rho, g, f, owner, me):
         st = he[e, HE_STATE]
         if st == INTERIOR or st == FROZEN:
             continue
-        a = he[e, HE_FROM]
-        b = he[e, HE_TO]
+        a = np.int64(he[e, HE_FROM])
+        b = np.int64(he[e, HE_TO])
         if me >= 0 and (owner[a] != me or owner[b] != me):
             continue
-        o = he[e, HE_OPP]
+        o = np.int64(he[e, HE_OPP])
         if (_ball_center(points, a, b, o, rho2, 0.0, center) and
                 _ball_is_empty(center[0], center[1], center[2], rho, a, b, o,
-                               g.point_cell[a], g, cells)):
+                               np.int64(g.point_cell[a]), g, cells)):
             if st != ACTIVE:
                 f.counters[C_REACTIVATED] += 1
             he[e, HE_STATE] = ACTIVE

@@ -103,9 +103,9 @@ def _load_faces(faces, f):
             f.faces[n, c] = faces[t, c]
         f.sc[K.SC_NFACES] += 1
         for c in range(3):
-            u = faces[t, c]
-            w = faces[t, (c + 1) % 3]
-            o = faces[t, (c + 2) % 3]
+            u = np.int64(faces[t, c])   # int64, as every caller of the helpers passes
+            w = np.int64(faces[t, (c + 1) % 3])
+            o = np.int64(faces[t, (c + 2) % 3])
             if K._find_he(u, w, f.v_head, he) != -1:
                 clashes += 1
             e = f.sc[K.SC_NHE]
@@ -131,8 +131,8 @@ def _open_frozen(frozen, editable, f):
     editable ends. Returns how many were queued."""
     m = 0
     for t in range(frozen.shape[0]):
-        u = frozen[t, 0]
-        w = frozen[t, 1]
+        u = np.int64(frozen[t, 0])
+        w = np.int64(frozen[t, 1])
         if not (editable[u] and editable[w]):
             continue
         e = K._find_he(u, w, f.v_head, f.he)

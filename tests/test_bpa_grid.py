@@ -66,3 +66,34 @@ def test_packed_order_is_a_stable_argsort(seed, n, key_bits):
     packed = (keys << np.uint64(index_bits)) | np.arange(n, dtype=np.uint64)
     got = _packed_order(packed, index_bits)
     np.testing.assert_array_equal(got, np.argsort(keys, kind="stable"))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 400), k=st.integers(1, 120),
+       levels=st.integers(1, 50))
+def test_nearest_first_is_the_head_of_a_stable_argsort(seed, m, k, levels):
+    from bpa._kernels import _nearest_first
+
+    rng = np.random.default_rng(seed)
+    # few distinct distances as well as many: equal ones must keep their index order
+    d2 = rng.integers(0, levels, m).astype(np.float64) * rng.uniform(0.1, 2.0)
+    k = min(k, m)
+    order = np.full(k, -7, np.int64)
+    assert _nearest_first(np.concatenate([d2, [-1.0, -2.0]]), m, k, order) == k  # only d2[:m]
+    np.testing.assert_array_equal(order, np.argsort(d2, kind="stable")[:k])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 200), reach=st.floats(0.0, 3.0))
+def test_within_reach_keeps_exactly_the_points_within_reach_in_order(seed, n, reach):
+    from bpa._kernels import _within_reach
+
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(n + 5, 3))
+    m = rng.normal(size=3)
+    s0 = int(rng.integers(0, 5))
+    out = np.empty(max(n, 1), np.int64)
+    kept = _within_reach(points, s0, s0 + n, m[0], m[1], m[2], reach * reach, out)
+    d = points[s0:s0 + n] - m
+    naive = s0 + np.flatnonzero(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= reach * reach)
+    np.testing.assert_array_equal(out[:kept], naive)
