@@ -386,14 +386,18 @@ def test_bpa_average_writes_the_averaged_colours(tmp_path, capsys):
     np.testing.assert_array_equal(g.points, data.points)
 
 
-@pytest.mark.parametrize("extra", [[], ["--estimate-normals"], ["--distributed", "--workers", "1"]])
-def test_bpa_reconstruct_keeps_the_colours_of_a_coloured_cloud(tmp_path, extra):
+@pytest.mark.parametrize("extra, with_normals", [
+    ([], True), (["--estimate-normals"], True), ([], False), (["--distributed", "--workers", "1"], True),
+    (["--distributed", "--workers", "1"], False)])
+def test_bpa_reconstruct_keeps_the_colours_of_a_coloured_cloud(tmp_path, extra, with_normals):
     from bpa.app.cli import main
 
     if "--distributed" in extra:
         pytest.importorskip("distributed")
 
     g, up = _grid(20)
+    g[:, 2] = 0.05 * np.sin(g[:, 0]) * np.cos(g[:, 1])   # not flat: estimated normals are not trivial
+    up = up if with_normals else None
     rng = np.random.default_rng(8)
     cols = rng.integers(0, 256, size=(len(g), 3)).astype(np.uint8)
     write_points(tmp_path / "c.ply", g, up, colors=cols)
