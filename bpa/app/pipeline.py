@@ -816,13 +816,7 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
                    f"{dist['truth_to_mesh']['hausdorff']:.3g} mm (object {aud['object_size_mm']:.1f} mm)")
         report = _demo_report(vs, av, d_union, m, aud, c=c, d=d)
         report["resolution"] = check
-        report["color"] = None if av.colors is None else \
-            st.timed("color_audit", color_audit, vs, av, m, normals=normals, method=method, seed=seed)
-        if report["color"] is not None:
-            de = report["color"]["mesh"]["delta_e00"]
-            st.say(f"      colour: CIEDE2000 mean {de['mean']:.2f}, p95 {de['p95']:.2f}; "
-                   f"{report['color']['mesh_vertices']['without_color']} vertices without colour" if de else
-                   "      colour: no vertex has a colour")
+        report["color"] = _color_stage(st, vs, av, m, normals, method, seed)
         if auto or radius is not None:
             report["ball"]["rule"] = ("auto: r = c * d(P') first, then the radii that the scan's line "
                                       "gap needs (bpa.radii.auto_radii)" if auto else "given")
@@ -836,6 +830,18 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
             paths["report.json"] = folder / "report.json"
             (folder / "report.json").write_text(json.dumps(json_safe(report), indent=1, allow_nan=False) + "\n")
         return DemoResult(vs.clouds, av, m, placement.mesh, radii[0], report, paths, tuple(radii))
+
+
+def _color_stage(st: _Stages, vs: VirtualScan, av: AveragedCloud, m: Mesh, normals, method, seed):
+    """``report.json``'s ``color`` (:func:`color_audit`), None for a scan without colour."""
+    if av.colors is None:
+        return None
+    color = st.timed("color_audit", color_audit, vs, av, m, normals=normals, method=method, seed=seed)
+    de = color["mesh"]["delta_e00"]
+    st.say(f"      colour: CIEDE2000 mean {de['mean']:.2f}, p95 {de['p95']:.2f}; "
+           f"{color['mesh_vertices']['without_color']} vertices without colour" if de else
+           "      colour: no vertex has a colour")
+    return color
 
 
 def _member_truth(vs: VirtualScan, members: list) -> tuple:
