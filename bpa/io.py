@@ -424,5 +424,31 @@ def write_mesh(path, vertices, faces, *, vertex_normals=None, vertex_colors=None
     path = check_output_path(path, force)
     mesh = trimesh.Trimesh(vertices, faces, vertex_normals=vertex_normals, vertex_colors=vertex_colors,
                            process=False, validate=False)
-    _replace_atomically(path, lambda tmp: mesh.export(tmp, file_type=suffix))
+    if suffix == "obj" and vertex_colors is not None:
+        text = _obj_colours_for_every_reader(mesh.export(file_type="obj"), vertex_colors)
+        _replace_atomically(path, lambda tmp: Path(tmp).write_text(text))
+    else:
+        _replace_atomically(path, lambda tmp: mesh.export(tmp, file_type=suffix))
     return path
+
+
+#: Added to ``code / 255`` in the colour columns of OBJ ``v`` lines: readers that truncate the
+#: float times 255 to 8 bits (MeshLab) would otherwise read half of the codes one lower (the
+#: float nearest to 20 / 255 times 255 is 19.9999...); readers that round are unaffected.
+_OBJ_COLOUR_BIAS = 1e-6
+
+
+def _obj_colours_for_every_reader(text: str, colors: np.ndarray) -> str:
+    """trimesh's OBJ text with the colours of its ``v x y z r g b`` lines rewritten as
+    ``code / 255 + 1e-6`` (1 for 255), so that truncating and rounding readers read the codes."""
+    values = np.where(colors == 255, 1.0, colors / 255.0 + _OBJ_COLOUR_BIAS)
+    lines = text.split("\n")
+    rows = iter(values.tolist())
+    for i, line in enumerate(lines):
+        if line.startswith("v "):
+            x, y, z = line.split()[1:4]
+            r, g, b = next(rows)
+            lines[i] = f"v {x} {y} {z} {r:.8f} {g:.8f} {b:.8f}"
+    if next(rows, None) is not None:  # pragma: no cover - trimesh wrote fewer vertices
+        raise RuntimeError("write_mesh: the OBJ text holds fewer vertices than the mesh (a bug)")
+    return "\n".join(lines)

@@ -492,7 +492,7 @@ def test_obj_vertex_lines_carry_the_colour_as_floats(tmp_path, saved_colour_mesh
     values = [float(x) for x in first.split()[1:]]
     assert len(values) == 6
     np.testing.assert_allclose(values[:3], mesh.vertices[0], atol=1e-7)
-    np.testing.assert_allclose(np.array(values[3:]) * 255, codes[0], atol=1e-4)
+    np.testing.assert_allclose(np.array(values[3:]) * 255, codes[0], atol=1e-3)
 
 
 def test_ply_header_declares_uchar_red_green_blue(tmp_path, saved_colour_mesh):
@@ -514,3 +514,44 @@ def test_a_mesh_without_colours_saves_as_before(tmp_path, cloud):
     assert b"red" not in header
     assert " " .join(next(line for line in mesh.save(tmp_path / "m.obj").read_text().splitlines()
                          if line.startswith("v ")).split()[1:]).count(" ") == 2
+
+
+def _every_code_mesh():
+    """256 vertices whose colours take every 8-bit code in each channel, each in a face."""
+    n = 256
+    vertices = np.random.default_rng(2).random((n, 3))
+    codes = np.arange(n)
+    colours = np.column_stack([codes, codes[::-1], (codes * 7) % n]).astype(np.uint8)
+    faces = np.array([(i, (i + 1) % n, (i + 2) % n) for i in range(0, n, 2)])
+    return vertices, faces, colours
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".ply", ".glb"])
+def test_meshlab_reads_every_8_bit_code_of_a_saved_mesh(tmp_path, suffix):
+    pymeshlab = pytest.importorskip("pymeshlab")
+    from scipy.spatial import cKDTree
+    vertices, faces, colours = _every_code_mesh()
+    path = bpa.io.write_mesh(tmp_path / f"m{suffix}", vertices, faces, vertex_colors=colours)
+    meshes = pymeshlab.MeshSet()
+    meshes.load_new_mesh(str(path))
+    held = meshes.current_mesh()
+    # MeshLab truncates float colours (OBJ) to 8 bits: the file must survive that
+    got = np.rint(held.vertex_color_matrix()[:, :3] * 255).astype(np.uint8)
+    idx = cKDTree(vertices).query(held.vertex_matrix())[1]
+    np.testing.assert_array_equal(got, colours[idx])
+
+
+def test_trimesh_and_open3d_read_every_8_bit_code_of_a_saved_obj(tmp_path):
+    trimesh = pytest.importorskip("trimesh")
+    o3d = pytest.importorskip("open3d")
+    from scipy.spatial import cKDTree
+    vertices, faces, colours = _every_code_mesh()
+    path = bpa.io.write_mesh(tmp_path / "m.obj", vertices, faces, vertex_colors=colours)
+    held = trimesh.load(path, process=False)
+    np.testing.assert_array_equal(np.asarray(held.visual.vertex_colors)[:, :3], colours)
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    idx = cKDTree(vertices).query(np.asarray(mesh.vertices))[1]
+    np.testing.assert_array_equal(np.rint(np.asarray(mesh.vertex_colors) * 255), colours[idx])
+    # and the floats are within a millionth of code / 255
+    first = next(line for line in path.read_text().splitlines() if line.startswith("v "))
+    np.testing.assert_allclose(np.array(first.split()[4:], float), colours[0] / 255, atol=2e-6)
