@@ -265,3 +265,19 @@ def test_the_dask_twin_checks_colours_before_starting_a_cluster():
 def test_averaging_exports_nothing_new_but_the_fields():
     assert "colors" in averaging.AveragedCloud.__dataclass_fields__
     assert "color_valid" in averaging.AveragedCloud.__dataclass_fields__
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_output_colour_lies_between_its_members_colours(two_cameras, method):
+    """A weighted mean in linear light, encoded by a monotonic curve, lies channel by channel
+    within the range of the members' valid sRGB codes (brute force over the index map)."""
+    clouds, normals, colours, valid, views = two_cameras
+    out = average_clouds(clouds, normals=normals, colors=colours, color_valid=valid,
+                         view_dirs=views, method=method)
+    lo = np.full((len(out.points), 3), 255)
+    hi = np.zeros((len(out.points), 3), dtype=int)
+    for c, v, inv in zip(colours, valid, out.inverse):
+        np.minimum.at(lo, inv[v], c[v].astype(int))
+        np.maximum.at(hi, inv[v], c[v].astype(int))
+    got = out.colors[out.color_valid].astype(int)
+    assert (got >= lo[out.color_valid]).all() and (got <= hi[out.color_valid]).all()
