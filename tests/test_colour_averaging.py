@@ -206,6 +206,7 @@ RGB = np.zeros((2, 3), np.uint8)
     ({"colors": [RGB, RGB.astype(int) - 1]}, ValueError, r"colors\[1\] as integers must lie in"),
     ({"colors": [RGB, np.full((2, 3), np.nan)]}, ValueError, r"colors\[1\] holds NaN"),
     ({"colors": [RGB, np.full((2, 3), "a")]}, TypeError, r"colors\[1\] must hold integers"),
+    ({"colors": [[[1, 2, 3], [1, 2]], RGB]}, ValueError, r"colors\[0\] must be an \(2, 3\) array"),
     ({"color_valid": [None, None]}, ValueError, r"color_valid needs colors"),
     ({"colors": [RGB, None], "color_valid": [None, [True, True]]}, ValueError,
      r"color_valid\[1\] is given but colors\[1\] is None"),
@@ -281,3 +282,14 @@ def test_every_output_colour_lies_between_its_members_colours(two_cameras, metho
         np.maximum.at(hi, inv[v], c[v].astype(int))
     got = out.colors[out.color_valid].astype(int)
     assert (got >= lo[out.color_valid]).all() and (got <= hi[out.color_valid]).all()
+
+
+def test_weights_do_not_depend_on_the_lengths_of_normals_and_view_dirs(two_cameras):
+    clouds, normals, colours, valid, views = two_cameras
+    ref = average_clouds(clouds, normals=normals, colors=colours, view_dirs=views)
+    huge = average_clouds(clouds, normals=[q * 1e300 for q in normals], colors=colours,
+                          view_dirs=[v * 1e300 for v in views])
+    tiny = average_clouds(clouds, normals=normals, colors=colours,
+                          view_dirs=[v * 1e-300 for v in views])
+    np.testing.assert_array_equal(huge.colors, ref.colors)
+    np.testing.assert_array_equal(tiny.colors, ref.colors)
