@@ -46,7 +46,9 @@ def _directed_csr(faces, n):
     vertex (no sort of all edges).
     """
     m = faces.shape[0]
-    label = np.full(n, -1, dtype=np.int64)
+    label = np.empty(n, dtype=np.int64)
+    for v in range(n):   # a loop, not np.full: one Numba library function fewer to compile
+        label[v] = -1
     local = np.empty((m, 3), dtype=np.int64)
     used = 0
     for f in range(m):

@@ -1,6 +1,10 @@
 """bpa.audit against the brute-force references of tests/naive.py."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -88,3 +92,32 @@ def test_edge_counts_refuse_bad_indices():
     with pytest.raises(ValueError, match="not below n_points"):
         boundary_edge_count([[0, 1, 5]], 5)
     assert boundary_edges(np.zeros((0, 3), int)).shape == (0, 2) and boundary_edge_count([]) == 0
+
+
+_AUDIT_COMPILES = r"""
+import numpy as np
+from numba.core import event
+from bpa.audit import edge_report
+seen = []
+class Listener(event.Listener):
+    def on_start(self, ev):
+        fn = ev.data["dispatcher"].py_func
+        seen.append(f"{fn.__module__}.{fn.__qualname__}")
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Listener())
+edge_report(np.array([[0, 1, 2], [0, 2, 3]]))
+for name in seen:
+    print(name)
+"""
+
+
+def test_edge_report_compiles_each_kernel_once_and_no_np_full(tmp_path):
+    """The audit's first call on a cold cache compiles its two kernels once each, and not
+    Numba's ``np.full`` (a loop fills the labels: one library function fewer to compile)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    seen = subprocess.run([sys.executable, "-c", _AUDIT_COMPILES], capture_output=True, text=True,
+                          env=env, check=True, timeout=600).stdout.split()
+    ours = [k for k in seen if k.startswith("bpa.")]
+    assert sorted(ours) == ["bpa.audit._directed_csr", "bpa.audit._edge_walk"]
+    assert not [k for k in seen if "np_full" in k], seen
