@@ -17,6 +17,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 import averaging
+import bpa
 from bpa.app import poses as P
 from hardware import place_object
 
@@ -123,9 +124,23 @@ def test_two_poses_cover_more_of_the_truth_than_either_alone(demo):
     assert truth["covered_fraction"] >= truth["before_holes"]["covered_fraction"]
 
 
+def test_lone_triangles_are_dropped_and_counted():
+    # a square of two faces, and a lone triangle beside it that shares only a vertex
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [2, 1, 0]])
+    faces = np.array([[0, 1, 2], [0, 2, 3], [1, 4, 5]])
+    mesh = bpa.Mesh(v, faces, np.tile([0.0, 0, 1], (6, 1)), bpa.ReconstructionStats(),
+                    np.array([1.0, 2.0, 3.0]))
+    kept, lone = P._without_lone_faces(mesh)
+    assert lone == 1 and kept.faces.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert kept.face_radius.tolist() == [1.0, 2.0] and kept.vertices is mesh.vertices
+    assert P._without_lone_faces(kept)[0] is kept
+
+
 def test_hole_closing_keeps_every_face_and_is_watertight(demo):
     model = demo.model
     n = len(model.pivoted.faces)
+    lone = demo.report["holes"]["lone_faces_dropped"]
+    assert n + lone == sum(model.pivoted.stats.faces_per_radius)   # what Ball-Pivoting made
     assert np.array_equal(model.mesh.faces[:n], model.pivoted.faces)
     assert np.array_equal(model.mesh.vertices[:len(model.pivoted.vertices)], model.pivoted.vertices)
     tm = model.mesh.to_trimesh(drop_unused=True)
@@ -133,6 +148,7 @@ def test_hole_closing_keeps_every_face_and_is_watertight(demo):
     assert mesh["watertight"] == tm.is_watertight and mesh["winding_consistent"] == tm.is_winding_consistent
     assert mesh["non_manifold_edges"] == 0
     holes = demo.report["holes"]
+    assert len(holes["left_edges"]) == holes["left"]
     assert holes["closed"] == len(model.holes.closed) and holes["faces_added"] == len(model.mesh.faces) - n
     if holes["left"] == 0:
         assert mesh["watertight"] and mesh["boundary_edges"] == 0

@@ -139,7 +139,9 @@ class FusedModel:
     holes : bpa.HoleClosing or None
         What hole closing did (None when it was not asked for).
     pivoted : bpa.Mesh
-        The Ball-Pivoting mesh before hole closing (``mesh`` itself when no hole was closed).
+        The Ball-Pivoting mesh that hole closing started from: Ball-Pivoting's faces less its
+        lone triangles (faces that share no edge with another: no hole closing can close one),
+        in their order (``mesh`` itself when no hole closing was asked for).
     radius : float
         The ball radius r = c · d(P').
     report : dict
@@ -468,7 +470,9 @@ def fuse_poses(poses, *, c: float = 2.5, close_holes_max_edges=None, max_distanc
         Ball radius constant: r = c · d(P'), d(P') = 2 · min d(P_i) over every camera cloud of
         every pose (the paper's rule).
     close_holes_max_edges : int, optional
-        Close every hole of at most this many edges (:func:`bpa.close_holes`); None: none.
+        Close every hole of at most this many edges (:func:`bpa.close_holes`), after dropping
+        the lone triangles (faces sharing no edge with another, which no hole closing can
+        close; ``report["holes"]["lone_faces_dropped"]`` counts them); None: none.
     max_distance : float, optional
         Correspondence distance of the registration (:func:`averaging.register_poses`).
         Default: the larger of three mean spacings of the first pose and the largest laser-line
@@ -528,14 +532,17 @@ def fuse_poses(poses, *, c: float = 2.5, close_holes_max_edges=None, max_distanc
     t = time.perf_counter()
     mesh = mesh_from_cloud(av, radius=radius, c=c, progress=progress)
     timings["reconstruct"] = time.perf_counter() - t
-    holes, pivoted = None, mesh
+    holes, pivoted, lone = None, mesh, 0
     if close_holes_max_edges is not None:
         say(progress, f"[4/4] close holes of up to {close_holes_max_edges} edges")
         t = time.perf_counter()
-        holes = close_holes(mesh, max_edges=close_holes_max_edges)
+        pivoted, lone = _without_lone_faces(mesh)
+        holes = close_holes(pivoted, max_edges=close_holes_max_edges)
         timings["close_holes"] = time.perf_counter() - t
         mesh = _with_colors_of(holes.mesh, pivoted)
     report = _fusion_report(poses, reg, av, sources, mesh, holes, c, radius, close_holes_max_edges)
+    if holes is not None:
+        report["holes"]["lone_faces_dropped"] = lone
     report["timings_s"] = timings
     return FusedModel(reg, av, sources, mesh, holes, pivoted, radius, report)
 
@@ -549,6 +556,22 @@ def _source_colors(poses, sources) -> dict:
     colors = [None if poses[i].colors is None else poses[i].colors[j] for i, j in sources]
     valid = [None if poses[i].color_valid is None else poses[i].color_valid[j] for i, j in sources]
     return {"colors": colors, "color_valid": valid}
+
+
+def _without_lone_faces(mesh: Mesh) -> tuple:
+    """``mesh`` without its lone triangles (faces that share no edge with another face: no
+    hole closing can close one, it would glue a face onto its own back), and how many."""
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        return mesh, 0
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    keys = edges[:, 0] * (int(faces.max()) + 1) + edges[:, 1]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    lone = (counts[inverse].reshape(-1, 3) == 1).all(axis=1)
+    if not lone.any():
+        return mesh, 0
+    return replace(mesh, faces=faces[~lone],
+                   face_radius=np.asarray(mesh.face_radius)[~lone]), int(np.count_nonzero(lone))
 
 
 def _with_colors_of(closed: Mesh, pivoted: Mesh) -> Mesh:
@@ -614,6 +637,7 @@ def _fusion_report(poses, reg, av, sources, mesh, holes, c, radius, max_edges) -
     if holes is not None:
         report["holes"] = {"max_edges": max_edges, "closed": len(holes.closed),
                            "left": len(holes.left), "left_reasons": sorted(set(holes.left_reasons)),
+                           "left_edges": sorted((len(loop) for loop in holes.left), reverse=True),
                            "faces_added": int(holes.faces_added),
                            "vertices_added": int(holes.vertices_added)}
     return report
@@ -725,8 +749,9 @@ def summary(report: dict) -> list:
                      f"points carry a colour")
     holes = report.get("holes")
     if holes is not None:
-        lines.append(f"holes   : {holes['closed']} closed, {holes['left']} left (up to "
-                     f"{holes['max_edges']} edges), {holes['faces_added']} faces added")
+        largest = f", the largest {holes['left_edges'][0]} edges" if holes["left_edges"] else ""
+        lines.append(f"holes   : {holes['closed']} closed, {holes['left']} left{largest} (up to "
+                     f"{holes['max_edges']} edges closed), {holes['faces_added']} faces added")
     return lines
 
 
