@@ -319,6 +319,17 @@ def test_compile_table_names_kernels_compiled_more_than_once():
     assert "advance" not in table.split("compiled more than once")[1]
 
 
+def test_options_before_the_double_dash_are_the_profiler_own(monkeypatch, capsys):
+    """``first-run --rounds 2 -- demo ...``: --rounds is ours, the rest is bpa's (argparse's
+    REMAINDER used to swallow --rounds into the bpa command line)."""
+    calls = []
+    monkeypatch.setattr(benchmarking, "first_run_times",
+                        lambda argv, rounds: calls.append((list(argv), rounds)) or [])
+    assert benchmarking.main(["first-run", "--rounds", "2", "--", "demo", "--steps", "2"]) == 0
+    assert calls == [(["demo", "--steps", "2"], 2)]
+    capsys.readouterr()
+
+
 def test_profiler_arguments_are_checked():
     with pytest.raises(ValueError, match="rounds must be a positive integer, got 0"):
         benchmarking.first_run_times(["demo"], rounds=0)
