@@ -394,7 +394,10 @@ def _incidence_weights(view_dirs, nrm, sizes):
         name = f"view_dirs[{i}]"
         if v is None:
             raise ValueError(f"{name} is None: give a viewing direction for every cloud or none")
-        arr = np.asarray(v)
+        try:
+            arr = np.asarray(v)
+        except (TypeError, ValueError) as exc:  # ragged lists and the like
+            raise ValueError(f"{name} must be a (3,) or ({n}, 3) array: {exc}") from None
         if arr.dtype.kind not in "iuf":
             raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
         arr = arr.astype(np.float64)

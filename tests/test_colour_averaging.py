@@ -215,6 +215,8 @@ RGB = np.zeros((2, 3), np.uint8)
     ({"colors": [RGB, RGB], "color_valid": [[True], None]}, ValueError,
      r"color_valid\[0\] must have shape \(2,\)"),
     ({"view_dirs": [[1.0, 0, 0]]}, ValueError, r"view_dirs has 1 entries"),
+    ({"view_dirs": [[1.0, 0, 0], [[1.0, 0, 0], [1.0]]]}, ValueError,
+     r"view_dirs\[1\] must be a \(3,\) or \(2, 3\) array"),
     ({"view_dirs": [[1.0, 0, 0], None]}, ValueError, r"view_dirs\[1\] is None"),
     ({"view_dirs": [[1.0, 0, 0], [0.0, 0, 0]]}, ValueError, r"view_dirs\[1\] contains zero-length"),
     ({"view_dirs": [[1.0, 0, 0], [[1.0, 0]]]}, ValueError, r"view_dirs\[1\] must have shape \(3,\)"),
