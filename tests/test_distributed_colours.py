@@ -101,3 +101,14 @@ def test_bad_colours_are_refused_before_any_cluster(coloured, colors, error, mat
     points, normals, _ = coloured
     with pytest.raises(error, match=match):
         bd.reconstruct(points, RADII, normals=normals, colors=colors, client=object())
+
+
+def test_a_coloured_cloud_without_normals_gives_the_faces_of_the_uncoloured_one(client, coloured):
+    points, _, codes = coloured
+    plain = bd.reconstruct(points, RADII, client=client, tile=20_000)
+    got = bd.reconstruct(SimpleNamespace(points=points, normals=None, colors=codes), RADII,
+                         client=client, tile=20_000)
+    assert plain.stats.normals_estimated and got.stats.normals_estimated
+    np.testing.assert_array_equal(got.faces, plain.faces)
+    np.testing.assert_array_equal(got.normals, plain.normals)
+    np.testing.assert_array_equal(np.rint(got.colors * 255).astype(np.uint8), codes)
