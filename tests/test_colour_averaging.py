@@ -130,15 +130,22 @@ def test_matches_the_naive_reference_on_two_coloured_scans(two_cameras, method):
     assert np.count_nonzero((flat.colors != out.colors).any(axis=1)) > 0.1 * out.merged.sum()
 
 
+@pytest.mark.parametrize("with_normals", [True, False])
 @pytest.mark.parametrize("method", METHODS)
-def test_colours_leave_points_normals_counts_and_inverse_bit_identical(two_cameras, method):
+def test_colours_leave_points_normals_counts_and_inverse_bit_identical(two_cameras, method,
+                                                                      with_normals):
     clouds, normals, colours, valid, views = two_cameras
+    normals = normals if with_normals else None
     plain = average_clouds(clouds, normals=normals, method=method)
     coloured = average_clouds(clouds, normals=normals, colors=colours, color_valid=valid,
                               view_dirs=views, method=method)
     assert plain.colors is None and plain.color_valid is None
+    assert coloured.colors is not None
     np.testing.assert_array_equal(coloured.points, plain.points)
-    np.testing.assert_array_equal(coloured.normals, plain.normals)
+    if with_normals:
+        np.testing.assert_array_equal(coloured.normals, plain.normals)
+    else:
+        assert coloured.normals is None and plain.normals is None
     np.testing.assert_array_equal(coloured.counts, plain.counts)
     for a, b in zip(coloured.inverse, plain.inverse):
         np.testing.assert_array_equal(a, b)
