@@ -38,7 +38,7 @@ from bpa.spacing import distinct_spacing, nearest_neighbour_distances, spatial_t
 
 __all__ = ["auto_radii", "resting_radii", "bridging_radius", "bridged_gap", "normal_reach",
            "normal_neighbours", "ResolutionWarning",
-           "RADIUS_STEP", "MAX_RADIUS_FACTOR", "RESTING_QUANTILE", "RESTING_MARGIN",
+           "RADIUS_STEP", "MAX_RADIUS_FACTOR", "RESTING_QUANTILE",
            "OBLIQUE_GAP_FACTOR", "LOST_LINE_GAP_FACTOR"]
 
 class ResolutionWarning(UserWarning):
@@ -55,15 +55,14 @@ RADIUS_STEP = 1.5
 #: pivoting's neighbourhoods grow with the cube of the radius).
 MAX_RADIUS_FACTOR = 8.0
 
-#: The share of points whose measured gap the largest radius bridges (:func:`auto_radii`
-#: without ``line_gap``); the rest are points at the border of the cloud or of its holes,
-#: whose nearest point off their line is across the hole.
-RESTING_QUANTILE = 0.99
-
-#: The largest measured radius is taken this much larger: a ball exactly the size of a
-#: triangle's circle has its centre in the triangle's plane, where rounding decides whether it
-#: exists at all.
-RESTING_MARGIN = 1.05
+#: The quantile of the gaps measured on a cloud (:func:`resting_radii`) that :func:`auto_radii`
+#: without ``line_gap`` takes for the line gap; the radii then follow the rules of a recorded
+#: gap (:data:`OBLIQUE_GAP_FACTOR`, :data:`LOST_LINE_GAP_FACTOR`). The measured gaps already hold
+#: the surfaces' obliquity, and the widest are points at the border of the cloud or of its
+#: holes, whose nearest point off their line is across the hole. Measured at 60 steps on the
+#: four bundled meshes (docs/resolution.md), the 90th percentile taken to 2 gaps covers 0.2 to
+#: 4 percentage points more of the true surface than 1.05 times the 99th percentile did.
+RESTING_QUANTILE = 0.9
 
 #: A line gap recorded by a scanner is the platform step times the distance from the axis:
 #: the gap seen across the rotation. On a surface that faces away from the axis by an angle α
@@ -334,8 +333,8 @@ def auto_radii(points, *, c: float = DEFAULT_RADIUS_FACTOR, d=None, line_gap=Non
         paper's ball, give or take 10 %, bridges :data:`OBLIQUE_GAP_FACTOR` times this gap,
         the paper's radius alone; otherwise the last radius bridges
         :data:`LOST_LINE_GAP_FACTOR` times it (a lost line). Default: measured on the
-        cloud (:func:`resting_radii`), the last radius :data:`RESTING_MARGIN` times the one
-        that reaches across the gaps of :data:`RESTING_QUANTILE` of the points.
+        cloud, the gap that the :data:`RESTING_QUANTILE` quantile of :func:`resting_radii`
+        bridges (:func:`bridged_gap`), with the same rules.
     line_spacing : float, optional
         The distance between neighbouring points along a line (with ``line_gap``). Default:
         the median nearest-neighbour distance.
@@ -359,8 +358,8 @@ def auto_radii(points, *, c: float = DEFAULT_RADIUS_FACTOR, d=None, line_gap=Non
     >>> import numpy as np
     >>> lines = np.array([(x, y, 0.0) for x in np.arange(0.0, 40.0, 4.0)
     ...                   for y in np.arange(0.0, 30.0, 0.5)])
-    >>> [round(r, 3) for r in auto_radii(lines)]    # 2.5 * 0.5, ..., 1.05 · ½·sqrt(4² + 0.5²)
-    [1.25, 1.626, 2.116]
+    >>> [round(r, 3) for r in auto_radii(lines)]    # 2.5 * 0.5, ..., ½·sqrt((2 · 4)² + 0.5²)
+    [1.25, 1.843, 2.718, 4.008]
     >>> [round(r, 3) for r in auto_radii(lines, line_gap=4.0, line_spacing=0.5)]
     [1.25, 1.843, 2.718, 4.008]
     """
@@ -381,14 +380,17 @@ def auto_radii(points, *, c: float = DEFAULT_RADIUS_FACTOR, d=None, line_gap=Non
     first = c * d
     if line_gap is not None:
         gap = _positive(line_gap, "line_gap")
-        if line_spacing is None:
-            line_spacing = float(np.median(nearest_neighbour_distances(pts)))
-        s = _positive(line_spacing, "line_spacing")
-        if not bridging_radius(OBLIQUE_GAP_FACTOR * gap, s) > first * (1.0 + _LEAST_GAIN):
-            return (first,)
-        last = bridging_radius(LOST_LINE_GAP_FACTOR * gap, s)
+        s = float(np.median(nearest_neighbour_distances(pts))) if line_spacing is None else \
+            _positive(line_spacing, "line_spacing")
     else:
         radii = _resting_distinct(pts) if len(pts) >= 3 else np.zeros(0)
         finite = radii[np.isfinite(radii)]
-        last = RESTING_MARGIN * float(np.quantile(finite, RESTING_QUANTILE)) if len(finite) else first
-    return _ladder(first, min(last, MAX_RADIUS_FACTOR * first))
+        if len(finite) == 0:
+            return (first,)
+        s = float(np.median(nearest_neighbour_distances(pts)))
+        gap = bridged_gap(float(np.quantile(finite, RESTING_QUANTILE)), s)
+    # whether: the paper's ball, give or take _LEAST_GAIN, falls short of an oblique gap;
+    # how far: to a lost line
+    if not (gap > 0 and bridging_radius(OBLIQUE_GAP_FACTOR * gap, s) > first * (1.0 + _LEAST_GAIN)):
+        return (first,)
+    return _ladder(first, min(bridging_radius(LOST_LINE_GAP_FACTOR * gap, s), MAX_RADIUS_FACTOR * first))

@@ -144,11 +144,10 @@ def test_auto_radii_of_lines_climb_to_the_bridging_radius(gap):
     assert radii[0] == pytest.approx(first)
     ratios = np.array(radii[1:]) / np.array(radii[:-1])
     assert (ratios > 1.0).all() and (ratios <= RADIUS_STEP * (1 + 1e-12)).all()
-    assert radii[-1] == pytest.approx(R.RESTING_MARGIN * bridging_radius(gap, s), rel=1e-9)
-    # from a recorded gap: up to the gap LOST_LINE_GAP_FACTOR times as wide (a lost line)
+    # up to the gap LOST_LINE_GAP_FACTOR times as wide (a lost line), measured or recorded
+    assert radii[-1] == pytest.approx(bridging_radius(R.LOST_LINE_GAP_FACTOR * gap, s), rel=1e-9)
     recorded = auto_radii(pts, line_gap=gap, line_spacing=s)
-    assert recorded[-1] == pytest.approx(bridging_radius(R.LOST_LINE_GAP_FACTOR * gap, s))
-    assert recorded[0] == pytest.approx(first)
+    assert recorded == pytest.approx(radii, rel=1e-9)
 
 
 def _lines_with_a_lost_line(gap: float = 2.0, spacing: float = 0.25, length: float = 6.0):
@@ -250,6 +249,7 @@ def test_auto_radii_cover_what_any_mesh_on_the_lines_can_on_a_ribbed_cylinder(st
     best = _chord_covered(samples, sample_angles, angles, 0.5)
     covered = {}
     for name, radii in (("auto", auto_radii(pts, line_gap=gap, line_spacing=0.2)),
+                        ("measured", auto_radii(pts)),
                         ("to one gap", auto_radii(pts, line_gap=gap / R.LOST_LINE_GAP_FACTOR,
                                                   line_spacing=0.2))):
         mesh = reconstruct(pts, radii, normals=normals).to_trimesh(drop_unused=True)
@@ -258,6 +258,7 @@ def test_auto_radii_cover_what_any_mesh_on_the_lines_can_on_a_ribbed_cylinder(st
     # the corners between a rib and the wall hold no line: no mesh on the lines covers them
     assert 0.6 < best.mean() < 0.9
     assert covered["auto"] >= best.mean() - 0.005, (covered, best.mean())
+    assert covered["measured"] >= best.mean() - 0.005, (covered, best.mean())
     # radii that only bridge the gap itself leave the flanks' triangles out
     assert covered["to one gap"] < best.mean() - 0.05, (covered, best.mean())
 
