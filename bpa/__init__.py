@@ -3,8 +3,9 @@
 This package is the bottom floor of the project, the Ball-Pivoting core: reconstruction in
 memory, in slabs and on Dask (:mod:`bpa.distributed`), normal estimation (:mod:`bpa.normals`),
 the point spacing d(P) (:mod:`bpa.spacing`, the project's one implementation of it), point and
-mesh I/O and the JSON sanitiser (:mod:`bpa.io`), mesh audits (:mod:`bpa.audit`) and the bundled
-sample meshes (:mod:`bpa.samples`). The core imports nothing of ours outside itself, at module
+mesh I/O and the JSON sanitiser (:mod:`bpa.io`), mesh audits (:mod:`bpa.audit`), colour arithmetic
+(:mod:`bpa.colour`: sRGB and linear light, CIE Lab, CIEDE2000) and the bundled sample meshes
+(:mod:`bpa.samples`). The core imports nothing of ours outside itself, at module
 level or inside functions: ``averaging``, ``triangulation`` and ``hardware`` stand on it.
 
 The front door (the ``bpa`` command, the scan-to-mesh pipeline, the paper's experiment,
