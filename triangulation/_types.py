@@ -70,11 +70,12 @@ class LaserLine(NamedTuple):
 
 
 class CameraPoints(NamedTuple):
-    """Triangulated stripe points with their provenance and, optionally, their colour.
+    """Triangulated stripe points with their provenance and, optionally, colour and confidence.
 
     The first six fields are always arrays; the two colour fields are None for a cloud without
-    colour (a grey camera, or a cloud built by a caller that has none), so positional
-    construction with the six geometric fields keeps working.
+    colour (a grey camera, or a cloud built by a caller that has none) and ``sigma`` is None for
+    a cloud without a confidence, so positional construction with the six geometric fields
+    keeps working.
 
     Attributes
     ----------
@@ -97,6 +98,11 @@ class CameraPoints(NamedTuple):
         False where no colour could be sampled (outside the image, a grey frame): such a point
         has no colour rather than a wrong one, and ``colors`` holds 0 there. None exactly when
         ``colors`` is None.
+    sigma : (n,) float64 or None
+        Predicted standard deviation of each point's position in mm, from the stripe centre's
+        Cramér–Rao bound propagated through the ray-plane intersection
+        (:func:`triangulation.point_sigma`, docs/confidence.md); NaN where unknown (a part
+        without sigma concatenated with parts that have it). None when the cloud has none.
     """
 
     points: np.ndarray
@@ -107,6 +113,7 @@ class CameraPoints(NamedTuple):
     col: np.ndarray
     colors: np.ndarray | None = None
     color_valid: np.ndarray | None = None
+    sigma: np.ndarray | None = None
 
     def __len__(self):
         """Number of points (not the number of fields)."""
@@ -142,6 +149,7 @@ class CameraPoints(NamedTuple):
 
         Colour travels: when no part has colour the result has None; when some have, parts
         without colour contribute invalid entries (``colors`` 0, ``color_valid`` False).
+        ``sigma`` likewise: None when no part has it, NaN for the points of parts without it.
         """
         parts = list(parts)
         for i, p in enumerate(parts):
@@ -150,20 +158,26 @@ class CameraPoints(NamedTuple):
         if not parts:
             return cls.empty()
         geometric = [np.concatenate([getattr(p, f) for p in parts]) for f in cls._fields[:6]]
+        sigma = None
+        if any(p.sigma is not None for p in parts):
+            sigma = np.concatenate([p.sigma if p.sigma is not None else np.full(len(p), np.nan)
+                                    for p in parts])
         if all(p.colors is None for p in parts):
-            return cls(*geometric)
+            return cls(*geometric, sigma=sigma)
         colors = np.concatenate([p.colors if p.colors is not None else np.zeros((len(p), 3), np.uint8)
                                  for p in parts])
         valid = np.concatenate([p.color_valid if p.colors is not None else np.zeros(len(p), bool)
                                 for p in parts])
-        return cls(*geometric, colors, valid)
+        return cls(*geometric, colors, valid, sigma)
 
     def select(self, mask):
-        """The points where ``mask`` ((n,) bool, or an index array) selects; colour travels."""
+        """The points where ``mask`` ((n,) bool, or an index array) selects; colour and sigma
+        travel."""
         m = np.asarray(mask)
         colors = None if self.colors is None else self.colors[m]
         valid = None if self.color_valid is None else self.color_valid[m]
-        return CameraPoints(*(getattr(self, f)[m] for f in self._fields[:6]), colors, valid)
+        sigma = None if self.sigma is None else self.sigma[m]
+        return CameraPoints(*(getattr(self, f)[m] for f in self._fields[:6]), colors, valid, sigma)
 
 
 def _checked_colors(colors, color_valid, n: int):
