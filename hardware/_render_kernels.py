@@ -395,16 +395,18 @@ def _encode_lut(lut, lin):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _ambient_rgb(remap, bu, bv, fid_flat, uv, depth, faces, albedo, face_light, background, lut,
-                 out):
+def _ambient_rgb(remap, bu, bv, fid_flat, uv, inv_depth, faces, albedo, face_light, background,
+                 lut, out):
     """Noise-free colour ambient image: per-vertex albedo, interpolated perspective-correctly at
     each output pixel's exact undistorted position, times its face's light, sRGB-encoded.
 
     remap (h*w,) i4 flat z-buffer index per output pixel (-1 outside); bu, bv (h*w,) f8 the exact
     undistorted buffer position of each output pixel; fid_flat (H*W,) i4 face drawn per buffer
-    pixel; uv (n, 2), depth (n,) f8 vertex projections into the buffer; faces (m, 3) i4;
-    albedo (n, 3) f8 linear RGB; face_light (m,) f8 linear light factor; background: code value
-    where no face is drawn; lut: :func:`_encode_lut`'s table. Writes out (h, w, 3) f4 code values.
+    pixel; uv (n, 2) f8 vertex projections into the buffer, inv_depth (n,) f8 their 1 / depth;
+    faces (m, 3) i4; albedo (n, 3) f8 linear RGB; face_light (m,) f8 linear light factor;
+    background: code value where no face is drawn; lut: :func:`_encode_lut`'s table. Writes
+    out (h, w, 3) f4 code values. Barycentric weights are clamped at 0 (a position a hair
+    outside the face drawn at its nearest buffer pixel takes the face's edge).
     """
     h, w = out.shape[0], out.shape[1]
     for r in range(h):
@@ -434,19 +436,16 @@ def _ambient_rgb(remap, bu, bv, fid_flat, uv, depth, faces, albedo, face_light, 
             w0 = 1.0 / 3.0
             w1 = 1.0 / 3.0
             if area != 0.0:
-                w0 = ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) / area
-                w1 = ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) / area
+                inv_area = 1.0 / area
+                w0 = ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) * inv_area
+                w1 = ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) * inv_area
             w2 = 1.0 - w0 - w1
-            w0 = max(w0, 0.0)
-            w1 = max(w1, 0.0)
-            w2 = max(w2, 0.0)
-            q0 = w0 / depth[i0]
-            q1 = w1 / depth[i1]
-            q2 = w2 / depth[i2]
-            s = q0 + q1 + q2
-            e = face_light[f]
+            q0 = max(w0, 0.0) * inv_depth[i0]
+            q1 = max(w1, 0.0) * inv_depth[i1]
+            q2 = max(w2, 0.0) * inv_depth[i2]
+            e = face_light[f] / (q0 + q1 + q2)
             for ch in range(3):
-                a = (q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]) / s
+                a = q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]
                 out[r, c, ch] = _encode_lut(lut, a * e)
 
 

@@ -417,7 +417,9 @@ class VirtualScene:
         the room light times ``gain``."""
         cam, rm = self.cameras[index], self._remaps[index]
         out = np.empty((cam.height, cam.width, 3), dtype=np.float32)
-        _ambient_rgb(rm["remap"], rm["bu"], rm["bv"], cs["fid"].ravel(), cs["uv"], cs["depth"],
+        with np.errstate(divide="ignore"):
+            inv_depth = 1.0 / cs["depth"]
+        _ambient_rgb(rm["remap"], rm["bu"], rm["bv"], cs["fid"].ravel(), cs["uv"], inv_depth,
                      self.faces, self.albedo, np.ascontiguousarray(cs["light"] * gain),
                      np.float32(self.settings.background), self._srgb_lut, out)
         return out
