@@ -2,8 +2,9 @@
 the one rule that places a mesh on the platform, and the scan loop.
 
 Imports public names of :mod:`triangulation` (camera model, profiler, triangulator, the rig
-calibration) and of the ``bpa`` core (:mod:`bpa.io` for PLY writing, :mod:`bpa.samples` for the
-bundled meshes), nothing else of the project. Public names load on first use, so
+calibration, colour sampling) and of the ``bpa`` core (:mod:`bpa.io` for PLY writing,
+:mod:`bpa.samples` for the bundled meshes, :mod:`bpa.colour` for the sRGB curve), nothing else of
+the project. Public names load on first use, so
 ``import hardware`` stays cheap and does not need OpenCV.
 """
 from __future__ import annotations
