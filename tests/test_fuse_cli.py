@@ -124,7 +124,7 @@ def test_demo_poses_end_to_end(tmp_path, capsys):
     captured = capsys.readouterr()
     assert code == 3                              # 60 steps miss the 99 % target, and it says so
     assert "the fused mesh misses the target" in captured.err
-    assert "pose 0 alone covers" in captured.out and "the fused mesh covers" in captured.out
+    assert "pose 0 (turned 0.0 deg) alone covers" in captured.out and "the fused mesh covers" in captured.out
     report = json.loads((out / "report.json").read_text())
     truth = report["truth"]
     assert truth["covered_fraction"] > max(p["covered_fraction"] for p in truth["poses"])

@@ -95,6 +95,7 @@ def test_the_true_transform_takes_each_pose_onto_the_upright_one(demo):
 
 def test_two_poses_register_close_to_the_truth(demo):
     truth = demo.report["truth"]["poses"]
+    assert truth[0]["turned_deg"] == 0.0 and 30.0 < truth[1]["turned_deg"] <= 180.0
     assert demo.model.registration.ok
     assert truth[1]["rotation_error_deg"] < 1.5          # 60 coarse steps; 0.05 deg at 400 (docs)
     assert truth[1]["max_displacement_mm"] < 1.5

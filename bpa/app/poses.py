@@ -677,6 +677,7 @@ def truth_report(model: FusedModel, poses, truth, *, per_pose_meshes: bool = Tru
         ``truth_to_mesh`` and ``mesh_to_truth`` distances, ``object_size_mm``,
         ``truth_to_mesh_hausdorff_relative``, ``before_holes`` (the coverage and distances of
         the mesh before hole closing; None when no hole was closed), and per pose:
+        ``turned_deg`` (how far its placement turned the object from upright),
         ``rotation_error_deg``,
         ``translation_error_mm``, ``max_displacement_mm`` of the registration against the true
         transform, and (``per_pose_meshes``) ``covered_fraction`` of that pose alone.
@@ -695,6 +696,8 @@ def truth_report(model: FusedModel, poses, truth, *, per_pose_meshes: bool = Tru
                                "truth_to_mesh": before["truth_to_mesh"]}
     for i, pose in enumerate(poses):
         entry = {"name": pose.name}
+        if pose.placement is not None:
+            entry["turned_deg"] = _rotation_error_deg(np.asarray(pose.placement.rotation), np.eye(3))
         if pose.truth is not None:
             est, true = np.asarray(model.registration.transforms[i]), np.asarray(pose.truth)
             points = np.concatenate(pose.clouds)

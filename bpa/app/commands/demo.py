@@ -109,7 +109,8 @@ def _run_poses(args) -> int:
         for k, pose in enumerate(truth["poses"]):
             error = "" if k == 0 else (f", registration error {pose['rotation_error_deg']:.3g} deg, "
                                        f"{pose['max_displacement_mm']:.3g} mm")
-            print(f"truth   : pose {k} alone covers {100 * pose['covered_fraction']:.1f} %{error}")
+            print(f"truth   : pose {k} (turned {pose['turned_deg']:.1f} deg) alone covers "
+                  f"{100 * pose['covered_fraction']:.1f} %{error}")
         print(f"truth   : the fused mesh covers {100 * truth['covered_fraction']:.1f} % of the true "
               f"surface (within {truth['cover_tol_mm']:g} mm); truth->mesh Hausdorff "
               f"{truth['truth_to_mesh']['hausdorff']:.3g} mm "
