@@ -72,8 +72,11 @@ HE_OPP = 4
 #: against int64 arguments: every vertex index the kernels pass to a helper is an int64).
 NO_CELL = np.int64(-1)
 
-#: Points a pivot tests per chunk of a cell (its scratch array's length).
+#: Points a pivot tests per chunk of a dense cell (its scratch array's length), and the points
+#: from which a cell counts as dense (the uniform 1 M bunny has about 5 per cell within the
+#: 27 around a pivot, five merged noisy scans of it about 23).
 PIVOT_CHUNK = 64
+PIVOT_DENSE_CELL = 16
 
 STATUS_DONE = 0
 STATUS_FULL = 1      # out of room for faces, half-edges or queue: grow and call again
@@ -450,19 +453,31 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells, near):
     bound2 = np.inf
     ncell = _cells_around(mx, my, mz, np.int64(g.point_cell[a]), np.int64(g.point_cell[b]), g,
                           cells)
-    # Each cell's points go in chunks through two passes: the first keeps the positions of those
-    # within reach without a branch (a third of them in a merged, dense cloud, in no pattern a
-    # branch predictor could learn), the second tests those, in the order one pass would.
+    # The points of a dense cell (merged scans) go in chunks through two passes: the first keeps
+    # the positions of those within reach without a branch (a third of them, in no pattern a
+    # branch predictor could learn), the second tests those, in the order one pass would. A
+    # sparse cell is tested in one pass: there the chunking costs more than it saves.
     for t_ in range(ncell):
         cell = cells[t_]
         s0 = g.cell_start[cell]
         s1 = g.cell_start[cell + 1]
+        dense = s1 - s0 >= PIVOT_DENSE_CELL
         while s0 < s1:
-            s_end = min(s1, s0 + near.shape[0])
-            kept = _within_reach(g.points, s0, s_end, mx, my, mz, reach2, near)
-            s0 = s_end
+            first = s0
+            if dense:
+                s0 = min(s1, first + near.shape[0])
+                kept = _within_reach(g.points, first, s0, mx, my, mz, reach2, near)
+            else:
+                s0 = s1
+                kept = s1 - first
             for j_ in range(kept):
-                s = near[j_]
+                s = near[j_] if dense else first + j_
+                xx = g.points[s, 0] - mx
+                xy = g.points[s, 1] - my
+                xz = g.points[s, 2] - mz
+                d2 = xx * xx + xy * xy + xz * xz
+                if d2 > reach2:
+                    continue   # (a dense cell's chunk holds none of these)
                 q = g.ids[s]
                 if q == a or q == b:
                     continue
@@ -471,10 +486,6 @@ def _pivot(e, points, rho, g, owner, me, f, center, cells, near):
                 dcz = g.points[s, 2] - cz
                 if dcx * dcx + dcy * dcy + dcz * dcz > bound2:
                     continue
-                xx = g.points[s, 0] - mx
-                xy = g.points[s, 1] - my
-                xz = g.points[s, 2] - mz
-                d2 = xx * xx + xy * xy + xz * xz
                 xu = xx * ux + xy * uy + xz * uz
                 xv = xx * vx + xy * vy + xz * vz
                 r2 = xu * xu + xv * xv
