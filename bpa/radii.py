@@ -58,10 +58,11 @@ MAX_RADIUS_FACTOR = 8.0
 #: The quantile of the gaps measured on a cloud (:func:`resting_radii`) that :func:`auto_radii`
 #: without ``line_gap`` takes for the line gap; the radii then follow the rules of a recorded
 #: gap (:data:`OBLIQUE_GAP_FACTOR`, :data:`LOST_LINE_GAP_FACTOR`). The measured gaps already hold
-#: the surfaces' obliquity, and the widest are points at the border of the cloud or of its
-#: holes, whose nearest point off their line is across the hole. Measured at 60 steps on the
-#: four bundled meshes (docs/resolution.md), the 90th percentile taken to 2 gaps covers 0.2 to
-#: 4 percentage points more of the true surface than 1.05 times the 99th percentile did.
+#: the surfaces' obliquity; the quantile leaves out the widest, points at the border of the
+#: cloud or of its holes, whose nearest point off their line is across the hole. Measured at
+#: 60 steps on the four bundled meshes (docs/resolution.md), the 90th percentile taken to 2
+#: gaps covers 0.2 to 4 percentage points more of the true surface than 1.05 times the 99th
+#: percentile did.
 RESTING_QUANTILE = 0.9
 
 #: A line gap recorded by a scanner is the platform step times the distance from the axis:
@@ -343,8 +344,9 @@ def auto_radii(points, *, c: float = DEFAULT_RADIUS_FACTOR, d=None, line_gap=Non
     -------
     tuple of float
         Strictly increasing; the first is c·d; neighbours at most :data:`RADIUS_STEP` apart;
-        the last at most :data:`MAX_RADIUS_FACTOR` · c·d. One radius, c·d, where that ball
-        already bridges the gaps (an even sampling, a scan whose lines are close enough).
+        the last at most :data:`MAX_RADIUS_FACTOR` · c·d. One radius, c·d, where that ball,
+        give or take 10 %, already bridges :data:`OBLIQUE_GAP_FACTOR` gaps (an even sampling,
+        a scan whose lines are close enough).
 
     Raises
     ------
