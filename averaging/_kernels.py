@@ -276,3 +276,48 @@ def _mean_colours(linear, weight, order, starts):
         for c in range(3):
             mean[g, c] /= hi - lo
     return mean, has
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _inverse_variance_means(points, sigma, order, starts):
+    """The inverse-variance weighted mean point of every group and its standard deviation.
+
+    ``points`` (N, 3) float64 and ``sigma`` (N,) float64 > 0 (finite) of the members;
+    ``order[starts[g]:starts[g + 1]]`` the members of group g (non-empty), summed in that
+    order (callers sort them canonically with :func:`_sort_groups`). Weights are
+    ``(sigma_min / sigma_i)²`` with ``sigma_min`` the group's smallest sigma, which is
+    ``1 / sigma_i²`` up to a common factor and cannot overflow.
+
+    Returns
+    -------
+    mean : (m, 3) float64
+        ``Σ p_i / σ_i² / Σ 1 / σ_i²``.
+    merged : (m,) float64
+        ``1 / sqrt(Σ 1 / σ_i²)``, the standard deviation of the mean.
+    """
+    n_groups = len(starts) - 1
+    mean = np.empty((n_groups, 3), dtype=np.float64)
+    merged = np.empty(n_groups, dtype=np.float64)
+    for g in range(n_groups):
+        lo = starts[g]
+        hi = starts[g + 1]
+        smin = np.inf
+        for i in range(lo, hi):
+            smin = min(smin, sigma[order[i]])
+        total = 0.0
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        for i in range(lo, hi):
+            p = order[i]
+            r = smin / sigma[p]
+            w = r * r
+            total += w
+            sx += w * points[p, 0]
+            sy += w * points[p, 1]
+            sz += w * points[p, 2]
+        mean[g, 0] = sx / total
+        mean[g, 1] = sy / total
+        mean[g, 2] = sz / total
+        merged[g] = smin / np.sqrt(total)
+    return mean, merged

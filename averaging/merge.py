@@ -18,6 +18,11 @@ Colours (optional, sRGB uint8 per point) follow the points: once the methods hav
 points average together, each output's colour is the mean of its members' valid colours in
 linear light, weighted by |cos incidence| when normals and viewing directions are given
 (:func:`_colour_means`). They change nothing else.
+
+Confidences (optional, a predicted standard deviation sigma per point) change how the members
+are averaged, not which: each output becomes the inverse-variance weighted mean of its members
+(weights 1/sigma²) and carries the merged sigma 1/sqrt(sum 1/sigma²) (:func:`_sigma_weighted`).
+Without them the outputs are the plain means, bit for bit as before.
 """
 from __future__ import annotations
 
@@ -31,8 +36,8 @@ from bpa.colour import linear_to_srgb, srgb_to_linear
 
 from . import _config
 from ._checks import _as_list, as_clouds, as_options
-from ._kernels import (_accumulate, _coincident_runs, _greedy_clusters, _mean_colours,
-                       _sort_groups)
+from ._kernels import (_accumulate, _coincident_runs, _greedy_clusters,
+                       _inverse_variance_means, _mean_colours, _sort_groups)
 
 __all__ = ["AveragedCloud", "average_clouds", "MAX_COINCIDENT_PAIRS"]
 
@@ -83,6 +88,10 @@ class AveragedCloud:
         (0, 0, 0) where ``color_valid`` is False. None when no colours were given.
     color_valid : (m,) bool or None
         False for outputs none of whose members had a valid colour. None without colours.
+    sigma : (m,) float64 or None
+        With ``sigma`` given to :func:`average_clouds`: the predicted standard deviation of every
+        output, ``1 / sqrt(sum 1 / sigma_i²)`` over its members (a single member keeps its own);
+        ``points`` are then the inverse-variance weighted means. None without.
     """
 
     points: np.ndarray
@@ -97,6 +106,7 @@ class AveragedCloud:
     d_measured: float
     colors: np.ndarray | None = None
     color_valid: np.ndarray | None = None
+    sigma: np.ndarray | None = None
 
     @property
     def n_sources(self) -> np.ndarray:
@@ -455,9 +465,61 @@ def _coloured(result: AveragedCloud, allp, linear, valid, weight) -> AveragedClo
     return dataclasses.replace(result, colors=colours, color_valid=has)
 
 
+def _checked_sigma(sigma, sizes):
+    """The per-point sigmas of ``average_clouds`` stacked like :func:`_stacked`'s points:
+    (N,) float64, finite and > 0, or None when not given (or every entry is None)."""
+    if isinstance(sigma, np.ndarray) and sigma.ndim == 1 and sigma.dtype != object:
+        raise ValueError("sigma must be a sequence with one (n_i,) array per cloud; wrap a "
+                         "single cloud's array in a list")
+    entries = _colour_list(sigma, "sigma", len(sizes))
+    if all(v is None for v in entries):
+        return None
+    rows = []
+    for i, (v, n) in enumerate(zip(entries, sizes)):
+        name = f"sigma[{i}]"
+        if v is None:
+            raise ValueError(f"{name} is None: give sigma for every cloud or for none")
+        try:
+            arr = np.asarray(v)
+        except (TypeError, ValueError) as exc:  # ragged lists and the like
+            raise ValueError(f"{name} must be an ({n},) array: {exc}") from None
+        if arr.dtype.kind not in "iuf":
+            raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+        if arr.shape != (n,):
+            raise ValueError(f"{name} must have shape ({n},) like clouds[{i}], got {arr.shape}")
+        arr = arr.astype(np.float64)
+        bad = ~(np.isfinite(arr) & (arr > 0.0))
+        if bad.any():
+            raise ValueError(f"{name} must be finite and > 0: {int(bad.sum())} of {n} values "
+                             f"are not (first {arr[bad][0]!r})")
+        rows.append(arr)
+    return np.ascontiguousarray(np.concatenate(rows))
+
+
+def _sigma_weighted(result: AveragedCloud, allp, sigma) -> AveragedCloud:
+    """``result`` with inverse-variance weighted points and their merged sigma (``sigma`` None:
+    unchanged).
+
+    ``allp`` and ``sigma`` are stacked cloud after cloud; the members of each output are read
+    from ``result.inverse`` and summed in a canonical order (by coordinates, then sigma), so the
+    result depends neither on the order of the points nor on how they were tiled. d(P') is
+    measured again on the new points; counts, inverse, normals and the output order stay.
+    """
+    if sigma is None:
+        return result
+    m = len(result.points)
+    group = np.concatenate(result.inverse) if result.inverse else np.zeros(0, np.int64)
+    order = np.argsort(group, kind="stable").astype(np.int64)
+    starts = np.concatenate(([0], np.cumsum(np.bincount(group, minlength=m)))).astype(np.int64)
+    _sort_groups(np.ascontiguousarray(np.column_stack([allp, sigma])), order, starts)
+    points, merged = _inverse_variance_means(allp, sigma, order, starts)
+    return dataclasses.replace(result, points=points, sigma=merged,
+                               d_measured=spacing.mean_spacing(points))
+
+
 def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_dirs=None,
-                   region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
-                   origin=None) -> AveragedCloud:
+                   sigma=None, region_size=None, method=_config.DEFAULT_METHOD,
+                   match_radius=None, origin=None) -> AveragedCloud:
     """Fuse the cameras' clouds into one averaged cloud P'.
 
     Parameters
@@ -483,6 +545,13 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
         |cos incidence| = |n . v| / (|n| |v|), how squarely its camera saw the surface; without
         normals (or without view_dirs) all valid members weigh the same. An output whose
         members all have weight 0 takes their plain mean.
+    sigma : sequence of k (n_i,) array_like of float, optional
+        The predicted standard deviation of every point (``CameraPoints.sigma``, mm), finite
+        and > 0, for every cloud or for none (all entries None is the same as none). Each
+        output is then the inverse-variance weighted mean of its members (weights 1/sigma²),
+        so a camera that saw the surface edge-on counts for less, and ``sigma`` of the result
+        holds 1/sqrt(sum 1/sigma²). Which points average together, the counts, inverse and
+        normals do not change; without ``sigma`` the points are the plain means, bit for bit.
     region_size : float, optional
         The region size s > 0. Default: the paper's reading s = min_i d(P_i), taken over the
         clouds with d > 0.
@@ -507,7 +576,7 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
         may break exact ties between candidate distances among coincident points differently.
         With ``colors``: ``colors`` (m, 3) uint8 and ``color_valid`` (m,) bool, an output being
         invalid exactly when none of its members has a valid colour; without (or when every
-        entry is None), both None.
+        entry is None), both None. With ``sigma``: ``sigma`` (m,) float64, else None.
 
     Raises
     ------
@@ -522,7 +591,8 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
         (:data:`MAX_COINCIDENT_PAIRS`: 31,623 copies of one point; ``"grid"`` averages them in
         O(n log n)); colours, validity or view_dirs whose shape does not match their cloud,
         colours outside 0..255 (integers) or 0..1 (floats), NaN, zero-length view_dirs,
-        ``color_valid`` without ``colors``.
+        ``color_valid`` without ``colors``; ``sigma`` of the wrong shape, not finite or <= 0,
+        or given for some clouds but None for others (a TypeError when not real numbers).
 
     Examples
     --------
@@ -539,12 +609,19 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
     >>> out = average_clouds([a, b], colors=[red, np.zeros_like(red)])
     >>> out.colors[0].tolist(), out.color_valid.tolist()
     ([188, 0, 0], [True, True, True])
+
+    With sigma, the point of half the sigma (0.1 against 0.2) weighs four times as much:
+
+    >>> out = average_clouds([a, b], sigma=[np.full(3, 0.1), np.full(3, 0.2)])
+    >>> round(float(out.points[0, 0]), 4), round(float(out.sigma[0]), 4)
+    (0.02, 0.0894)
     """
     pts, nrm = as_clouds(clouds, normals)
     region_size, match_radius, origin = as_options(method, region_size, match_radius, origin)
     sizes = [len(p) for p in pts]
     linear, valid = _checked_colours(colors, color_valid, sizes)
     weight = _incidence_weights(view_dirs, nrm, sizes)
+    sig = _checked_sigma(sigma, sizes)
 
     trees = [spacing.spatial_tree(p) for p in pts]
     if method != "grid":
@@ -563,4 +640,4 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
     inverse = [group[offsets[i]:offsets[i + 1]] for i in range(len(pts))]
     result = _averaged(method, out, out_n if nrm is not None else None, counts, inverse, s,
                        max_shift, d_clouds)
-    return _coloured(result, allp, linear, valid, weight)
+    return _coloured(_sigma_weighted(result, allp, sig), allp, linear, valid, weight)

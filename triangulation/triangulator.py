@@ -9,7 +9,9 @@ For a stripe centre ``(u, v)`` seen by ``camera`` at platform angle ``θ``:
 3. rotate back by the platform angle about the turntable axis:
    ``X_obj = a + R(θ)ᵀ (X - a)``;
 4. the view direction ``(C - X) / |C - X|`` is rotated the same way, so each point knows where
-   the camera that saw it was (for normal orientation and for per-camera clouds).
+   the camera that saw it was (for normal orientation and for per-camera clouds);
+5. each point's predicted standard deviation (:func:`triangulation.point_sigma`: the stripe
+   centre's Cramér–Rao bound through the intersection's sensitivity) goes with it as ``sigma``.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from ._config import PARALLEL_TOL
 from ._types import CameraPoints, LaserLine
 from ._validate import as_int, as_scalar, rows_at
 from .camera import CameraModel
+from .confidence import DEFAULT_PIXEL_FLOOR, point_sigma
 from .geometry import LaserPlane, TurntableAxis
 
 __all__ = ["triangulate", "intersect_plane"]
@@ -54,7 +57,8 @@ def intersect_plane(origin, directions, plane):
     return out
 
 
-def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=0):
+def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=0,
+                pixel_floor=DEFAULT_PIXEL_FLOOR):
     """Triangulate one profiled stripe into object-frame points.
 
     Parameters
@@ -69,13 +73,18 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
         Platform angle of this frame in radians.
     camera_index, frame : int
         Provenance stored with every point.
+    pixel_floor : float
+        Floor of the stripe centre's standard deviation in pixels, for ``sigma``
+        (:func:`triangulation.stripe_sigma`).
 
     Returns
     -------
     CameraPoints
         One point per stripe sample whose ray meets the plane in front of the camera (samples whose
         ray is parallel to the plane or undistortion fails are dropped, so ``len`` may be less than
-        ``len(line)``).
+        ``len(line)``), with ``sigma`` (n,) float64: each point's predicted standard deviation in
+        world units (:func:`triangulation.point_sigma`). The points are those of the rays alone:
+        ``sigma`` changes none of them.
 
     Raises
     ------
@@ -102,8 +111,9 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
     angle = as_scalar(angle, "angle")
     camera_index = as_int(camera_index, "camera_index", minimum=0)
     frame = as_int(frame, "frame", minimum=0)
+    sigma = point_sigma(line, camera, plane, pixel_floor=pixel_floor)
     if len(line) == 0:
-        return CameraPoints.empty()
+        return CameraPoints.empty()._replace(sigma=sigma)
     pixels = line.pixels
     dirs = camera.pixel_rays(pixels)
     center = camera.center
@@ -120,4 +130,5 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
     return CameraPoints(np.ascontiguousarray(obj), np.ascontiguousarray(view_obj),
                         np.full(n, camera_index, dtype=np.int64),
                         np.full(n, frame, dtype=np.int64),
-                        line.rows[ok].astype(np.int64), line.cols[ok].astype(np.float64))
+                        line.rows[ok].astype(np.int64), line.cols[ok].astype(np.float64),
+                        sigma=np.ascontiguousarray(sigma[ok]))

@@ -1,0 +1,227 @@
+"""Per-point confidence: the predicted standard deviation of a triangulated point, in mm.
+
+A stripe point's error comes from the error of its sub-pixel centre. For a Gaussian stripe of
+width σ_w (pixels) and peak height A over white noise of std σ_n, the Cramér–Rao bound on the
+centre is (Fisher information of the sampled profile; the centre decouples from amplitude,
+width and offset by symmetry)
+
+    σ_c = (σ_n / A) · sqrt(2 σ_w / √π)  pixels,
+
+which the profiler's default ``"fit"`` estimator reaches (docs/triangulation.md); the other
+estimators lie 1.3–2× above it. :class:`LaserLine` carries ``quality = A / σ_n`` and ``width =
+σ_w`` per sample, so the bound needs nothing else. A floor ``pixel_floor`` (added in
+quadrature) stands for what the bound cannot see: calibration residuals, speckle, a noise-free
+image whose estimated noise is 0.
+
+A shift of the centre by one pixel along the scan line moves the ray ``X(s) = C + s d(u)`` and
+with it the intersection with the laser plane ``n·X = c``:
+
+    dX/du = s · (dd/du − (n·dd/du) / (n·d) · d),   s = (c − n·C) / (n·d),
+
+a displacement inside the laser plane, mostly along the camera ray, that grows without bound
+as the ray grazes the plane (``n·d → 0``). ``dd/du`` comes from the lens model's Jacobian at the
+undistorted coordinates, so distortion is accounted for. The point's sigma is
+``|dX/du| · sqrt(σ_c² + pixel_floor²)``: the standard deviation of its position (in the units of
+the calibration, mm for this project's rigs) along that direction.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ._camera_kernels import _distort_jacobian
+from ._config import NUMBA_FLAGS, PARALLEL_TOL
+from ._types import LaserLine
+from ._validate import as_scalar
+from .camera import CameraModel
+from .geometry import LaserPlane
+
+__all__ = ["stripe_sigma", "depth_per_pixel", "point_sigma", "DEFAULT_PIXEL_FLOOR"]
+
+#: Default floor of the stripe centre's standard deviation, in pixels, added in quadrature to
+#: the Cramér–Rao bound, so that a noise-free image (estimated noise 0, ``quality`` infinite)
+#: still gives a finite, positive sigma. At the default it raises the prediction by at most
+#: 32 % for stripes of 100 times the noise (the bound then is 0.012 px for a 1.2 px stripe);
+#: give 0 for the bound alone, or a calibration's reprojection residual for a real rig.
+DEFAULT_PIXEL_FLOOR = 0.01
+
+#: Stripe widths below this (pixels) are taken as this: below about one pixel the sampled
+#: profile's bound depends on the sub-pixel phase and the closed form underestimates it.
+_MIN_WIDTH = 1.0
+
+
+def _checked_line(line):
+    if not isinstance(line, LaserLine):
+        raise TypeError(f"line must be a LaserLine, got {type(line).__name__}")
+    return line
+
+
+def stripe_sigma(line, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
+    """Standard deviation of every stripe centre of ``line``, in pixels.
+
+    Parameters
+    ----------
+    line : LaserLine
+        From :func:`find_laser_line`.
+    pixel_floor : float
+        Added in quadrature (>= 0, pixels); see :data:`DEFAULT_PIXEL_FLOOR`.
+
+    Returns
+    -------
+    (k,) float64
+        ``sqrt(σ_c² + pixel_floor²)`` with ``σ_c = sqrt(2 max(width, 1) / √π) / quality``;
+        infinite where ``quality`` is not positive (no evidence).
+
+    Raises
+    ------
+    TypeError
+        ``line`` not a LaserLine.
+    ValueError
+        ``pixel_floor`` negative or not finite.
+
+    Examples
+    --------
+    >>> from triangulation import LaserLine
+    >>> line = LaserLine(np.array([0]), np.array([10.0]), np.array([1.6]), np.array([50.0]),
+    ...                  np.array([100.0]))
+    >>> round(float(stripe_sigma(line, pixel_floor=0.0)[0]), 5)
+    0.01344
+    """
+    line = _checked_line(line)
+    floor = as_scalar(pixel_floor, "pixel_floor")
+    if floor < 0:
+        raise ValueError(f"pixel_floor must be >= 0, got {floor}")
+    width = np.maximum(np.nan_to_num(line.width, nan=_MIN_WIDTH), _MIN_WIDTH)
+    quality = np.asarray(line.quality, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crlb = np.where(quality > 0, np.sqrt(2.0 * width / math.sqrt(math.pi)) / quality, np.inf)
+    return np.hypot(crlb, floor)
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _depth_per_pixel_kernel(xy, fx, fy, dist, rot, center, normal, offset, axis, out):
+    """|dX/du| of the ray-plane intersection for every undistorted ``xy`` (n, 2); NaN where the
+    ray meets the plane behind the camera, runs parallel to it, or ``xy`` is NaN."""
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    nc = normal[0] * center[0] + normal[1] * center[1] + normal[2] * center[2]
+    for i in range(xy.shape[0]):
+        x = xy[i, 0]
+        y = xy[i, 1]
+        jxx, jxy, jyx, jyy = _distort_jacobian(x, y, k1, k2, p1, p2, k3)
+        det = jxx * jyy - jxy * jyx
+        if not (det != 0.0 and math.isfinite(det)):   # at the lens model's fold, or NaN xy
+            out[i] = np.nan
+            continue
+        if axis == 0:      # d(x, y)/du = J⁻¹ e_u / fx
+            dx = jyy / det / fx
+            dy = -jyx / det / fx
+        else:              # d(x, y)/dv = J⁻¹ e_v / fy
+            dx = -jxy / det / fy
+            dy = jxx / det / fy
+        # world direction d = Rᵀ (x, y, 1) and its derivative Rᵀ (dx, dy, 0)
+        d0 = rot[0, 0] * x + rot[1, 0] * y + rot[2, 0]
+        d1 = rot[0, 1] * x + rot[1, 1] * y + rot[2, 1]
+        d2 = rot[0, 2] * x + rot[1, 2] * y + rot[2, 2]
+        e0 = rot[0, 0] * dx + rot[1, 0] * dy
+        e1 = rot[0, 1] * dx + rot[1, 1] * dy
+        e2 = rot[0, 2] * dx + rot[1, 2] * dy
+        nd = normal[0] * d0 + normal[1] * d1 + normal[2] * d2
+        length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if not abs(nd) > PARALLEL_TOL * length:
+            out[i] = np.nan
+            continue
+        s = (offset - nc) / nd
+        if not (s > 0.0 and math.isfinite(s)):
+            out[i] = np.nan
+            continue
+        ne = normal[0] * e0 + normal[1] * e1 + normal[2] * e2
+        r = ne / nd
+        g0 = e0 - r * d0
+        g1 = e1 - r * d1
+        g2 = e2 - r * d2
+        out[i] = s * math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+
+
+def depth_per_pixel(line, camera, plane):
+    """How far each stripe point moves per pixel of error in its sub-pixel centre.
+
+    Parameters
+    ----------
+    line : LaserLine
+        The stripe, in ``camera``'s (distorted) pixel coordinates.
+    camera : CameraModel
+    plane : LaserPlane
+        The laser plane in the world frame.
+
+    Returns
+    -------
+    (k,) float64
+        ``|dX/du|`` in world units per pixel (``u`` the sub-pixel coordinate along the scan
+        line: the column for ``axis="rows"``, the row for ``axis="cols"``); NaN where the ray
+        misses the plane (parallel, or behind the camera) or undistortion fails, the samples
+        :func:`triangulate` drops.
+
+    Raises
+    ------
+    TypeError
+        Arguments of the wrong type.
+    """
+    line = _checked_line(line)
+    if not isinstance(camera, CameraModel):
+        raise TypeError(f"camera must be a CameraModel, got {type(camera).__name__}")
+    if not isinstance(plane, LaserPlane):
+        raise TypeError(f"plane must be a LaserPlane, got {type(plane).__name__}")
+    out = np.empty(len(line), dtype=np.float64)
+    if len(line) == 0:
+        return out
+    xy = np.ascontiguousarray(camera.undistort_pixels(line.pixels))
+    _depth_per_pixel_kernel(xy, float(camera.fx), float(camera.fy),
+                            np.ascontiguousarray(camera.distortion, dtype=np.float64),
+                            np.ascontiguousarray(camera.rotation, dtype=np.float64),
+                            np.ascontiguousarray(camera.center, dtype=np.float64),
+                            np.ascontiguousarray(plane.normal, dtype=np.float64),
+                            float(plane.offset), 1 if line.axis == "cols" else 0, out)
+    return out
+
+
+def point_sigma(line, camera, plane, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
+    """Predicted standard deviation of every stripe point's position, in world units (mm).
+
+    ``depth_per_pixel(line, camera, plane) * stripe_sigma(line, pixel_floor=...)``: the
+    stripe centre's Cramér–Rao bound (plus the floor) carried through the ray-plane
+    intersection. See the module docstring and docs/confidence.md.
+
+    Parameters
+    ----------
+    line : LaserLine
+    camera : CameraModel
+    plane : LaserPlane
+    pixel_floor : float
+        See :func:`stripe_sigma`.
+
+    Returns
+    -------
+    (k,) float64
+        One value per stripe sample; NaN where :func:`triangulate` drops the sample.
+
+    Raises
+    ------
+    TypeError
+        Arguments of the wrong type.
+    ValueError
+        ``pixel_floor`` negative or not finite.
+
+    Examples
+    --------
+    >>> from triangulation import CameraModel, LaserPlane, LaserLine
+    >>> cam = CameraModel.look_at((200, 0, 400), (0, 0, 0), fx=1000, width=640, height=480)
+    >>> line = LaserLine(np.array([239]), np.array([320.0]), np.array([1.6]),
+    ...                  np.array([50.0]), np.array([100.0]))
+    >>> sig = point_sigma(line, cam, LaserPlane((1, 0, 0), 0.0))
+    >>> bool(0.0 < sig[0] < 0.1)
+    True
+    """
+    px = stripe_sigma(line, pixel_floor=pixel_floor)
+    return depth_per_pixel(line, camera, plane) * px
