@@ -17,7 +17,7 @@ as the real work (types, not sizes, decide what Numba compiles):
 
 ``scan``        the virtual rig and the scan loop: rendering, the laser-line profiler, the
                 camera model, triangulation, the scan's normals
-``average``     the averaging routine and d(P)
+``average``     the averaging routine (with and without colours) and d(P)
 ``mesh``        Ball-Pivoting with given normals, the mesh audit, the preview renderer
 ``reconstruct`` Ball-Pivoting with given and with estimated normals (``bpa reconstruct``)
 
@@ -63,6 +63,7 @@ COMMAND_UNITS = {
     "demo": ("mesh", "scan", "average"),
     "experiment": ("mesh", "scan", "average"),
     "scan": ("scan",),
+    "fuse": ("mesh", "average"),
     "average": ("average",),
     "reconstruct": ("reconstruct",),
     "bench": ("reconstruct",),
@@ -166,6 +167,13 @@ def _two_cameras(n: int = 600):
 def _warm_average(folder: Path) -> None:
     clouds, normals = _two_cameras()
     average_clouds(clouds, normals=normals)
+    # a scan with colour averages the colours too (sRGB uint8, a validity mask, and each
+    # camera's view directions to weight them)
+    rng = np.random.default_rng(1)
+    colors = [rng.integers(0, 256, size=(len(c), 3), dtype=np.uint8) for c in clouds]
+    average_clouds(clouds, normals=normals, colors=colors,
+                   color_valid=[np.ones(len(c), dtype=bool) for c in clouds],
+                   view_dirs=[-nrm for nrm in normals])
     mean_spacing(np.concatenate(clouds))
 
 
