@@ -50,12 +50,37 @@ DEFAULT_PIXEL_FLOOR = 0.01
 #: Stripe widths below this (pixels) are taken as this: below about one pixel the sampled
 #: profile's bound depends on the sub-pixel phase and the closed form underestimates it.
 _MIN_WIDTH = 1.0
+_SQRT_PI = math.sqrt(math.pi)
 
 
 def _checked_line(line):
     if not isinstance(line, LaserLine):
         raise TypeError(f"line must be a LaserLine, got {type(line).__name__}")
     return line
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _centre_sigma(width, quality, floor):
+    """sqrt(σ_c² + floor²) of one stripe centre, σ_c = sqrt(2 max(width, 1) / √π) / quality
+    (infinite when quality is not positive)."""
+    if not quality > 0.0:
+        return np.inf
+    w = width if width > _MIN_WIDTH else _MIN_WIDTH   # NaN width -> the minimum too
+    crlb = math.sqrt(2.0 * w / _SQRT_PI) / quality
+    return math.hypot(crlb, floor)
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _stripe_sigma_kernel(width, quality, floor, out):
+    for i in range(width.shape[0]):
+        out[i] = _centre_sigma(width[i], quality[i], floor)
+
+
+def _checked_floor(pixel_floor):
+    floor = as_scalar(pixel_floor, "pixel_floor")
+    if floor < 0:
+        raise ValueError(f"pixel_floor must be >= 0, got {floor}")
+    return floor
 
 
 def stripe_sigma(line, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
@@ -90,28 +115,34 @@ def stripe_sigma(line, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
     0.01344
     """
     line = _checked_line(line)
-    floor = as_scalar(pixel_floor, "pixel_floor")
-    if floor < 0:
-        raise ValueError(f"pixel_floor must be >= 0, got {floor}")
-    width = np.maximum(np.nan_to_num(line.width, nan=_MIN_WIDTH), _MIN_WIDTH)
-    quality = np.asarray(line.quality, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        crlb = np.where(quality > 0, np.sqrt(2.0 * width / math.sqrt(math.pi)) / quality, np.inf)
-    return np.hypot(crlb, floor)
+    floor = _checked_floor(pixel_floor)
+    out = np.empty(len(line), dtype=np.float64)
+    _stripe_sigma_kernel(np.ascontiguousarray(line.width, dtype=np.float64),
+                         np.ascontiguousarray(line.quality, dtype=np.float64), floor, out)
+    return out
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _depth_per_pixel_kernel(xy, fx, fy, dist, rot, center, normal, offset, axis, out):
-    """|dX/du| of the ray-plane intersection for every undistorted ``xy`` (n, 2); NaN where the
-    ray meets the plane behind the camera, runs parallel to it, or ``xy`` is NaN."""
+def _sigma_kernel(dirs, width, quality, floor, with_stripe, fx, fy, dist, rot, center, normal,
+                  offset, axis, out):
+    """|dX/du| of the ray-plane intersection for every world ray direction ``dirs`` (n, 3),
+    times the centre's sigma when ``with_stripe``; NaN where the ray meets the plane behind
+    the camera, runs parallel to it, or ``dirs`` is NaN (undistortion failed)."""
     k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
     nc = normal[0] * center[0] + normal[1] * center[1] + normal[2] * center[2]
-    for i in range(xy.shape[0]):
-        x = xy[i, 0]
-        y = xy[i, 1]
+    for i in range(dirs.shape[0]):
+        # undistorted normalised coordinates (x, y) = camera-frame direction R d over its z
+        c0 = rot[0, 0] * dirs[i, 0] + rot[0, 1] * dirs[i, 1] + rot[0, 2] * dirs[i, 2]
+        c1 = rot[1, 0] * dirs[i, 0] + rot[1, 1] * dirs[i, 1] + rot[1, 2] * dirs[i, 2]
+        c2 = rot[2, 0] * dirs[i, 0] + rot[2, 1] * dirs[i, 1] + rot[2, 2] * dirs[i, 2]
+        if not c2 > 0.0:
+            out[i] = np.nan
+            continue
+        x = c0 / c2
+        y = c1 / c2
         jxx, jxy, jyx, jyy = _distort_jacobian(x, y, k1, k2, p1, p2, k3)
         det = jxx * jyy - jxy * jyx
-        if not (det != 0.0 and math.isfinite(det)):   # at the lens model's fold, or NaN xy
+        if not (det != 0.0 and math.isfinite(det)):   # at the lens model's fold
             out[i] = np.nan
             continue
         if axis == 0:      # d(x, y)/du = J⁻¹ e_u / fx
@@ -142,6 +173,35 @@ def _depth_per_pixel_kernel(xy, fx, fy, dist, rot, center, normal, offset, axis,
         g1 = e1 - r * d1
         g2 = e2 - r * d2
         out[i] = s * math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        if with_stripe:
+            out[i] *= _centre_sigma(width[i], quality[i], floor)
+
+
+def _checked_geometry(line, camera, plane):
+    line = _checked_line(line)
+    if not isinstance(camera, CameraModel):
+        raise TypeError(f"camera must be a CameraModel, got {type(camera).__name__}")
+    if not isinstance(plane, LaserPlane):
+        raise TypeError(f"plane must be a LaserPlane, got {type(plane).__name__}")
+    return line
+
+
+def _sigma_of_rays(line, camera, plane, dirs, floor, with_stripe=True):
+    """The kernel on checked arguments and ``dirs = camera.pixel_rays(line.pixels)`` (which
+    :func:`triangulate` has already computed)."""
+    out = np.empty(len(line), dtype=np.float64)
+    if len(line) == 0:
+        return out
+    _sigma_kernel(np.ascontiguousarray(dirs, dtype=np.float64),
+                  np.ascontiguousarray(line.width, dtype=np.float64),
+                  np.ascontiguousarray(line.quality, dtype=np.float64), floor, with_stripe,
+                  float(camera.fx), float(camera.fy),
+                  np.ascontiguousarray(camera.distortion, dtype=np.float64),
+                  np.ascontiguousarray(camera.rotation, dtype=np.float64),
+                  np.ascontiguousarray(camera.center, dtype=np.float64),
+                  np.ascontiguousarray(plane.normal, dtype=np.float64),
+                  float(plane.offset), 1 if line.axis == "cols" else 0, out)
+    return out
 
 
 def depth_per_pixel(line, camera, plane):
@@ -168,22 +228,9 @@ def depth_per_pixel(line, camera, plane):
     TypeError
         Arguments of the wrong type.
     """
-    line = _checked_line(line)
-    if not isinstance(camera, CameraModel):
-        raise TypeError(f"camera must be a CameraModel, got {type(camera).__name__}")
-    if not isinstance(plane, LaserPlane):
-        raise TypeError(f"plane must be a LaserPlane, got {type(plane).__name__}")
-    out = np.empty(len(line), dtype=np.float64)
-    if len(line) == 0:
-        return out
-    xy = np.ascontiguousarray(camera.undistort_pixels(line.pixels))
-    _depth_per_pixel_kernel(xy, float(camera.fx), float(camera.fy),
-                            np.ascontiguousarray(camera.distortion, dtype=np.float64),
-                            np.ascontiguousarray(camera.rotation, dtype=np.float64),
-                            np.ascontiguousarray(camera.center, dtype=np.float64),
-                            np.ascontiguousarray(plane.normal, dtype=np.float64),
-                            float(plane.offset), 1 if line.axis == "cols" else 0, out)
-    return out
+    line = _checked_geometry(line, camera, plane)
+    dirs = camera.pixel_rays(line.pixels) if len(line) else np.empty((0, 3))
+    return _sigma_of_rays(line, camera, plane, dirs, 0.0, with_stripe=False)
 
 
 def point_sigma(line, camera, plane, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
@@ -223,5 +270,7 @@ def point_sigma(line, camera, plane, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
     >>> bool(0.0 < sig[0] < 0.1)
     True
     """
-    px = stripe_sigma(line, pixel_floor=pixel_floor)
-    return depth_per_pixel(line, camera, plane) * px
+    line = _checked_geometry(line, camera, plane)
+    floor = _checked_floor(pixel_floor)
+    dirs = camera.pixel_rays(line.pixels) if len(line) else np.empty((0, 3))
+    return _sigma_of_rays(line, camera, plane, dirs, floor)

@@ -21,7 +21,7 @@ from ._config import PARALLEL_TOL
 from ._types import CameraPoints, LaserLine
 from ._validate import as_int, as_scalar, rows_at
 from .camera import CameraModel
-from .confidence import DEFAULT_PIXEL_FLOOR, point_sigma
+from .confidence import DEFAULT_PIXEL_FLOOR, _checked_floor, _sigma_of_rays
 from .geometry import LaserPlane, TurntableAxis
 
 __all__ = ["triangulate", "intersect_plane"]
@@ -111,11 +111,12 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
     angle = as_scalar(angle, "angle")
     camera_index = as_int(camera_index, "camera_index", minimum=0)
     frame = as_int(frame, "frame", minimum=0)
-    sigma = point_sigma(line, camera, plane, pixel_floor=pixel_floor)
+    floor = _checked_floor(pixel_floor)
     if len(line) == 0:
-        return CameraPoints.empty()._replace(sigma=sigma)
+        return CameraPoints.empty()._replace(sigma=np.empty(0, dtype=np.float64))
     pixels = line.pixels
     dirs = camera.pixel_rays(pixels)
+    sigma = _sigma_of_rays(line, camera, plane, dirs, floor)
     center = camera.center
     world = intersect_plane(center, dirs, plane)
     ok = np.isfinite(world).all(axis=1) & np.isfinite(dirs).all(axis=1)
@@ -131,4 +132,4 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
                         np.full(n, camera_index, dtype=np.int64),
                         np.full(n, frame, dtype=np.int64),
                         line.rows[ok].astype(np.int64), line.cols[ok].astype(np.float64),
-                        sigma=np.ascontiguousarray(sigma[ok]))
+                        sigma=sigma[ok])
