@@ -298,3 +298,38 @@ def test_rays_parallel_to_the_plane_have_no_sigma_and_no_error():
                      np.full(2, 30.0))
     sig = point_sigma(line, cam, plane)
     assert np.isnan(sig[0]) and np.isfinite(sig[1])
+
+
+def _rendered_cloud(angle_deg, rng, noise=0.02, width=1.6):
+    """The triangulated points of a rendered stripe on the line x = 0, z = 5 + 0.3 y."""
+    cam = _camera(angle_deg)
+    t = np.linspace(-200, 200, 2001)
+    uv = cam.project(np.column_stack([np.zeros_like(t), t, 5 + 0.3 * t]))
+    o = np.argsort(uv[:, 1])
+    u = np.interp(np.arange(HEIGHT, dtype=np.float64), uv[o, 1], uv[o, 0], left=np.nan,
+                  right=np.nan)
+    u[(u < 15) | (u > WIDTH - 15)] = np.nan
+    img = stripe_image(HEIGHT, WIDTH, u, sigma=width, amplitude=1.0, noise=noise, rng=rng)
+    return triangulate(find_laser_line(img, baseline="flat"), cam, PLANE, TurntableAxis(), 0.0)
+
+
+def _off_line(points):
+    d = np.array([0.0, 1.0, 0.3]) / math.hypot(1.0, 0.3)
+    q = points - [0.0, 0.0, 5.0]
+    return np.linalg.norm(q - (q @ d)[:, None] * d, axis=1)
+
+
+def test_triangulated_sigma_weights_the_better_camera_end_to_end():
+    # one camera at 60° to the laser plane, one at 12° (its rays nearly graze the plane)
+    rng = np.random.default_rng(2)
+    a, b = _rendered_cloud(60, rng), _rendered_cloud(12, rng)
+    weighted = averaging.average_clouds([a.points, b.points], sigma=[a.sigma, b.sigma])
+    equal = averaging.average_clouds([a.points, b.points])
+    m = weighted.merged
+    assert m.mean() > 0.8
+
+    def rms(points):
+        return math.sqrt(np.mean(_off_line(points[m]) ** 2))
+
+    assert rms(weighted.points) < 0.9 * rms(equal.points)
+    assert 0.5 < math.sqrt(np.mean(weighted.sigma[m] ** 2)) / rms(weighted.points) < 2.0
