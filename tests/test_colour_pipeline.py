@@ -2,6 +2,7 @@
 the mesh, its files and the preview, and the report measures them against the truth."""
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -368,10 +369,15 @@ def test_bpa_average_writes_the_averaged_colours(tmp_path, capsys):
 
     paths, clouds, normals = _write_camera_plys(tmp_path, True)
     out = tmp_path / "avg.ply"
-    assert main(["average", *map(str, paths), "-o", str(out)]) == 0
-    assert "points coloured (averaged in linear light)" in capsys.readouterr().out
-    data = read_points(out)
     expect = P.average(clouds, normals)
+    k, m = int(np.count_nonzero(expect.color_valid)), len(expect.points)
+    assert main(["average", *map(str, paths), "-o", str(out)]) == 0
+    assert f"colour : {k} of {m} points coloured (averaged in linear light), {m - k} without" \
+        in capsys.readouterr().out
+    assert 0 < k < m   # the points whose every sample was invalid have none
+    assert main(["average", *map(str, paths), "-o", str(out), "--json", "--force"]) == 0
+    assert json.loads(capsys.readouterr().out)["colored"] == k
+    data = read_points(out)
     colors, valid = P.point_colors(data)
     np.testing.assert_array_equal(data.points, expect.points)
     np.testing.assert_array_equal(colors, expect.colors)
@@ -380,7 +386,8 @@ def test_bpa_average_writes_the_averaged_colours(tmp_path, capsys):
     grey = tmp_path / "grey"
     grey.mkdir()
     gpaths, _, _ = _write_camera_plys(grey, False)
-    assert main(["average", *map(str, gpaths), "-o", str(grey / "avg.ply"), "-q"]) == 0
+    assert main(["average", *map(str, gpaths), "-o", str(grey / "avg.ply"), "--json"]) == 0
+    assert "colored" not in json.loads(capsys.readouterr().out)
     g = read_points(grey / "avg.ply")
     assert g.colors is None
     np.testing.assert_array_equal(g.points, data.points)

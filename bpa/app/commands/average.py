@@ -60,12 +60,13 @@ def run(args) -> int:
         "region_size": float(out.region_size), "method": out.method, "max_shift": float(out.max_shift),
         "d_measured": float(out.d_measured), "d_estimate": float(out.d_estimate),
         "points": int(len(out.points)), "merged": int(np.count_nonzero(out.merged)),
-        "colored": None if out.colors is None else int(np.count_nonzero(out.color_valid)),
         "radius_factor": c,
         "radius": float(ball_radius(c, out.d_measured)) if out.d_measured > 0 else None,
         "radius_paper": float(ball_radius(c, out.d_estimate)) if out.d_estimate > 0 else None,
         "output": str(output),
     }
+    if out.colors is not None:   # only for coloured clouds: the output of others is as before
+        result["colored"] = int(np.count_nonzero(out.color_valid))
     if args.json:
         print(json.dumps(json_safe(result), indent=1, allow_nan=False))
     elif not args.quiet:
