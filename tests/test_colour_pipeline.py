@@ -174,6 +174,16 @@ def test_render_brightens_dark_colours_by_one_gain_and_never_darkens():
     assert (lit >= plain.astype(int) - 1).all()
 
 
+def test_render_draws_the_back_of_a_coloured_mesh_magenta():
+    v, f = _square()
+    kw = dict(azimuth=0.0, elevation=0.0, width=40, height=40, supersample=1)
+    brown = np.tile(np.array([[150, 80, 40]], np.uint8), (4, 1))
+    plain = render(v, f[:, ::-1], **kw)[20, 20].astype(int)
+    coloured = render(v, f[:, ::-1], colors=brown, **kw)[20, 20].astype(int)
+    assert plain[0] > plain[1] > plain[2]                                  # orange
+    assert coloured[0] > coloured[1] + 80 and coloured[2] > coloured[1] + 80   # magenta
+
+
 def test_render_interpolates_colours_in_linear_light():
     v, f = _square()
     # left edge black, right edge white: half-way across the linear mean 0.5, sRGB 188, not 128

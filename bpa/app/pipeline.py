@@ -999,7 +999,7 @@ def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radiu
                  f"mesh->truth Hausdorff {dist['mesh_to_truth']['hausdorff']:.3g} mm, "
                  f"RMS {dist['mesh_to_truth']['rms']:.3g} mm" if dist["mesh_to_truth"] else "empty mesh",
                  *_color_title(color),
-                 "orange: back side, seen through holes"]
+                 ("magenta" if m.colors is not None else "orange") + ": back side, seen through holes"]
         paths["preview.png"] = stages.timed("preview", save_preview, m, folder / "preview.png", title=title,
                                             force=True, views=PREVIEW_VIEWS, width=560, height=600,
                                             color_valid=av.color_valid)

@@ -25,6 +25,9 @@ __all__ = ["render", "save_preview", "tile"]
 #: Surface colours (linear 0..1 RGB): the outside (normal side) and the back side.
 FRONT_COLOUR = (0.78, 0.80, 0.86)
 BACK_COLOUR = (0.85, 0.45, 0.30)
+#: The back side of a mesh drawn with its vertex colours: magenta, which the orange of an
+#: uncoloured back side would not be against the browns and oranges of real objects.
+COLOURED_BACK_COLOUR = (0.75, 0.10, 0.75)
 
 #: Vertex colours are drawn brightened by one gain, so that a scan taken under dim light is
 #: seen: the gain takes the :data:`DISPLAY_QUANTILE` quantile of the shown vertices' brightest
@@ -120,8 +123,8 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
     Returns
     -------
     (height, width, 3) uint8
-        sRGB image. The outside of the surface is grey-blue (or its vertex colours), its back
-        side (seen through holes) orange.
+        sRGB image. The outside of the surface is grey-blue, its back side (seen through holes)
+        orange; with ``colors`` the outside has its vertex colours and the back side is magenta.
 
     Raises
     ------
@@ -194,7 +197,8 @@ def render(vertices, faces, *, normals=None, width: int = 800, height: int = 600
             W, H, zbuf, ibuf, bbuf)
     hit = np.isfinite(zbuf)
     front = np.asarray(FRONT_COLOUR) if albedo is None else ibuf[..., 1:]
-    colour = np.where(bbuf[..., None], np.asarray(BACK_COLOUR), front)
+    back_colour = BACK_COLOUR if albedo is None else COLOURED_BACK_COLOUR
+    colour = np.where(bbuf[..., None], np.asarray(back_colour), front)
     shaded = np.clip(colour * ibuf[..., :1], 0.0, 1.0)
     # Soft contact shadow of the silhouette, offset down-right, under the object.
     shadow = _box_blur(hit.astype(np.float64), max(2, W // 160))
