@@ -170,6 +170,10 @@ def test_confidence_arguments_are_checked():
         stripe_sigma(line, pixel_floor=-0.1)
     with pytest.raises(ValueError, match="pixel_floor must be >= 0"):
         triangulate(line, cam, PLANE, TurntableAxis(), 0.0, pixel_floor=-1)
+    with pytest.raises(ValueError, match="pixel_floor must be finite"):
+        point_sigma(line, cam, PLANE, pixel_floor=float("nan"))
+    with pytest.raises(TypeError, match="pixel_floor must be a real number"):
+        stripe_sigma(line, pixel_floor="0.1")
 
 
 # ------------------------------------------------------------------ inverse-variance averaging
