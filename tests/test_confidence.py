@@ -337,3 +337,32 @@ def test_triangulated_sigma_weights_the_better_camera_end_to_end():
 
     assert rms(weighted.points) < 0.9 * rms(equal.points)
     assert 0.5 < math.sqrt(np.mean(weighted.sigma[m] ** 2)) / rms(weighted.points) < 2.0
+
+
+def _decile_table(mix=((15, 35, 60), (0.01, 0.03, 0.1), (1.2, 2.5))):
+    """Points of rendered stripes over angles x noise levels x widths (default floor), split
+    into deciles of sigma: (measured RMS error, RMS sigma, RMS of error / sigma) per decile."""
+    err, sig = [], []
+    for a in mix[0]:
+        for n in mix[1]:
+            for w in mix[2]:
+                e, s = _stripe_errors(a, n, w, 0.01, frames=1, seed=a + int(n * 1000))
+                err.append(e)
+                sig.append(s)
+    err, sig = np.concatenate(err), np.concatenate(sig)
+    rows = []
+    for idx in np.array_split(np.argsort(sig, kind="stable"), 10):
+        rows.append((math.sqrt(np.mean(err[idx] ** 2)), math.sqrt(np.mean(sig[idx] ** 2)),
+                     math.sqrt(np.mean((err[idx] / sig[idx]) ** 2))))
+    return np.array(rows)
+
+
+def test_sigma_deciles_predict_the_error():
+    table = _decile_table()
+    measured, predicted, z = table.T
+    assert measured[-1] > 5 * measured[0]
+    assert np.all((0.5 < z) & (z < 2.0)), z
+    # the top decile's RMS sigma is ruled by a few points whose fit lost its amplitude
+    # (sigma of mm where the error is 0.5 mm): they count in z, not here
+    ratio = predicted[:-1] / measured[:-1]
+    assert np.all((0.5 < ratio) & (ratio < 2.0)), ratio
