@@ -47,9 +47,9 @@ from ._certainty import TIE, uncertain_flags
 from ._checks import as_clouds, as_options, positive_int
 from ._kernels import _accumulate, _greedy_clusters, _sort_groups
 from .merge import (AveragedCloud, _averaged, _candidate_edges, _canonical_order,
-                    _check_coincident_copies, _checked_colours, _coloured, _grid_means,
-                    _groups, _incidence_weights, _match_radius, _region_size, _sorted_edges,
-                    _stacked)
+                    _check_coincident_copies, _checked_colours, _checked_sigma, _coloured,
+                    _grid_means, _groups, _incidence_weights, _match_radius, _region_size,
+                    _sigma_weighted, _sorted_edges, _stacked)
 
 __all__ = ["average_clouds"]
 
@@ -151,7 +151,7 @@ def _match_tile_task(parts, normal_parts, gids, homes, bounds, margin, radius, m
 
 
 def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_dirs=None,
-                   region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
+                   sigma=None, region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
                    origin=None, client=None, tiles: int | None = None,
                    workers: int | None = None) -> AveragedCloud:
     """:func:`averaging.average_clouds` on Dask, tile by tile, with an identical result.
@@ -174,6 +174,10 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
         the colours of every output are then averaged from the assembled index map
         (``inverse``) by the same function, in the same canonical member order, as the
         single-machine call, so they are identical to its colours bit for bit.
+    sigma : sequence of k (n_i,) array_like of float, optional
+        As :func:`averaging.average_clouds`: per-point standard deviations (mm); each output is
+        then the inverse-variance weighted mean of its members, computed like the colours from
+        the assembled index map, identical to the single-machine result bit for bit.
     region_size : float, optional
     method : {"match", "pairs", "grid"}
     match_radius : float, optional
@@ -195,7 +199,7 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
         ``points`` (m, 3) float64 in the same order, ``normals`` (m, 3) float64 or None,
         ``counts`` (m, k) int32, ``inverse`` (k arrays (n_i,) int64), ``region_size``,
         ``max_shift``, ``d_clouds``, ``d_estimate``, ``d_measured``, ``colors`` (m, 3) uint8
-        or None and ``color_valid`` (m,) bool or None.
+        or None, ``color_valid`` (m,) bool or None and ``sigma`` (m,) float64 or None.
 
     Raises
     ------
@@ -225,13 +229,13 @@ def average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_
     True
     """
     return _average_clouds(clouds, normals=normals, colors=colors, color_valid=color_valid,
-                           view_dirs=view_dirs, region_size=region_size, method=method,
+                           view_dirs=view_dirs, sigma=sigma, region_size=region_size, method=method,
                            match_radius=match_radius, origin=origin, client=client, tiles=tiles,
                            workers=workers)[0]
 
 
 def _average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view_dirs=None,
-                    region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
+                    sigma=None, region_size=None, method=_config.DEFAULT_METHOD, match_radius=None,
                     origin=None, client=None, tiles=None, workers=None, halo=_HALO,
                     retries=_RETRIES):
     """:func:`average_clouds` and a dict of what the tiles did (``halo`` in match radii)."""
@@ -242,10 +246,11 @@ def _average_clouds(clouds, *, normals=None, colors=None, color_valid=None, view
     sizes = [len(p) for p in pts]
     linear, valid = _checked_colours(colors, color_valid, sizes)
     weight = _incidence_weights(view_dirs, nrm, sizes)
+    sig = _checked_sigma(sigma, sizes)
     result, info = _uncoloured(client, workers, pts, nrm, region_size, method, match_radius,
                                origin, tiles, halo, retries)
-    allp = np.concatenate(pts) if linear is not None else None
-    return _coloured(result, allp, linear, valid, weight), info
+    allp = np.concatenate(pts) if (linear is not None or sig is not None) else None
+    return _coloured(_sigma_weighted(result, allp, sig), allp, linear, valid, weight), info
 
 
 def _uncoloured(client, workers, pts, nrm, region_size, method, match_radius, origin, tiles,

@@ -301,3 +301,19 @@ def test_match_refuses_more_coincident_copies_than_it_can_search(client):
     b = np.concatenate([np.random.default_rng(5).random((100, 3)), np.tile([0.5, 0.5, 0.5], (40_000, 1))])
     with pytest.raises(ValueError, match=r"clouds\[1\] holds 40,000 copies of the point \(0.5, 0.5, 0.5\)"):
         dav.average_clouds([b[:100], b], region_size=0.01, client=client)
+
+
+@pytest.mark.parametrize("method", ["match", "grid"])
+def test_inverse_variance_weights_are_identical_to_the_single_machine_call(client, noisy, method):
+    clouds, normals = noisy
+    rng = np.random.default_rng(5)
+    sigma = [rng.uniform(0.01, 0.2, size=len(c)) for c in clouds[:2]]
+    ref = average_clouds(clouds[:2], normals=normals[:2], sigma=sigma, method=method)
+    got = dav.average_clouds(clouds[:2], normals=normals[:2], sigma=sigma, method=method,
+                             client=client, tiles=4)
+    _assert_identical(got, ref)
+    np.testing.assert_array_equal(got.sigma, ref.sigma)
+    plain = average_clouds(clouds[:2], normals=normals[:2], method=method)
+    # The weights moved the merged points (and only those): the test can fail.
+    assert not np.array_equal(plain.points, ref.points)
+    np.testing.assert_array_equal(plain.counts, ref.counts)
