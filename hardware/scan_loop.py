@@ -364,6 +364,8 @@ def _save_frame(path: Path, k: int, angle_deg: float, parts: list) -> None:
         if p.colors is not None:
             arrays[f"c{c}_colors"] = p.colors
             arrays[f"c{c}_color_valid"] = p.color_valid
+        if p.sigma is not None:
+            arrays[f"c{c}_sigma"] = p.sigma
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     _atomic_write_bytes(path, buf.getvalue())
@@ -385,6 +387,8 @@ def _load_frame(path: Path, n_cameras: int):
                 if f"c{c}_colors" in z.files:
                     part = part.with_colors(np.asarray(z[f"c{c}_colors"]).reshape(-1, 3),
                                             np.asarray(z[f"c{c}_color_valid"]).reshape(-1))
+                if f"c{c}_sigma" in z.files:    # a resumed scan keeps each point's sigma
+                    part = part._replace(sigma=np.asarray(z[f"c{c}_sigma"], np.float64).reshape(-1))
                 parts.append(part)
     except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"frame file {str(path)!r} is damaged ({exc}); delete it and resume to "
@@ -700,7 +704,8 @@ def _frames_on_disk(out: Path, n_cameras: int, steps: int) -> dict:
 
 def _write_clouds(out: Path, clouds: list, normals: list) -> list:
     """``out/camera1.ply`` ... : points, normals, colours (when the cloud has them) and per-point
-    camera, frame, row, col (and ``color_valid``)."""
+    camera, frame, row, col (and ``color_valid``, and ``sigma``, the predicted standard deviation
+    along the camera ray in mm, when the cloud has them)."""
     paths = []
     for c, (cloud, nrm) in enumerate(zip(clouds, normals)):
         path = out / f"camera{c + 1}.ply"
@@ -708,6 +713,8 @@ def _write_clouds(out: Path, clouds: list, normals: list) -> list:
                       "row": cloud.row.astype(np.int32), "col": cloud.col.astype(np.float32)}
         if cloud.colors is not None:
             properties["color_valid"] = cloud.color_valid.astype(np.uint8)
+        if cloud.sigma is not None:
+            properties["sigma"] = cloud.sigma.astype(np.float32)
         write_points(path, cloud.points, nrm, properties, colors=cloud.colors, force=True)
         paths.append(path)
     return paths

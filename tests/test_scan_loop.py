@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from bpa.io import read_points
 from bpa.radii import bridging_radius
 from hardware import scan, virtual_rig
 from hardware.errors import BoardDisconnectedError, ScanExistsError
@@ -114,6 +115,10 @@ def test_interrupted_scan_resumes_to_the_same_result(tmp_path):
     assert resumed.steps_scanned == 4
     for a, b in zip(full.clouds, resumed.clouds):
         assert np.array_equal(a.points, b.points) and np.array_equal(a.frame, b.frame)
+        # each point's predicted sigma survives the frame files (not NaN for the early steps)
+        assert a.sigma is not None and np.array_equal(a.sigma, b.sigma)
+    cam1 = read_points(out / "camera1.ply")
+    assert np.allclose(cam1.properties["sigma"], resumed.clouds[0].sigma, rtol=1e-6)
 
 
 def test_scan_started_with_the_older_calibration_layout_resumes(tmp_path):
