@@ -62,11 +62,13 @@ def grown(f: K.Front, queue_room: int = 3) -> K.Front:
     return f._replace(**changes) if changes else f
 
 
-def run(f, pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, progress) -> K.Front:
+def run(f, pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, progress, grow=True) -> K.Front:
     """Call :func:`bpa._kernels.advance` until it is done, growing ``f`` when it is full.
 
     Seeds are looked for from grid cell ``cell_lo`` on; ``progress`` (optional) is called with
     the number of new faces after each kernel call. Returns the front, possibly a grown copy.
+    With ``grow=False`` a full front is returned as it is, not grown: the edges still in its
+    queue and the cells not yet searched for seeds are then left to the caller.
     """
     f.sc[K.SC_CURSOR] = cell_lo
     reported = int(f.sc[K.SC_NFACES])
@@ -79,4 +81,6 @@ def run(f, pts, nrm, rho, grid, owner, me, cell_lo, cell_hi, progress) -> K.Fron
         if status == K.STATUS_DONE:
             return f
         if status == K.STATUS_FULL:
+            if not grow:
+                return f
             f = grown(f)

@@ -78,6 +78,9 @@ NO_CELL = np.int64(-1)
 PIVOT_CHUNK = 64
 PIVOT_DENSE_CELL = 16
 
+#: ``me`` of :func:`reactivate` for the edges between two slabs only.
+BETWEEN_SLABS = -2
+
 STATUS_DONE = 0
 STATUS_FULL = 1      # out of room for faces, half-edges or queue: grow and call again
 STATUS_BUDGET = 2    # work budget spent: report progress and call again
@@ -638,20 +641,25 @@ def reactivate(points, rho, g, f, owner, me):
 
     FROZEN edges are left alone, so that they survive the larger radii for the stitch, and so
     are, with ``me >= 0``, edges with an end that ``owner`` does not give to ``me`` (a tile's
-    halo, a seam's non-editable points). The in-memory path calls it with ``me = -1`` after its
-    stitch, when no edge is FROZEN any more.
+    halo, a seam's non-editable points, another slab thread's vertices), and with
+    ``me = BETWEEN_SLABS`` the edges whose ends ``owner`` gives to one slab. The in-memory path
+    calls it with ``me = -1`` after its stitch, when no edge is FROZEN any more, or in its slab
+    threads and then with ``BETWEEN_SLABS``. An edge's ends are read before its state: the
+    ends of a half-edge never change, its state may be changing in another slab's thread.
     """
     center = np.empty(3)
     cells = np.empty(27, dtype=np.int64)
     rho2 = rho * rho
     he = f.he
     for e in range(f.sc[SC_NHE]):
-        st = he[e, HE_STATE]
-        if st == INTERIOR or st == FROZEN:
-            continue
         a = np.int64(he[e, HE_FROM])
         b = np.int64(he[e, HE_TO])
         if me >= 0 and (owner[a] != me or owner[b] != me):
+            continue
+        if me == BETWEEN_SLABS and owner[a] == owner[b]:
+            continue
+        st = he[e, HE_STATE]
+        if st == INTERIOR or st == FROZEN:
             continue
         o = np.int64(he[e, HE_OPP])
         if (_ball_center(points, a, b, o, rho2, 0.0, center) and

@@ -40,6 +40,10 @@ _MIN_POINTS_PER_WORKER = 50_000
 # two faces per vertex; a thread that needs more grows into a private array (then copied).
 _REGION_FACES_PER_POINT = 2.2
 
+# A later radius pass runs its slab threads in the room left in the front's arrays when that is
+# at least this many faces per point; a thread whose room runs out leaves its edges to the stitch.
+_LATER_FACES_PER_POINT = 0.25
+
 # The smallest slab of the out-of-core sweep: below it, the halo and the seams dominate.
 _MIN_SLAB_POINTS = 100_000
 
@@ -114,56 +118,47 @@ def _merge(fronts, slab_points, regions):
                    nb_ids=first.nb_ids, nb_d2=first.nb_d2, he=he)
 
 
-def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
-    """The first radius: slabs in threads side by side, then the stitch across their seams
-    (laps ``clock`` for ``pivot_and_seed`` and ``seams``)."""
-    n = len(pts)
-    v_head = np.full(n, -1, np.int32)
-    v_used = np.zeros(n, np.bool_)
-    slabs = [(int(slab_cells[i]), int(slab_cells[i + 1])) for i in range(len(slab_cells) - 1)]
-    if len(slabs) == 1:
-        owner = np.zeros(n, np.int8)
-        f = new_front(v_head, v_used, n)
-        f = run(f, pts, nrm, rho, grid, owner, -1, 0, slabs[0][1], progress)
-        clock.lap("pivot_and_seed")
-        return f, 1
-    owner = np.empty(n, np.int8)
+def _slab_owners(grid, slabs):
+    """(owner (n,) int8: the slab of each point, [(first, end) point of each slab]) for
+    ``slabs`` [(first, end) cell] of ``grid`` (the first pass's, in cell order)."""
+    owner = np.empty(len(grid.ids), np.int8)
     slab_points = []
     for w, (c0, c1) in enumerate(slabs):
         p0, p1 = int(grid.cell_start[c0]), int(grid.cell_start[c1])
         owner[p0:p1] = w
         slab_points.append((p0, p1))
+    return owner, slab_points
+
+
+def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
+    """The first radius: slabs in threads side by side, then the stitch across their seams
+    (laps ``clock`` for ``pivot_and_seed`` and ``seams``). Returns the front, the slab of each
+    point and the [(first, end)] point range of each slab."""
+    n = len(pts)
+    v_head = np.full(n, -1, np.int32)
+    v_used = np.zeros(n, np.bool_)
+    slabs = [(int(slab_cells[i]), int(slab_cells[i + 1])) for i in range(len(slab_cells) - 1)]
+    owner, slab_points = _slab_owners(grid, slabs)
+    if len(slabs) == 1:
+        f = new_front(v_head, v_used, n)
+        f = run(f, pts, nrm, rho, grid, owner, -1, 0, slabs[0][1], progress)
+        clock.lap("pivot_and_seed")
+        return f, owner, slab_points
     # one faces and one half-edge array, a region per thread (untouched capacity costs no
     # memory), so that the merge can close the regions up in place instead of copying
     caps = [int(_REGION_FACES_PER_POINT * (p1 - p0)) + 1024 for p0, p1 in slab_points]
     face_off = np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
     faces_all = np.empty((int(face_off[-1]), 3), np.int32)
     he_all = np.empty((3 * int(face_off[-1]), 5), np.int32)
-    fronts = [None] * len(slabs)
-    errors = []
-    lock = threading.Lock()
 
-    def tick(new_faces):
-        if progress is not None:
-            with lock:
-                progress(new_faces)
+    def front(w):
+        f = new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
+        a, b = int(face_off[w]), int(face_off[w + 1])
+        f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
+        return run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
 
-    def work(w):
-        try:
-            f = new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
-            a, b = int(face_off[w]), int(face_off[w + 1])
-            f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
-            fronts[w] = run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
-        except BaseException as exc:  # re-raised in the caller's thread
-            errors.append(exc)
-
-    threads = [threading.Thread(target=work, args=(w,), daemon=True) for w in range(len(slabs))]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    if errors:
-        raise errors[0]
+    tick = _locked(progress)
+    fronts = _in_threads(front, len(slabs))
     clock.lap("pivot_and_seed")
     f = _merge(fronts, slab_points, (faces_all, he_all, face_off))
     del faces_all, he_all
@@ -171,7 +166,137 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
     ncells = len(grid.cell_start) - 1
     f = run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress)
     clock.lap("seams")
-    return f, len(slabs)
+    return f, owner, slab_points
+
+
+def _locked(progress):
+    """``progress`` (or None) made safe to call from several threads."""
+    if progress is None:
+        return None
+    lock = threading.Lock()
+
+    def tick(new_faces):
+        with lock:
+            progress(new_faces)
+
+    return tick
+
+
+def _in_threads(work, count):
+    """[work(0), ..., work(count - 1)], each in its own thread; the first error is re-raised."""
+    results = [None] * count
+    errors = []
+
+    def call(w):
+        try:
+            results[w] = work(w)
+        except BaseException as exc:  # re-raised in the caller's thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=call, args=(w,), daemon=True) for w in range(count)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    return results
+
+
+@nb.njit(**NUMBA_OPTS)
+def _close_up(he, faces, v_head, he_src, he_dst, he_count, face_src, face_dst, face_count,
+              v_lo, v_hi):
+    """Move one thread's region of half-edges and faces down (``dst <= src``, a forward copy),
+    renumbering the links into it: the chain links of its rows and the chain heads of its
+    vertices ``v_lo`` to ``v_hi`` that point into the region (links to rows below the region,
+    the earlier passes' front, stay as they are)."""
+    shift = he_src - he_dst
+    for i in range(he_count):
+        for j in range(he.shape[1]):
+            he[he_dst + i, j] = he[he_src + i, j]
+        if he[he_dst + i, K.HE_NEXT] >= he_src:
+            he[he_dst + i, K.HE_NEXT] -= shift
+    for i in range(face_count):
+        for j in range(3):
+            faces[face_dst + i, j] = faces[face_src + i, j]
+    for v in range(v_lo, v_hi):
+        if v_head[v] >= he_src:
+            v_head[v] -= shift
+
+
+def _regions_beyond(f, slab_points):
+    """(faces, he, faces room per slab) for the threads of a later pass: the front's own arrays
+    when the room they have left beyond its rows (untouched capacity of the first pass's
+    regions) gives every slab at least :data:`_LATER_FACES_PER_POINT`, split in proportion to
+    the slabs' points; otherwise copies with room for :data:`_REGION_FACES_PER_POINT` a point
+    (fresh memory is slow to touch here, so the copy is the exception)."""
+    n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
+    points = [p1 - p0 for p0, p1 in slab_points]
+    room = min(f.faces.shape[0] - n_faces, (f.he.shape[0] - n_he) // 3)
+    if room >= _LATER_FACES_PER_POINT * sum(points) + 1024 * len(points):
+        return f.faces, f.he, [room * p // sum(points) for p in points]
+    caps = [int(_REGION_FACES_PER_POINT * p) + 1024 for p in points]
+    faces = np.empty((n_faces + sum(caps), 3), np.int32)
+    he = np.empty((n_he + 3 * sum(caps), 5), np.int32)
+    faces[:n_faces] = f.faces[:n_faces]
+    he[:n_he] = f.he[:n_he]
+    return faces, he, caps
+
+
+def _later_pass(f, pts, nrm, rho, grid, owner, slab_points, progress):
+    """A larger radius ρ in the slab threads side by side, then the serial stitch, as in the
+    first pass.
+
+    Each thread re-opens the boundary edges with both ends in its slab
+    (:func:`bpa._kernels.reactivate`, into its own queue), pivots them and appends its faces
+    and half-edges to its own region beyond the front of the earlier passes; its chain links
+    may point into that front (its own vertices' rows). Edges a thread leaves when its region
+    is full are frozen. The regions are then closed up; the edges between two slabs are
+    re-opened, and the stitch continues them and every frozen edge, and looks for seeds
+    anywhere. Deterministic for a given number of slabs.
+    """
+    n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
+    front_edges = int(K.count_front(f.he, n_he)) + 4096
+    faces, he, caps = _regions_beyond(f, slab_points)
+    face_off = n_faces + np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
+    he_off = n_he + 3 * (face_off - n_faces)
+    ncells = len(grid.cell_start) - 1
+
+    def front(w):
+        queue = np.empty(front_edges + (slab_points[w][1] - slab_points[w][0]) // 8, np.int32)
+        sc = np.zeros(K.NSC, np.int64)
+        sc[K.SC_NHE], sc[K.SC_NFACES] = n_he, face_off[w]
+        fw = K.Front(faces=faces[:face_off[w + 1]], he=he[:he_off[w + 1]], queue=queue,
+                     v_head=f.v_head, v_used=f.v_used, sc=sc,
+                     counters=np.zeros(K.NCOUNTERS, np.int64),
+                     nb_ids=np.empty_like(f.nb_ids), nb_d2=np.empty_like(f.nb_d2))
+        K.reactivate(pts, rho, grid, fw, owner, w)   # the edges of rows 0 .. n_he
+        sc[K.SC_NHE] = he_off[w]
+        fw = run(fw, pts, nrm, rho, grid, owner, w, 0, ncells, tick, grow=False)
+        left = fw.queue[(int(sc[K.SC_QHEAD]) + np.arange(int(sc[K.SC_QCOUNT]))) % len(queue)]
+        left = left[he[left, K.HE_STATE] == K.ACTIVE]
+        he[left, K.HE_STATE] = K.FROZEN   # a full region: the stitch continues them
+        return fw
+
+    tick = _locked(progress)
+    fronts = _in_threads(front, len(slab_points))
+    he_end, face_end = n_he, n_faces
+    for w, fw in enumerate(fronts):
+        count, fcount = int(fw.sc[K.SC_NHE] - he_off[w]), int(fw.sc[K.SC_NFACES] - face_off[w])
+        if he_end < he_off[w] and count:
+            _close_up(he, faces, f.v_head, int(he_off[w]), he_end, count, int(face_off[w]),
+                      face_end, fcount, slab_points[w][0], slab_points[w][1])
+        he_end += count
+        face_end += fcount
+    sc = np.zeros(K.NSC, np.int64)
+    sc[K.SC_NHE], sc[K.SC_NFACES] = he_end, face_end
+    counters = f.counters + np.sum([fw.counters for fw in fronts], axis=0)
+    frozen = int((he[:he_end, K.HE_STATE] == K.FROZEN).sum())
+    f = f._replace(faces=faces, he=he, queue=np.empty(frozen + front_edges, np.int32), sc=sc,
+                   counters=counters)
+    K.reactivate(pts, rho, grid, f, owner, K.BETWEEN_SLABS)
+    K.thaw(f)
+    return run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress)
 
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
@@ -502,18 +627,20 @@ def _in_memory(pts, origin, nrm, radii, workers, update, clock):
     clock.lap("grid")
 
     faces_after_pass = []
-    f, used_workers = _first_pass(P, N, radii[0], grid, slab_cells, update, clock)
+    f, owner, slab_points = _first_pass(P, N, radii[0], grid, slab_cells, update, clock)
     faces_after_pass.append(int(f.sc[K.SC_NFACES]))
     for rho in radii[1:]:
         grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm)
         clock.lap("grid")
-        f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
-        owner = np.zeros(n, np.int8)
-        K.reactivate(P, rho, grid, f, owner, -1)
-        f = run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
+        if len(slab_points) > 1:
+            f = _later_pass(f, P, N, rho, grid, owner, slab_points, update)
+        else:
+            f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
+            K.reactivate(P, rho, grid, f, owner, -1)
+            f = run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
         faces_after_pass.append(int(f.sc[K.SC_NFACES]))
         clock.lap("later_radii")
-    return f, order, faces_after_pass, used_workers
+    return f, order, faces_after_pass, len(slab_points)
 
 
 def _why_empty(pts, radii, spacing):
