@@ -3,7 +3,7 @@
 The work itself happens in :mod:`bpa._kernels`, driven through the growable fronts of
 :mod:`bpa._front`; this module validates the input once, chooses the radii, sorts the points once
 into a spatially coherent internal order, builds the bucket-sorted grid once per radius, runs the
-slab threads of the first pass and the serial stitch that continues their fronts across the
+slab threads of each pass and the serial stitch that continues their fronts across the
 seams (or hands a cloud too large for memory to the slab sweep of :mod:`bpa._sweep`), and turns
 the kernels' counters into :class:`~bpa._mesh.ReconstructionStats`.
 """
@@ -337,11 +337,12 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     radius_factor : float
         c in r = c·d(P) when ``radii`` is None.
     workers : int, optional
-        Threads for the first radius pass (default: all cores). The cloud is cut into that many
+        Threads of the radius passes (default: all cores). The cloud is cut into that many
         slabs along its longest axis, reconstructed side by side, and the fronts are then
-        continued across the seams, so the result is one mesh with the same guarantees. The
-        result is deterministic for a given number of workers; clouds under 50,000 points per
-        worker use fewer threads.
+        continued across the seams, so the result is one mesh with the same guarantees; each
+        larger radius re-opens and pivots each slab's edges in its thread, then the edges
+        between slabs. The result is deterministic for a given number of workers; clouds under
+        50,000 points per worker use fewer threads.
     max_memory : float, optional
         Bytes the reconstruction may use beyond the cloud and its normals (default: 80 % of
         the memory the system has available at the call). When the in-memory path would need
