@@ -2,6 +2,7 @@
 the mesh, its files and the preview, and the report measures them against the truth."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -441,7 +442,8 @@ class _Scene:
     def shade(points):
         return 0.3 + 0.6 * np.asarray(points)[:, 1] / 20.0
 
-    def true_colors(self, points, *, lit=False):
+    def true_colors(self, points, *, angles_rad=None, lit=False):
+        self.angles_rad = angles_rad
         return self.albedo_of(points) * self.shade(points)[:, None] * (2.0 if lit else 1.0)
 
 
@@ -489,6 +491,26 @@ def test_color_audit_of_exact_colours_is_near_zero_and_counts_what_has_none():
     # with the shading divided out the colour is the albedo, except along the band edge where a
     # vertex's nearest surface colour is the other band's
     assert rep["albedo"]["delta_e00"]["median"] < 0.6 and rep["albedo"]["meets_target"]
+
+
+def test_color_audit_asks_the_scene_for_the_angle_of_the_step_that_saw_each_point():
+    vs = _coloured_scan()
+    angles = np.array([10.0, 200.0])          # the stand-in's clouds have frames 0 and 1
+    vs = dataclasses.replace(vs, angles_deg=angles)
+    seen = []
+    true_colors = vs.scene.true_colors
+
+    def recording(points, *, angles_rad=None, lit=False):
+        seen.append((np.asarray(points), angles_rad))
+        return true_colors(points, angles_rad=angles_rad, lit=lit)
+
+    vs.scene.true_colors = recording
+    av = P.average(vs.clouds, vs.normals)
+    P.color_audit(vs, av, P.mesh_from_cloud(av))
+    assert seen and all(a is not None for _, a in seen)
+    frames = np.concatenate([cl.frame for cl in vs.clouds])
+    assert set(np.round(np.degrees(np.concatenate([a for _, a in seen])), 9)) <= \
+        set(angles[np.unique(frames)])
 
 
 def test_color_audit_sees_wrong_colours_and_a_sample_gives_the_same_figures():

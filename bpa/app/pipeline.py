@@ -101,6 +101,8 @@ class VirtualScan:
         The scan's line gap against its in-line spacing.
     scene : hardware.virtual.VirtualScene or None
         The renderer that took the frames: it knows the true colours (the colour audit).
+    angles_deg : (steps,) float64 or None
+        The platform angle of every step (the frame index of a point picks its angle).
     """
 
     clouds: list
@@ -111,6 +113,7 @@ class VirtualScan:
     settings: dict
     resolution: ScanResolution | None = None
     scene: object = None
+    angles_deg: np.ndarray | None = None
 
     @property
     def truth(self):
@@ -206,13 +209,15 @@ def _scan_settings(steps, width, height, seed, color_pass=False) -> dict:
 def _virtual_scan(placement: Placement, settings: dict, out, *, progress: bool, force: bool,
                   resume: bool = False) -> VirtualScan:
     """The scan of checked settings (see :func:`virtual_scan`)."""
-    rig = virtual_rig(mesh=placement.mesh, width=settings["width"], height=settings["height"],
+    # the Placement itself, not its mesh: it brings the object's colours (a file's vertex colours
+    # or texture, the pattern laid on it before any pose), which the colour audit compares with
+    rig = virtual_rig(mesh=placement, width=settings["width"], height=settings["height"],
                       seed=settings["seed"])
     res = scan(rig, steps=settings["steps"], out=out, progress=progress, resume=resume, force=force,
                color_pass=settings.get("color_pass", False))
     return VirtualScan(list(res.clouds), list(res.normals), placement, list(res.paths),
                        {k: float(v) for k, v in asdict(res.timings).items()}, dict(settings),
-                       res.resolution, rig.scene)
+                       res.resolution, rig.scene, np.asarray(res.angles_deg, dtype=np.float64))
 
 
 def virtual_scan(mesh=None, *, steps: int = DEFAULT_STEPS, out, width: int = 1280, height: int = 960,
@@ -847,14 +852,16 @@ def _color_stage(st: _Stages, vs: VirtualScan, av: AveragedCloud, m: Mesh, norma
 def _member_truth(vs: VirtualScan, members: list) -> tuple:
     """Per camera cloud, for the points where ``members[i]`` is true: the true linear colour the
     camera recorded there (:meth:`hardware.virtual.VirtualScene.true_colors`: under the rig's
-    light, at the platform angle where the point lies in the laser plane, the step that saw it)
+    light, at the platform angle of the step that saw it)
     and the albedo; zero elsewhere. Two lists of (n_i, 3) float64."""
     recorded, albedo = [], []
     for cl, take in zip(vs.clouds, members):
         rec, alb = np.zeros((len(cl), 3)), np.zeros((len(cl), 3))
         if take.any():
-            # at the angle where the point met the laser plane, under the light that coloured it
-            rec[take] = vs.scene.true_colors(cl.points[take], lit=vs.settings.get("color_pass", False))
+            # at the platform angle of the step that saw it, under the light that coloured it
+            angles = None if vs.angles_deg is None else np.radians(vs.angles_deg[cl.frame[take]])
+            rec[take] = vs.scene.true_colors(cl.points[take], angles_rad=angles,
+                                             lit=vs.settings.get("color_pass", False))
             alb[take] = vs.placement.albedo_at(cl.points[take])
         recorded.append(rec)
         albedo.append(alb)
