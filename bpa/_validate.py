@@ -121,6 +121,8 @@ def cloud_kind(obj) -> str:
     """Which reader of :func:`as_cloud` takes ``obj``: ``"open3d"``, ``"trimesh"``, ``"pandas"``,
     ``"attributes"`` (an object with a ``points`` attribute) or ``"array"`` (anything else,
     read as an array_like). Looks at the type only; converts nothing."""
+    if isinstance(obj, tuple) and "points" in getattr(obj, "_fields", ()):
+        return "attributes"     # a named tuple of arrays (bpa.Cloud itself), not an array_like
     if isinstance(obj, (np.ndarray, list, tuple, str, bytes)) or obj is None:
         return "array"
     module = _module_of(obj)

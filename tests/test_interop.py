@@ -210,6 +210,18 @@ def test_point_data_from_a_file_goes_straight_in(cloud, tmp_path):
     np.testing.assert_array_equal(got.normals, n)
 
 
+def test_a_cloud_that_as_cloud_made_goes_straight_back_in(cloud):
+    # bpa.Cloud is a named tuple: it used to be read as an array_like and refused
+    p, n, c = cloud
+    made = bpa.as_cloud(SimpleNamespace(points=p, normals=n, colors=c))
+    again = bpa.as_cloud(made)
+    for a, b in zip(again, made):
+        np.testing.assert_array_equal(a, b)
+    mesh = bpa.reconstruct(made, radii=[0.12])
+    np.testing.assert_array_equal(mesh.faces, bpa.reconstruct(p, normals=n, radii=[0.12]).faces)
+    assert mesh.colors is not None
+
+
 def test_duck_typed_cloud_with_mismatched_normals_is_refused():
     class Holder:
         points = np.zeros((4, 3))
