@@ -448,9 +448,15 @@ def _bench(p) -> None:
     p.add_argument("--sizes", type=_counts(1), default="100000,1000000", metavar="N,N,...",
                    help="comma-separated point counts (default 100000,1000000)")
     p.add_argument("--cases", type=_names, default="bunny,five-scans", metavar="NAME,...",
-                   help="comma-separated cases: bunny, bunny-3radii, five-scans, two-cameras")
-    p.add_argument("--impl", type=_names, default="bpa,open3d,meshlab", metavar="NAME,...",
-                   help="comma-separated implementations: bpa, open3d, meshlab")
+                   help="comma-separated cases: bunny, bunny-3radii, five-scans, two-cameras, "
+                        "fandisk, fandisk-five-scans")
+    p.add_argument("--impl", type=_names, default="bpa,ctsilva,open3d,meshlab", metavar="NAME,...",
+                   help="comma-separated implementations: bpa, ctsilva (BPA_BENCH_CTSILVA: the "
+                        "path of its built driver; skipped with the reason when unset), open3d, "
+                        "meshlab")
+    p.add_argument("--repeats", type=int, default=1, metavar="N",
+                   help="runs of each implementation and thread count, interleaved round by "
+                        "round; above 1 a table of medians follows (default 1)")
     p.add_argument("--workers", type=_counts(0), default="1,0", metavar="N,N,...",
                    help="comma-separated thread counts for bpa (0: all cores; default 1,0)")
     p.add_argument("--meshlab-max", type=int, default=200_000, metavar="N",
@@ -490,7 +496,7 @@ COMMANDS = {
     "experiment": ("the paper's ball-radius experiment: sets (a) and (b), c = 1 ... 4, on one scan",
                    _experiment, ("rig", "quiet", "json")),
     "devices": ("list serial ports and cameras", _devices, ("json",)),
-    "bench": ("benchmark Ball-Pivoting against Open3D and MeshLab on this machine", _bench, ("quiet",)),
+    "bench": ("benchmark Ball-Pivoting against ctsilva/bpa, Open3D and MeshLab on this machine", _bench, ("quiet",)),
     "warmup": ("compile the kernels once for this machine, so that the first real run is fast",
                _warmup, ("quiet",)),
 }

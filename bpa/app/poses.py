@@ -310,7 +310,7 @@ def scan_poses(mesh=None, poses: int = 2, *, steps: int = DEFAULT_STEPS, out, wi
             upright = placement
         name = f"pose{k}"
         say(progress, f"      pose {k + 1}/{poses} ({name}): {_rotation_words(rotation)}")
-        rig = virtual_rig(mesh=placement.mesh, width=width, height=height, seed=seed + k)
+        rig = virtual_rig(mesh=placement, width=width, height=height, seed=seed + k)
         res = scan(rig, steps=steps, out=out, pose=name, progress=progress, force=force)
         gap = None if res.resolution is None else _finite_or_none(res.resolution.line_gap_mm)
         colored = any(c.colors is not None for c in res.clouds)
