@@ -4,74 +4,22 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 
 import numpy as np
 import pytest
 import trimesh
 
-import bpa
 from bpa.app import pipeline as P
 from bpa.app import report
 from bpa.app.preview import DISPLAY_LEVEL, FRONT_COLOUR, MAX_DISPLAY_GAIN, render, save_preview
 from bpa.colour import linear_to_srgb, srgb_to_linear
 from bpa.io import read_points, write_points
+from naive_colour import naive_delta_e_2000, naive_lab, naive_lab_of_linear
 
 
 def _grid(n=12):
     g = np.stack(np.meshgrid(np.arange(float(n)), np.arange(float(n)), [0.0]), -1).reshape(-1, 3)
     return g, np.tile([0.0, 0.0, 1.0], (len(g), 1))
-
-
-def _naive_delta_e00(lab1, lab2):
-    """CIEDE2000 of one pair, written out from Sharma, Wu and Dalal (2005), scalar by scalar."""
-    L1, a1, b1 = lab1
-    L2, a2, b2 = lab2
-    cbar = (math.hypot(a1, b1) + math.hypot(a2, b2)) / 2
-    g = 0.5 * (1 - math.sqrt(cbar ** 7 / (cbar ** 7 + 25.0 ** 7)))
-    a1p, a2p = (1 + g) * a1, (1 + g) * a2
-    c1p, c2p = math.hypot(a1p, b1), math.hypot(a2p, b2)
-    h1p = math.degrees(math.atan2(b1, a1p)) % 360 if c1p else 0.0
-    h2p = math.degrees(math.atan2(b2, a2p)) % 360 if c2p else 0.0
-    dl, dc = L2 - L1, c2p - c1p
-    if c1p * c2p == 0:
-        dh = 0.0
-    elif abs(h2p - h1p) <= 180:
-        dh = h2p - h1p
-    elif h2p - h1p > 180:
-        dh = h2p - h1p - 360
-    else:
-        dh = h2p - h1p + 360
-    dH = 2 * math.sqrt(c1p * c2p) * math.sin(math.radians(dh / 2))
-    lbar, cbarp = (L1 + L2) / 2, (c1p + c2p) / 2
-    if c1p * c2p == 0:
-        hbar = h1p + h2p
-    elif abs(h1p - h2p) <= 180:
-        hbar = (h1p + h2p) / 2
-    elif h1p + h2p < 360:
-        hbar = (h1p + h2p + 360) / 2
-    else:
-        hbar = (h1p + h2p - 360) / 2
-    t = (1 - 0.17 * math.cos(math.radians(hbar - 30)) + 0.24 * math.cos(math.radians(2 * hbar))
-         + 0.32 * math.cos(math.radians(3 * hbar + 6)) - 0.20 * math.cos(math.radians(4 * hbar - 63)))
-    sl = 1 + 0.015 * (lbar - 50) ** 2 / math.sqrt(20 + (lbar - 50) ** 2)
-    sc, sh = 1 + 0.045 * cbarp, 1 + 0.015 * cbarp * t
-    rt = (-2 * math.sqrt(cbarp ** 7 / (cbarp ** 7 + 25.0 ** 7))
-          * math.sin(math.radians(60 * math.exp(-(((hbar - 275) / 25) ** 2)))))
-    return math.sqrt((dl / sl) ** 2 + (dc / sc) ** 2 + (dH / sh) ** 2 + rt * (dc / sc) * (dH / sh))
-
-
-def _naive_lab(linear):
-    """CIE Lab (D65) of one linear sRGB colour, from the IEC 61966-2-1 matrix."""
-    m = [[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]]
-    xyz = [sum(m[i][k] * linear[k] for k in range(3)) / sum(m[i]) for i in range(3)]
-    f = [v ** (1 / 3) if v > (6 / 29) ** 3 else v / (3 * (6 / 29) ** 2) + 4 / 29 for v in xyz]
-    return 116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])
-
-
-def _naive_srgb_decode(code):
-    c = code / 255.0
-    return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
 
 
 # ---------------------------------------------------------------- the colour report
@@ -84,8 +32,8 @@ def test_color_report_matches_a_naive_ciede2000_and_counts_vertices_without_colo
     used = np.arange(5, 40)
     rep = report.color_report(measured, truth, color_valid=valid, vertices=used)
     judged = [i for i in used if valid[i]]
-    ref = np.array([_naive_delta_e00(_naive_lab([_naive_srgb_decode(v) for v in measured[i]]),
-                                     _naive_lab(truth[i])) for i in judged])
+    ref = np.array([naive_delta_e_2000(naive_lab(measured[i]), naive_lab_of_linear(truth[i]))
+                    for i in judged])
     assert rep["vertices"] == 35 and rep["with_color"] == len(judged)
     assert rep["without_color"] == 35 - len(judged) > 0
     de = rep["delta_e00"]
