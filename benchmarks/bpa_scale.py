@@ -5,7 +5,8 @@
     python benchmarks/bpa_scale.py 1000000 --case five-scans --workers 1 --candidates
 
 Samples the bundled bunny uniformly (seeded; ``--case`` takes any case of ``bpa bench``, e.g.
-``five-scans``, five overlapping noisy samplings), takes r = 2.5·d(P), and prints one line. Peak
+``five-scans``, five overlapping noisy samplings, or ``bunny-3radii``), takes the case's radii
+(r = 2.5·d(P); (1.5, 2.5, 4)·d(P) for ``bunny-3radii``), and prints one line. Peak
 memory is the process's peak RSS minus its RSS once the cloud is loaded and the kernels are
 compiled, so it is what the reconstruction itself needs. ``cpu_seconds`` is the CPU time of the
 whole process during the call (all threads): on a machine shared with other jobs it moves far
@@ -116,7 +117,7 @@ def main(argv=None):
     base = rss_mb()
     usage = resource.getrusage(resource.RUSAGE_SELF)
     t = time.perf_counter()
-    mesh = bpa.reconstruct(points, radius, normals=normals, workers=args.workers,
+    mesh = bpa.reconstruct(points, radii, normals=normals, workers=args.workers,
                            max_memory=args.max_memory)
     seconds = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_SELF)
