@@ -23,6 +23,7 @@ from scipy.sparse.linalg import spsolve
 from bpa import _holes_kernels as HK
 from bpa._mesh import Mesh
 from bpa.audit import edge_report
+from bpa.colour import linear_to_srgb, srgb_to_linear
 
 __all__ = ["HoleClosing", "boundary_loops", "close_holes"]
 
@@ -306,6 +307,20 @@ def _edge_sigma(vertices, faces):
     return total / np.maximum(count, 1)
 
 
+def _carried_colours(colors, n, n_all, faces):
+    """The vertex colours of the closed mesh: ``colors`` (n, 3) float64 sRGB in 0..1 for the old
+    vertices, unchanged, and for the new ones the linear-light colours that :func:`_fair` gives
+    them from the loop (clipped to the gamut: the bi-Laplacian may overshoot); None stays None."""
+    if colors is None:
+        return None
+    old = np.asarray(colors, dtype=np.float64)
+    if n_all == n:
+        return old.copy()
+    linear = np.concatenate([srgb_to_linear(old, name="mesh.colors"), np.zeros((n_all - n, 3))])
+    linear = _fair(linear, faces, np.arange(n, n_all))
+    return np.concatenate([old, linear_to_srgb(np.clip(linear[n:], 0.0, 1.0))])
+
+
 def _fair(vertices, faces, new):
     """Positions of the vertices ``new`` that make the bi-Laplacian (uniform weights) zero
     there, every other vertex held fixed; ``vertices`` unchanged where the solve fails."""
@@ -446,7 +461,9 @@ def close_holes(mesh, *, max_edges: int = DEFAULT_MAX_EDGES, smooth: bool = True
     -------
     HoleClosing
         The new mesh (old vertices and faces first, unchanged), the loops closed and left,
-        and the edge counts and watertightness of the result.
+        and the edge counts and watertightness of the result. A mesh with vertex colours keeps
+        them; the new vertices get the colours that make the bi-Laplacian zero there (as their
+        positions), interpolated in linear light from the loop around them.
 
     Raises
     ------
@@ -497,7 +514,8 @@ def close_holes(mesh, *, max_edges: int = DEFAULT_MAX_EDGES, smooth: bool = True
         "boundary_edges": 0, "non_manifold_edges": 0, "misoriented_edges": 0}
     stats = dataclasses.replace(mesh.stats, boundary_edge_count=report["boundary_edges"]) \
         if dataclasses.is_dataclass(mesh.stats) else mesh.stats
-    result = Mesh(all_vertices, all_faces, all_normals, stats, all_radius)
+    result = Mesh(all_vertices, all_faces, all_normals, stats, all_radius,
+                  colors=_carried_colours(mesh.colors, n, len(all_vertices), all_faces))
     watertight = (len(all_faces) > 0 and report["boundary_edges"] == 0
                   and report["non_manifold_edges"] == 0 and report["misoriented_edges"] == 0)
     return HoleClosing(mesh=result, closed=tuple(closed), left=tuple(left),

@@ -1,6 +1,7 @@
 """bpa.close_holes: loops found, filled, refined and faired; old faces never touched."""
 from __future__ import annotations
 
+import dataclasses
 import doctest
 import itertools
 
@@ -74,6 +75,26 @@ def test_sphere_with_holes_becomes_watertight_and_old_faces_stay():
     assert (np.einsum("ij,ij->i", result.mesh.normals[len(v):], result.mesh.vertices[len(v):]) > 0).all()
     assert np.isnan(result.mesh.face_radius[len(faces):]).all()
     assert result.mesh.stats.boundary_edge_count == 0
+
+
+def test_a_coloured_mesh_keeps_its_colours_and_the_patches_take_the_loops_colour():
+    v, faces = _holed_sphere()
+    # a colour that varies smoothly over the sphere: red with height, blue against it
+    colors = np.stack([0.5 + 0.4 * v[:, 2] / R, np.full(len(v), 0.3), 0.5 - 0.4 * v[:, 2] / R], 1)
+    mesh = dataclasses.replace(_mesh(v, faces), colors=colors)
+    before = colors.copy()
+    result = close_holes(mesh)
+    got = result.mesh.colors
+    assert got.shape == (len(result.mesh.vertices), 3)
+    assert np.array_equal(got[:len(v)], colors) and np.array_equal(mesh.colors, before)
+    new = got[len(v):]
+    assert ((new >= 0) & (new <= 1)).all()
+    # a patch interpolates the loop around it: near the colour of the surface it replaces
+    expected = np.stack([0.5 + 0.4 * result.mesh.vertices[len(v):, 2] / R,
+                         np.full(len(new), 0.3),
+                         0.5 - 0.4 * result.mesh.vertices[len(v):, 2] / R], 1)
+    assert np.abs(new - expected).max() < 0.05
+    assert close_holes(_mesh(v, faces)).mesh.colors is None     # no colours: none added
 
 
 def test_without_smoothing_new_vertices_stay_inside_the_sphere():

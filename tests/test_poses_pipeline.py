@@ -277,7 +277,9 @@ def test_the_fused_mesh_keeps_the_scans_colours(demo):
     assert model.mesh.colors.shape == model.mesh.vertices.shape   # new hole vertices included
     n = len(model.pivoted.vertices)
     assert np.array_equal(model.mesh.colors[:n], model.pivoted.colors)
-    assert np.allclose(model.mesh.colors[n:], 128 / 255)
+    # the patches take colours from the loops around them, not one grey for all
+    new = model.mesh.colors[n:]
+    assert len(new) and ((new >= 0) & (new <= 1)).all() and not np.allclose(new, 128 / 255)
 
 
 def test_colour_does_not_change_the_geometry(demo):

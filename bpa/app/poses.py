@@ -43,7 +43,7 @@ from averaging import (AveragedCloud, PoseRegistration, RegistrationError, avera
 from bpa import HoleClosing, Mesh, close_holes
 from bpa.app._checks import integer, positive_float, positive_int
 from bpa.app._config import DEFAULT_STEPS
-from bpa.app.pipeline import (NO_COLOR, PREVIEW_VIEWS, average, mesh_from_cloud, read_scan_clouds,
+from bpa.app.pipeline import (PREVIEW_VIEWS, average, mesh_from_cloud, read_scan_clouds,
                               read_scan_colors, say, write_averaged)
 from bpa.app.preview import save_preview
 from bpa.app.report import surface_distances
@@ -539,7 +539,7 @@ def fuse_poses(poses, *, c: float = 2.5, close_holes_max_edges=None, max_distanc
         pivoted, lone = _without_lone_faces(mesh)
         holes = close_holes(pivoted, max_edges=close_holes_max_edges)
         timings["close_holes"] = time.perf_counter() - t
-        mesh = _with_colors_of(holes.mesh, pivoted)
+        mesh = holes.mesh     # close_holes keeps the colours and colours its patches
     report = _fusion_report(poses, reg, av, sources, mesh, holes, c, radius, close_holes_max_edges)
     if holes is not None:
         report["holes"]["lone_faces_dropped"] = lone
@@ -572,17 +572,6 @@ def _without_lone_faces(mesh: Mesh) -> tuple:
         return mesh, 0
     return replace(mesh, faces=faces[~lone],
                    face_radius=np.asarray(mesh.face_radius)[~lone]), int(np.count_nonzero(lone))
-
-
-def _with_colors_of(closed: Mesh, pivoted: Mesh) -> Mesh:
-    """``closed`` (hole closing's mesh: ``pivoted``'s vertices, then new ones) with
-    ``pivoted``'s vertex colours, and the no-colour grey on the new vertices."""
-    if pivoted.colors is None or closed.colors is not None:
-        return closed
-    extra = len(closed.vertices) - len(pivoted.vertices)
-    grey = np.tile(np.asarray(NO_COLOR, dtype=np.float64) / 255.0, (extra, 1))
-    colors = np.concatenate([np.asarray(pivoted.colors, dtype=np.float64), grey])
-    return replace(closed, colors=colors)
 
 
 def _correspondence_distance(reference, poses) -> float:
