@@ -391,6 +391,18 @@ def _unit_rows(rows: np.ndarray) -> np.ndarray:
     return scaled / np.sqrt(np.einsum("ij,ij->i", scaled, scaled))[:, None]
 
 
+def _real_entry(value, name: str, expected: str) -> np.ndarray:
+    """One cloud's entry of a per-point argument as a new float64 array; ``expected`` words the
+    shape for the error of a ragged entry. Refuses what is not real numbers."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged lists and the like
+        raise ValueError(f"{name} must be {expected}: {exc}") from None
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    return arr.astype(np.float64)
+
+
 def _incidence_weights(view_dirs, nrm, sizes):
     """(N,) float64 |cos incidence| = |n . v| / (|n| |v|) per point, or None for equal weights.
 
@@ -404,13 +416,7 @@ def _incidence_weights(view_dirs, nrm, sizes):
         name = f"view_dirs[{i}]"
         if v is None:
             raise ValueError(f"{name} is None: give a viewing direction for every cloud or none")
-        try:
-            arr = np.asarray(v)
-        except (TypeError, ValueError) as exc:  # ragged lists and the like
-            raise ValueError(f"{name} must be a (3,) or ({n}, 3) array: {exc}") from None
-        if arr.dtype.kind not in "iuf":
-            raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
-        arr = arr.astype(np.float64)
+        arr = _real_entry(v, name, f"a (3,) or ({n}, 3) array")
         if arr.shape == (3,):
             arr = np.broadcast_to(arr, (n, 3))
         if arr.shape != (n, 3):
@@ -479,15 +485,9 @@ def _checked_sigma(sigma, sizes):
         name = f"sigma[{i}]"
         if v is None:
             raise ValueError(f"{name} is None: give sigma for every cloud or for none")
-        try:
-            arr = np.asarray(v)
-        except (TypeError, ValueError) as exc:  # ragged lists and the like
-            raise ValueError(f"{name} must be an ({n},) array: {exc}") from None
-        if arr.dtype.kind not in "iuf":
-            raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+        arr = _real_entry(v, name, f"an ({n},) array")
         if arr.shape != (n,):
             raise ValueError(f"{name} must have shape ({n},) like clouds[{i}], got {arr.shape}")
-        arr = arr.astype(np.float64)
         bad = ~(np.isfinite(arr) & (arr > 0.0))
         if bad.any():
             raise ValueError(f"{name} must be finite and > 0: {int(bad.sum())} of {n} values "
