@@ -205,7 +205,12 @@ _CTRL_C = textwrap.dedent("""
         cams = [VirtualCamera(virtual.scene, i, b, b.lasers[:1]) for i in range(2)]
         rig = Rig(cams, b.lasers[:1], b, virtual.calibration, name="{mod}")
         def interrupt():
-            time.sleep(1.0)
+            # once the board has gone silent (however long the first frames took to render),
+            # and the scan waits on it
+            deadline = time.monotonic() + 30.0
+            while emu.n_commands < {after} and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(0.5)
             global t_sig
             t_sig = time.monotonic()
             os.kill(os.getpid(), signal.SIGINT)
