@@ -193,7 +193,11 @@ def test_a_reply_without_line_ends_is_refused_once_past_the_line_bound():
 
 
 _CTRL_C = textwrap.dedent("""
-    import os, signal, sys, threading, time
+    import faulthandler, os, signal, sys, threading, time
+    # the SIGINT state a terminal gives, whatever the test runner's process left to its children
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {{signal.SIGINT}})
+    faulthandler.dump_traceback_later(50, exit=True)   # a hang shows where, before the timeout
     from hardware.emulators import {emu}
     from hardware.{mod} import {board}
     from hardware import scan, virtual_rig
