@@ -259,7 +259,7 @@ def test_fuse_poses_checks_its_poses(demo):
 
 def test_writing_is_all_or_nothing(demo, tmp_path):
     (tmp_path / "file").write_text("not a folder")
-    with pytest.raises(OSError):
+    with pytest.raises(OSError, match="File exists|Not a directory"):
         P.write_model(demo.model, tmp_path / "mesh.ply", report_path=tmp_path / "file" / "report.json")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
     paths = P.write_model(demo.model, tmp_path / "mesh.ply", report_path=tmp_path / "r.json")
