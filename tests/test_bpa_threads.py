@@ -21,6 +21,19 @@ def small_slabs(monkeypatch):
     monkeypatch.setattr(bpa.pivoting, "_MIN_POINTS_PER_WORKER", 5_000)
 
 
+def _assert_guarantees(points, normals, mesh, radii, seed=1):
+    report = edge_report(mesh.faces)
+    assert report["nonmanifold"] == 0 and report["misoriented"] == 0
+    assert mesh.stats.boundary_edge_count == report["boundary"]
+    assert len(normal_disagreements(points, normals, mesh.faces)) == 0
+    assert len(np.unique(np.sort(mesh.faces, axis=1), axis=0)) == mesh.n_faces
+    rng = np.random.default_rng(seed)
+    for r in radii:
+        idx = np.flatnonzero(mesh.face_radius == r)
+        pick = rng.choice(idx, size=min(300, len(idx)), replace=False)
+        assert len(empty_ball_violations(points, mesh.faces[pick], r)) == 0
+
+
 def test_three_threads_keep_every_guarantee_and_are_deterministic(cloud, small_slabs):
     points, normals, radii = cloud
     one = bpa.reconstruct(points, radii, normals=normals, workers=1)
@@ -29,15 +42,7 @@ def test_three_threads_keep_every_guarantee_and_are_deterministic(cloud, small_s
     assert a.stats.workers == 3 and a.stats.seam_pivots > 0
     np.testing.assert_array_equal(a.faces, b.faces)
     assert abs(a.n_faces - one.n_faces) <= 1e-3 * one.n_faces
-    report = edge_report(a.faces)
-    assert report["nonmanifold"] == 0 and report["misoriented"] == 0
-    assert a.stats.boundary_edge_count == report["boundary"]
-    assert len(normal_disagreements(points, normals, a.faces)) == 0
-    rng = np.random.default_rng(0)
-    for r in radii:
-        idx = np.flatnonzero(a.face_radius == r)
-        pick = rng.choice(idx, size=min(300, len(idx)), replace=False)
-        assert len(empty_ball_violations(points, a.faces[pick], r)) == 0
+    _assert_guarantees(points, normals, a, radii, seed=0)
 
 
 def test_a_thread_that_outgrows_its_region_gives_the_same_mesh(cloud, small_slabs, monkeypatch):
@@ -49,19 +54,6 @@ def test_a_thread_that_outgrows_its_region_gives_the_same_mesh(cloud, small_slab
     grown = bpa.reconstruct(points, radii[:1], normals=normals, workers=2)
     np.testing.assert_array_equal(grown.faces, ref.faces)
     np.testing.assert_array_equal(grown.face_radius, ref.face_radius)
-
-
-def _assert_guarantees(points, normals, mesh, radii):
-    report = edge_report(mesh.faces)
-    assert report["nonmanifold"] == 0 and report["misoriented"] == 0
-    assert mesh.stats.boundary_edge_count == report["boundary"]
-    assert len(normal_disagreements(points, normals, mesh.faces)) == 0
-    assert len(np.unique(np.sort(mesh.faces, axis=1), axis=0)) == mesh.n_faces
-    rng = np.random.default_rng(1)
-    for r in radii:
-        idx = np.flatnonzero(mesh.face_radius == r)
-        pick = rng.choice(idx, size=min(300, len(idx)), replace=False)
-        assert len(empty_ball_violations(points, mesh.faces[pick], r)) == 0
 
 
 def test_later_radii_run_in_the_slab_threads(cloud, small_slabs, monkeypatch):
