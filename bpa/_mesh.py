@@ -81,6 +81,9 @@ class ReconstructionStats:
     duplicates : int
         Input points that repeat an earlier point exactly and were merged into it (left
         unused by the faces).
+    low_confidence : int
+        Input points left out because their sigma exceeded ``max_sigma``
+        (``bpa.reconstruct(sigma=..., max_sigma=...)``); they belong to no face. 0 when unused.
     """
 
     radii: tuple = ()
@@ -99,6 +102,7 @@ class ReconstructionStats:
     seam_pivots: int = 0
     slabs: int = 0
     duplicates: int = 0
+    low_confidence: int = 0
 
     def as_dict(self) -> dict:
         return {
@@ -109,6 +113,7 @@ class ReconstructionStats:
             "timings": {k: float(v) for k, v in self.timings.items()}, "reason": self.reason,
             "faces_per_radius": list(self.faces_per_radius), "workers": self.workers,
             "seam_pivots": self.seam_pivots, "slabs": self.slabs, "duplicates": self.duplicates,
+            "low_confidence": self.low_confidence,
         }
 
 

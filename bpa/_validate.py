@@ -368,3 +368,35 @@ def as_radii(radii, name: str = "radii") -> tuple:
     if (np.diff(arr) <= 0).any():
         raise ValueError(f"{name} must be strictly increasing (each pass uses a larger ball), got {arr.tolist()}")
     return tuple(float(r) for r in arr)
+
+
+def as_sigma(sigma, n: int, name: str = "sigma") -> np.ndarray:
+    """Per-point standard deviations: a C-contiguous float64 (n,) view or copy of ``sigma``,
+    after checking that it holds ``n`` finite real numbers, each > 0."""
+    if isinstance(sigma, (str, bytes)):
+        raise TypeError(f"{name} must be an array of real numbers, got {type(sigma).__name__}")
+    arr = np.asarray(sigma)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), one value per point, got {arr.shape}")
+    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    finite = np.isfinite(arr)
+    if not finite.all():
+        raise ValueError(f"{name} contains NaN or infinite values (first at index "
+                         f"{int(np.argmin(finite))})")
+    positive = arr > 0
+    if not positive.all():
+        first = int(np.argmin(positive))
+        raise ValueError(f"{name} must be > 0 everywhere, got {arr[first]!r} at index {first}")
+    return arr
+
+
+def as_positive_number(value, name: str) -> float:
+    """``value`` as a float after checking that it is a finite real number > 0 (not a bool)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a positive number, got {value!r}")
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return value

@@ -25,7 +25,7 @@ from bpa._grid import (bounds, build_grid, distinct_rows, extent_warning, grid_d
                        in_cell_order, local_origin, translated)
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
-from bpa._validate import as_normals, as_radii, checked_cloud
+from bpa._validate import as_normals, as_positive_number, as_radii, as_sigma, checked_cloud
 from bpa.audit import boundary_edge_count
 from bpa.normals import _estimated, _viewer_directions
 from bpa.radii import auto_radii
@@ -301,7 +301,8 @@ def _later_pass(f, pts, nrm, rho, grid, owner, slab_points, progress):
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
                 radius_factor: float = DEFAULT_RADIUS_FACTOR, workers: int | None = None,
-                max_memory: float | None = None, progress: bool = False) -> Mesh:
+                max_memory: float | None = None, progress: bool = False, sigma=None,
+                max_sigma: float | None = None) -> Mesh:
     """Reconstruct a triangle mesh from a point cloud with the Ball-Pivoting Algorithm.
 
     Bernardini, Mittleman, Rushmeier, Silva, Taubin (1999): a ball of radius ρ that touches
@@ -354,6 +355,19 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         a read-only memmap.
     progress : bool
         Show a progress bar (tqdm) while pivoting.
+    sigma : (n,) array_like of float, optional
+        A confidence per point: the predicted standard deviation of its position, in the units
+        of ``points`` (millimetres for a scan: ``triangulation.CameraPoints.sigma``, the
+        ``sigma`` property of the camera and averaged PLYs), finite and > 0. On its own it
+        changes nothing: the faces are bit for bit those without it.
+    max_sigma : float, optional
+        With ``sigma``: points whose sigma exceeds it are left out before anything else (the
+        duplicates, the normal estimation, the spacing d(P) and the pivoting all see only the
+        kept points), so the mesh equals that of the kept points alone, with its faces indexing
+        the caller's points; the left-out points belong to no face, their rows of
+        ``Mesh.normals`` are the given normals or, for estimated normals, NaN (none was
+        estimated), and ``stats.low_confidence`` counts them. The empty-ball guarantee holds
+        among the kept points. ``None`` (the default, the paper's method): nothing is left out.
 
     Returns
     -------
@@ -377,7 +391,8 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
         ``points`` not of shape (n, 3), fewer than 3 points, NaN or infinite coordinates;
         ``radii`` not positive, not finite or not increasing; ``normals`` of another shape,
         non-finite or of zero length; ``radius_factor`` not positive; ``workers`` < 1;
-        ``max_memory`` not a positive number.
+        ``max_memory`` not a positive number; ``sigma`` not of shape (n,), not finite or not
+        > 0; ``max_sigma`` not a positive finite number, or given without ``sigma``.
     TypeError
         Non-numeric input.
 
@@ -410,20 +425,27 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     (162, 3)
     """
     clock = PhaseClock()
-    arg = _checked(points, radii, normals, radius_factor, workers, max_memory)
+    arg = _checked(points, radii, normals, radius_factor, workers, max_memory, sigma, max_sigma)
     clock.lap("validate")
-    dup = distinct_rows(arg.points)
+    # the kept points (all of them unless max_sigma leaves some out) are the cloud from here on
+    kept = arg.points if arg.keep is None else arg.points[arg.keep]
+    dup = distinct_rows(kept)
     clock.lap("duplicates")
     estimated = arg.normals is None
-    # the checked points and their duplicate map go in as they are: checking and hashing them
-    # again (estimate_normals) would cost one more pass each over the cloud
-    nrm = (_estimated(arg.points, NORMAL_NEIGHBOURS, _viewer_directions(arg.points, viewpoints, None), dup)
-           if estimated else arg.normals)
+    if estimated:
+        # the checked points and their duplicate map go in as they are: checking and hashing
+        # them again (estimate_normals) would cost one more pass each over the cloud
+        toward = _viewer_directions(arg.points, viewpoints, None)
+        if toward is not None and arg.keep is not None:
+            toward = toward[arg.keep]
+        nrm = _estimated(kept, NORMAL_NEIGHBOURS, toward, dup)
+    else:
+        nrm = arg.normals if arg.keep is None else arg.normals[arg.keep]
     clock.lap("normals")
     if dup is None:
-        pts, work_nrm, n_dup = arg.points, nrm, 0
+        pts, work_nrm, n_dup = kept, nrm, 0
     else:   # exact duplicates: the distinct points, each where it first occurs
-        pts, work_nrm, n_dup = arg.points[dup.keep], nrm[dup.keep], len(arg.points) - len(dup.keep)
+        pts, work_nrm, n_dup = kept[dup.keep], nrm[dup.keep], len(kept) - len(dup.keep)
         arg = arg._replace(workers=min(arg.workers, max(1, len(pts) // _MIN_POINTS_PER_WORKER)))
     clock.lap("duplicates")
 
@@ -452,12 +474,28 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     stats.duplicates = n_dup
     if n_dup and stats.reason:
         stats.reason += f" ({n_dup} exact duplicate points merged)"
-    if stats.reason and len(faces) == 0:
+    if stats.reason and len(faces) == 0 and len(pts):
         stats.reason += _resolution_note(pts)
+    if arg.keep is not None:
+        faces, nrm = arg.keep[faces], _all_normals(arg, nrm)
+        stats.low_confidence = len(arg.points) - len(arg.keep)
+        if stats.reason:
+            stats.reason += (f" ({stats.low_confidence} points with sigma above max_sigma = "
+                             f"{max_sigma:g} left out)")
     mesh = Mesh(arg.caller_points, faces, nrm, stats, face_radius, arg.colors)
     clock.lap("finish")
     stats.timings["total"] = clock.total()
     return mesh
+
+
+def _all_normals(arg, kept_normals):
+    """(n, 3) normals of every caller point when ``arg.keep`` left some out: the given normals,
+    or the estimated ones of the kept points and NaN for the others (none was estimated)."""
+    if arg.normals is not None:
+        return arg.normals
+    out = np.full((len(arg.points), 3), np.nan)
+    out[arg.keep] = kept_normals
+    return out
 
 
 class PhaseClock:
@@ -497,6 +535,8 @@ def _resolution_note(pts) -> str:
 
 def _too_few(n_distinct, radii):
     """Why ``n_distinct`` distinct points make no triangle, or "" when they may."""
+    if n_distinct == 0:
+        return "no point is left: no triangle can be formed"
     if n_distinct == 1:
         return ("all points coincide: no triangle can be formed" if radii else
                 "all points coincide: d(P) = 0, no ball radius can be chosen")
@@ -552,14 +592,17 @@ class _Checked(NamedTuple):
     threads: int                # slab threads of the out-of-core sweep
     max_memory: float | None    # bytes the reconstruction may use, None: 80 % of what is free
     colors: np.ndarray | None   # (n, 3) RGB in [0, 1] that the cloud object carried, or None
+    keep: np.ndarray | None     # (k,) int64 rows with sigma <= max_sigma, None: every row
 
 
-def _checked(points, radii, normals, radius_factor, workers, max_memory) -> _Checked:
+def _checked(points, radii, normals, radius_factor, workers, max_memory, sigma=None,
+             max_sigma=None) -> _Checked:
     """Validate every argument of :func:`reconstruct` before any expensive work."""
     cloud = checked_cloud(points)  # an array, or a cloud object users hold (bpa.as_cloud)
     pts = cloud.points
     caller_points = points if isinstance(points, np.ndarray) else pts
-    n = len(pts)
+    keep = _confident_rows(sigma, max_sigma, len(pts))
+    n = len(pts) if keep is None else len(keep)   # the points the passes will see
     if not (np.isfinite(radius_factor) and radius_factor > 0):
         raise ValueError(f"radius_factor must be a positive number, got {radius_factor!r}")
     if workers is None:
@@ -584,8 +627,23 @@ def _checked(points, radii, normals, radius_factor, workers, max_memory) -> _Che
         grid_dims(lo - radii[0], hi + radii[0], 2.0 * radii[0])
     if normals is None:
         normals = cloud.normals  # the normals the object carried, if any
-    nrm = as_normals(normals, n) if normals is not None else None
-    return _Checked(caller_points, pts, nrm, radii, workers, threads, max_memory, cloud.colors)
+    nrm = as_normals(normals, len(pts)) if normals is not None else None
+    return _Checked(caller_points, pts, nrm, radii, workers, threads, max_memory, cloud.colors,
+                    keep)
+
+
+def _confident_rows(sigma, max_sigma, n):
+    """(k,) int64 rows whose ``sigma`` is at most ``max_sigma``, or None when every row is kept
+    (or no threshold is given); checks both arguments."""
+    sigma = None if sigma is None else as_sigma(sigma, n)
+    if max_sigma is None:
+        return None
+    if sigma is None:
+        raise ValueError("max_sigma needs sigma (the per-point standard deviations it is "
+                         "compared with); give both or neither")
+    limit = as_positive_number(max_sigma, "max_sigma")
+    keep = np.flatnonzero(sigma <= limit)
+    return None if len(keep) == len(sigma) else keep
 
 
 def _radii(pts, radii, radius_factor):
