@@ -362,7 +362,38 @@ def test_sigma_deciles_predict_the_error():
     measured, predicted, z = table.T
     assert measured[-1] > 5 * measured[0]
     assert np.all((0.5 < z) & (z < 2.0)), z
-    # the top decile's RMS sigma is ruled by a few points whose fit lost its amplitude
-    # (sigma of mm where the error is 0.5 mm): they count in z, not here
-    ratio = predicted[:-1] / measured[:-1]
+    # every decile, the worst included (before the fit kept the stripe's amplitude, one point
+    # with a peak of 0.011 instead of 1 gave the top decile a sigma of 14 mm for 0.5 mm)
+    ratio = predicted / measured
     assert np.all((0.5 < ratio) & (ratio < 2.0)), ratio
+
+
+# ------------------------------------------------------------------ the fit keeps the stripe
+def _rendered_frame(angle_deg, noise, width, seed):
+    """The line of ``_stripe_errors``, one frame: (true centre per row, profiled LaserLine)."""
+    cam = _camera(angle_deg)
+    t = np.linspace(-200, 200, 2001)
+    uv = cam.project(np.column_stack([np.zeros_like(t), t, 5 + 0.3 * t]))
+    o = np.argsort(uv[:, 1])
+    u = np.interp(np.arange(HEIGHT, dtype=np.float64), uv[o, 1], uv[o, 0], left=np.nan,
+                  right=np.nan)
+    u[(u < 15) | (u > WIDTH - 15)] = np.nan
+    img = stripe_image(HEIGHT, WIDTH, u, sigma=width, amplitude=1.0, noise=noise,
+                       rng=np.random.default_rng(seed))
+    return u, find_laser_line(img, baseline="flat")
+
+
+@pytest.mark.parametrize("angle,noise,width,row", [
+    (35, 0.1, 1.2, 291),    # flat-topped noisy core: the fit wandered off to amplitude 0.011
+    (15, 0.03, 2.5, 98),    # flat top again: the width collapsed to 0.1 px on one pixel
+])
+def test_fit_keeps_amplitude_and_width_of_a_flat_topped_stripe(angle, noise, width, row):
+    # the frames of _decile_table (seed angle + 1000 noise); the 3-point start saw a flat top
+    # and began the fit from three times the stripe's width
+    u, line = _rendered_frame(angle, noise, width, seed=angle + int(noise * 1000))
+    i = int(np.flatnonzero(line.rows == row)[0])
+    assert 0.7 < line.peak[i] < 1.3, line.peak[i]
+    assert 0.6 * width < line.width[i] < 1.6 * width, line.width[i]
+    assert abs(line.cols[i] - u[row]) < 5 * noise * math.sqrt(2 * width / math.sqrt(math.pi))
+    # and no row of the frame lost its stripe that way
+    assert line.peak.min() > 0.5 and line.width.min() > 0.3 * width

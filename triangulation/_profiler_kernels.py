@@ -15,6 +15,11 @@ from ._config import NUMBA_FLAGS
 
 COG, PARABOLIC, GAUSSIAN, BLAIS_RIOUX, STEGER, FIT = 0, 1, 2, 3, 4, 5
 FIT_SLOPE_WINDOW = 4.5
+#: A fit whose amplitude is below this fraction of the peak pixel's height, or whose width is
+#: off the half-maximum width by more than FIT_WIDTH_STEP either way, has lost the stripe and
+#: is refitted from the half-maximum estimate with bounded steps (see :func:`_gauss_fit`).
+FIT_MIN_AMPLITUDE = 0.5
+FIT_WIDTH_STEP = 3.0
 _SQRT_PI_2 = math.sqrt(math.pi) / 2.0
 _FWHM_TO_SIGMA = 1.0 / (2.0 * math.sqrt(2.0 * math.log(2.0)))
 
@@ -86,14 +91,18 @@ def _fit_cost(p, sat, lo, hi, q, npar, xref, ebuf):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk, ebuf, etry):
+def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, bounded, out, wk, ebuf, etry):
     """Levenberg-Marquardt fit of ``b + c (x - xref) + A exp(-(x-mu)^2 / 2 s^2)`` to p[lo:hi].
 
     ``npar`` = 4 fits (A, mu, s, b) (flat residual background, after a laser-off subtraction);
     5 adds the slope c (ambient gradients). Saturated pixels are left out. out <- (A, mu, s, b,
     rms); wk is a (14, 5) float64 work array, ebuf and etry hold the Gaussian's values over the
     window at the current and the trial parameters (no allocation, one exp per pixel and step).
-    Returns False when the fit fails or leaves the window.
+    With ``bounded`` a step that changes the width by more than a factor
+    :data:`FIT_WIDTH_STEP` or makes the amplitude non-positive counts as a failed step (more
+    damping): from a poor start the undamped steps can swap the stripe for a spike on one pixel
+    or a near-flat Gaussian, local minima far above the noise. Returns False when the fit fails
+    or leaves the window.
     """
     n_used = 0
     for i in range(lo, hi):
@@ -191,7 +200,9 @@ def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk, ebuf, etry):
                 continue
             for r_ in range(npar):
                 trial[r_] = prm[r_] + b_[r_]
-            if trial[2] <= 0.05 or not np.isfinite(trial[1]):
+            if trial[2] <= 0.05 or not np.isfinite(trial[1]) or (bounded and (
+                    trial[0] <= 0.0 or trial[2] > FIT_WIDTH_STEP * prm[2]
+                    or FIT_WIDTH_STEP * trial[2] < prm[2])):
                 lam *= 10.0
                 continue
             c_new = _fit_cost(p, sat, lo, hi, trial, npar, xref, etry)
@@ -218,6 +229,28 @@ def _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, out, wk, ebuf, etry):
     out[2] = prm[2]
     out[3] = prm[3]
     out[4] = math.sqrt(c_old / max(n_used - npar, 1))
+    return True
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _fit_recentred(p, sat, n, mu0, s0, a0, b0, hwf, npar, bounded, fr, wk, ebuf, etry):
+    """:func:`_gauss_fit` in the window ±hwf around the estimate, refitted (at most twice) in
+    a window recentred on the new centre when the centre moved to another pixel; fr <- the
+    last fit. False when a fit fails."""
+    mc = int(math.floor(mu0 + 0.5))
+    for _pass in range(3):
+        lo = max(0, mc - hwf)
+        hi = min(n, mc + hwf + 1)
+        if not _gauss_fit(p, sat, lo, hi, mu0, s0, a0, b0, npar, bounded, fr, wk, ebuf, etry):
+            return False
+        new_c = int(math.floor(fr[1] + 0.5))
+        mu0 = fr[1]
+        s0 = fr[2]
+        a0 = fr[0]
+        b0 = fr[3]
+        if new_c == mc:
+            break
+        mc = new_c
     return True
 
 
@@ -529,12 +562,12 @@ def _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, 
         wk = work[1:15, :5]
         ebuf = ewk[0]
         etry = ewk[1]
-        ok = False
         mu0 = mid if saturated else float(m)
         # window from the robust half-maximum width; with a slope term a wider one pins the
         # baseline down (less coupling between slope and centre)
         hwf = hw if flat or window > 0 else max(hw, int(math.ceil(FIT_SLOPE_WINDOW * sig0)))
         a0 = max(p[m] - base, 1e-12)
+        sig_hm = sig0
         b0 = base
         if not saturated and m >= 1 and m <= n - 2:
             # start from the Gaussian 3-point estimate: the fit then converges in a few steps
@@ -548,23 +581,19 @@ def _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, 
                     if abs(d3) < 1.0:
                         mu0 = m + d3
                         sig0 = min(max(math.sqrt(-1.0 / den), 0.5), 3.0 * sig0)
-        mc = int(math.floor(mu0 + 0.5))
-        for _pass in range(3):
-            lo = max(0, mc - hwf)
-            hi = min(n, mc + hwf + 1)
-            if _gauss_fit(p, sat, lo, hi, mu0, sig0, a0, b0, npar, fr, wk, ebuf, etry):
-                ok = True
-                new_c = int(math.floor(fr[1] + 0.5))
-                mu0 = fr[1]
-                sig0 = fr[2]
-                a0 = fr[0]
-                b0 = fr[3]
-                if new_c == mc:
-                    break
-                mc = new_c
-            else:
-                ok = False
-                break
+        # np.bool_: a literal False / True would compile the fit twice (Literal[bool] types)
+        ok = _fit_recentred(p, sat, n, mu0, sig0, a0, b0, hwf, npar, np.bool_(False), fr, wk,
+                            ebuf, etry)
+        if ok and (fr[0] < FIT_MIN_AMPLITUDE * pk or FIT_WIDTH_STEP * fr[2] < sig_hm
+                   or fr[2] > FIT_WIDTH_STEP * sig_hm):
+            # lost the stripe (a flat-topped noisy core gives the 3-point start a width far too
+            # large): refit from the half-maximum estimate and keep the closer fit
+            retry = work[15, :5]
+            if (_fit_recentred(p, sat, n, mid if saturated else float(m), sig_hm,
+                               max(pk, 1e-12), base, hwf, npar, np.bool_(True), retry, wk, ebuf,
+                               etry)
+                    and retry[4] < fr[4]):
+                fr[:] = retry
         if ok:
             x = fr[1]
             wid = fr[2]

@@ -21,7 +21,10 @@ Estimators (``method``):
     Windowed least-squares fit of ``b + A exp(-(x-μ)²/2s²)`` (Levenberg–Marquardt, window
     ±3σ recentred on the estimate); saturated pixels are left out of the fit, so a clipped core
     does not bias it. This is the maximum-likelihood estimator for Gaussian noise and reaches the
-    Cramér–Rao bound (see docs/triangulation.md).
+    Cramér–Rao bound (see docs/triangulation.md). A fit that lost the stripe (amplitude under
+    half the peak pixel's height, or width off the half-maximum width by more than 3×: a
+    flat-topped noisy core misleads the 3-point start) is refitted from the half-maximum
+    estimate with bounded steps, and the fit of lower residual is kept.
 ``"cog"``
     Centre of gravity of ``profile − baseline`` in the same ±3σ window (no thresholding).
 ``"parabolic"``, ``"gaussian"``
