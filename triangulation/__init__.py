@@ -29,6 +29,7 @@ _LAZY = {
     "sample_colors": "triangulation.colour",
     "point_sigma": "triangulation.confidence",
     "stripe_sigma": "triangulation.confidence",
+    "edge_sigma": "triangulation.confidence",
     "depth_per_pixel": "triangulation.confidence",
     "intersect_plane": "triangulation.triangulator",
     "RigCalibration": "triangulation.calibration",
