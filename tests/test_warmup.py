@@ -7,6 +7,7 @@ docs/first-run.md.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import os
 import subprocess
@@ -99,6 +100,22 @@ def test_a_fresh_cache_is_cold_and_a_warmed_unit_is_warm(tmp_path):
     assert "average" in gone.stdout.strip().split(",")
 
 
+@pytest.mark.slow
+def test_side_by_side_on_a_fresh_cache(tmp_path):
+    """Two processes for real: this one compiles the longer unit, a started one the other; both
+    are warm afterwards and the kernels of both are counted."""
+    code = ("import json, bpa.app.warmup as w; r = w.warm(('average', 'reconstruct'), processes=2); "
+            "mine = sorted({m for (m, n), k in w._our_kernels().items() if k.overloads}); "
+            "print(json.dumps([r.processes, r.kernels, w._misses(), mine, w.cold_units(r.units)]))")
+    res = _python(code, {"NUMBA_CACHE_DIR": str(tmp_path)})
+    assert res.returncode == 0, res.stderr
+    processes, kernels, here, modules, cold = json.loads(res.stdout.strip().splitlines()[-1])
+    assert warmup._plan(("average", "reconstruct"), 2)[0][0] == ("reconstruct",)
+    assert processes == 2 and cold == []
+    assert 0 < here < kernels                       # the other process's kernels are counted too
+    assert "bpa._kernels" in modules and "averaging._kernels" not in modules   # averaged elsewhere
+
+
 def test_a_manifest_naming_a_missing_kernel_is_cold(monkeypatch, tmp_path):
     monkeypatch.setattr(warmup, "_manifest_path", lambda unit: tmp_path / f"{unit}.json")
     (tmp_path / "average.json").write_text(json.dumps(
@@ -117,13 +134,50 @@ def test_units_and_processes_are_checked():
         warmup.warm("scan", processes=True)
 
 
-def test_estimate_is_the_longest_first_schedule():
+def _naive_makespan(units, processes):
+    """The shortest possible longest share, by trying every assignment of the groups (this
+    process starts at 0, every other one at the start-up seconds)."""
+    groups = warmup._groups(tuple(units))
+    best = float("inf")
+    for owners in itertools.product(range(processes), repeat=len(groups)):
+        loads = [0.0] + [warmup._START_SECONDS] * (processes - 1)
+        for (_, seconds), k in zip(groups, owners):
+            loads[k] += seconds
+        best = min(best, max(load for k, load in enumerate(loads) if k == 0 or k in owners))
+    return best
+
+
+@pytest.mark.parametrize("units", [("mesh", "scan", "average"), warmup.UNITS, ("average", "reconstruct"),
+                                   ("mesh", "reconstruct")])
+@pytest.mark.parametrize("processes", [1, 2, 3, 4])
+def test_plan_shares_every_unit_out_once(units, processes):
+    plan = warmup._plan(units, processes)
+    shares = [u for share, _ in plan for u in share]
+    assert sorted(shares) == sorted(units)                 # each unit once
+    assert 1 <= len(plan) <= processes
+    for share, _ in plan:                                   # a follower after its unit, in its process
+        for unit, first in warmup._AFTER.items():
+            if unit in units and first in units and unit in share:
+                assert first in share and share.index(first) < share.index(unit)
+    start = warmup._START_SECONDS
+    for k, (share, seconds) in enumerate(plan):
+        own = sum(s for g, s in warmup._groups(tuple(units)) if g[0] in share)
+        assert seconds == pytest.approx(own + (start if k else 0.0))
+    # longest group first onto the least loaded process: within 4/3 of the best assignment
+    longest = max(s for _, s in plan)
+    assert longest <= 4 / 3 * _naive_makespan(units, processes) + 1e-9
+    assert warmup.estimate_seconds(units, processes=processes) == pytest.approx(longest)
+
+
+def test_estimate_follows_the_plan():
     s, start = warmup.COMPILE_SECONDS, warmup._START_SECONDS
     units = ("mesh", "scan", "average")
-    assert warmup.estimate_seconds(units, processes=1) == pytest.approx(sum(s[u] + start for u in units))
-    two = max(s["mesh"] + start, s["scan"] + s["average"] + 2 * start)
-    assert warmup.estimate_seconds(units, processes=2) == pytest.approx(two)
-    assert warmup.estimate_seconds(units, processes=8) == pytest.approx(s["mesh"] + start)
+    assert warmup.estimate_seconds(units, processes=1) == pytest.approx(sum(s[u] for u in units))
+    top = max(units, key=s.get)   # compiled here, the others each in a process of its own
+    assert warmup.estimate_seconds(units, processes=8) == pytest.approx(
+        max([s[top]] + [s[u] + start for u in units if u != top]))
+    both = warmup.estimate_seconds(("mesh", "reconstruct"), processes=2)
+    assert both == pytest.approx(s["mesh"] + warmup._AFTER_SECONDS["reconstruct"])   # one process
     assert warmup.estimate_seconds((), processes=8) == 0.0
 
 
@@ -195,7 +249,7 @@ def test_the_warm_up_covers_reconstruct_with_and_without_normals(tmp_path):
 
 def test_prepare_says_once_what_it_compiles_and_where(monkeypatch):
     calls = []
-    monkeypatch.setattr(warmup, "_busy", lambda: False)
+    monkeypatch.setattr(warmup, "_busy", lambda idle=None: False)
     monkeypatch.setattr(warmup, "_unit_is_warm", lambda unit: unit != "scan")
     monkeypatch.setattr(warmup, "_run_processes",
                         lambda units, processes, stream: calls.append((units, processes)) or 7)
@@ -211,10 +265,29 @@ def test_prepare_says_once_what_it_compiles_and_where(monkeypatch):
     quiet = io.StringIO()
     warmup.prepare("demo", quiet=True, stream=quiet)
     assert quiet.getvalue() == ""
-    monkeypatch.setattr(warmup, "_busy", lambda: True)
+    monkeypatch.setattr(warmup, "_busy", lambda idle=None: True)
     busy = io.StringIO()
     warmup.prepare("demo", stream=busy)
     assert " s, longer while other work keeps the CPUs busy), cached in " in busy.getvalue()
+
+
+@pytest.mark.parametrize("idle, processes", [(1.9, 2), (0.2, 1)])
+def test_prepare_looks_at_the_cpus_once_and_says_the_plan_it_runs(monkeypatch, idle, processes):
+    looks, calls = [], []
+    monkeypatch.setattr(warmup, "idle_cpus", lambda: looks.append(1) or idle)
+    monkeypatch.setattr(warmup, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(warmup, "_unit_is_warm", lambda unit: False)
+    monkeypatch.setattr(warmup, "_run_processes",
+                        lambda units, n, stream: calls.append((units, n)) or 1)
+    err = io.StringIO()
+    result = warmup.prepare("demo", stream=err)
+    assert looks == [1]
+    assert calls == [(warmup.COMMAND_UNITS["demo"], processes)]
+    expected = warmup.estimate_seconds(warmup.COMMAND_UNITS["demo"], processes=processes)
+    assert f"(about {expected:.0f} s" in err.getvalue()
+    assert ("2 processes side by side" in err.getvalue()) == (processes == 2)
+    assert ("longer while other work keeps the CPUs busy" in err.getvalue()) == (idle < 0.5)
+    assert result.processes == processes
 
 
 def test_prepare_is_silent_when_warm_or_for_a_command_without_kernels(monkeypatch):
@@ -234,14 +307,51 @@ def test_one_process_compiles_here(monkeypatch):
     assert compiled == ["mesh", "average"]  # longest first
 
 
-def test_free_cpus_leaves_out_the_busy_ones(monkeypatch):
-    monkeypatch.setattr(warmup.os, "cpu_count", lambda: 8)
-    monkeypatch.setattr(warmup.os, "getloadavg", lambda: (1.0, 0.0, 0.0))
-    assert warmup.free_cpus() == 8
+_STAT = "cpu  {busy} 0 0 {idle} 0 0 0 0 0 0\ncpu0 1 2 3 4 5 6 7 8 0 0\ncpu1 1 2 3 4 5 6 7 8 0 0\nintr 5\n"
+
+
+def test_idle_cpus_reads_what_the_cpus_do_now(monkeypatch, tmp_path):
+    """Two readings of /proc/stat: 300 busy and 100 idle ticks between them on 2 CPUs is half
+    a CPU idle, whatever the load average says."""
+    stat = tmp_path / "stat"
+    readings = iter([(1000, 5000), (1300, 5100)])
+
+    def advance(seconds):
+        assert 0 < seconds < 1
+        busy, idle = next(readings)
+        stat.write_text(_STAT.format(busy=busy, idle=idle))
+
+    advance(0.1)
+    monkeypatch.setattr(warmup, "_PROC_STAT", stat)
+    monkeypatch.setattr(warmup.time, "sleep", advance)
+    monkeypatch.setattr(warmup, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(warmup.os, "getloadavg", lambda: pytest.fail("read the load average"))
+    assert warmup.idle_cpus() == pytest.approx(0.5)
+
+
+def test_idle_cpus_falls_back_to_the_load_average(monkeypatch, tmp_path):
+    monkeypatch.setattr(warmup, "_PROC_STAT", tmp_path / "no-such-file")
+    monkeypatch.setattr(warmup, "_usable_cpus", lambda: 8)
     monkeypatch.setattr(warmup.os, "getloadavg", lambda: (4.5, 0.0, 0.0))
-    assert warmup.free_cpus() == 4
+    assert warmup.idle_cpus() == pytest.approx(4.5)      # 8 less the load beyond this process
+    (tmp_path / "no-such-file").write_text("garbage\n")
     monkeypatch.setattr(warmup.os, "getloadavg", lambda: (30.0, 0.0, 0.0))
-    assert warmup.free_cpus() == 1
+    assert warmup.idle_cpus() == 0.0
+
+
+def test_free_cpus_rounds_the_idle_ones(monkeypatch):
+    monkeypatch.setattr(warmup, "_usable_cpus", lambda: 8)
+    assert warmup.free_cpus(8.0) == 8
+    assert warmup.free_cpus(1.6) == 2
+    assert warmup.free_cpus(1.4) == 1
+    assert warmup.free_cpus(0.0) == 1
+    monkeypatch.setattr(warmup, "idle_cpus", lambda: 3.7)
+    assert warmup.free_cpus() == 4
+
+
+def test_the_real_cpu_reading_is_in_range():
+    idle = warmup.idle_cpus()
+    assert 0.0 <= idle <= warmup._usable_cpus()
 
 
 def test_a_failed_warm_up_process_is_compiled_in_this_process(monkeypatch):
@@ -249,9 +359,33 @@ def test_a_failed_warm_up_process_is_compiled_in_this_process(monkeypatch):
     monkeypatch.setattr(warmup.sys, "executable", "/bin/false")
     monkeypatch.setattr(warmup, "_compile_unit", lambda unit: compiled.append(unit) or 3)
     err = io.StringIO()
-    assert warmup._run_processes(("average",), 2, err) == 3
-    assert compiled == ["average"]
+    assert warmup._run_processes(("average", "scan"), 2, err) == 6
+    assert compiled == ["scan", "average"]   # its own share first, then the failed process's
     assert "the warm-up process for 'average' failed" in err.getvalue()
+
+
+def test_side_by_side_this_process_compiles_its_share_and_counts_the_others(monkeypatch, tmp_path):
+    """A stand-in for the Python of the warm-up processes prints what a real one prints (one JSON
+    line per unit, among other output); this process compiles only its own share."""
+    fake = tmp_path / "python"
+    fake.write_text('#!/bin/sh\nshift 2\necho "some warning"\n'
+                    'for u in "$@"; do echo "{\\"unit\\": \\"$u\\", \\"kernels\\": 5, \\"seconds\\": 1.0}"; done\n')
+    fake.chmod(0o755)
+    compiled = []
+    monkeypatch.setattr(warmup.sys, "executable", str(fake))
+    monkeypatch.setattr(warmup, "_compile_unit", lambda unit: compiled.append(unit) or 2)
+    err = io.StringIO()
+    plan = warmup._plan(warmup.UNITS, 2)
+    assert warmup._run_processes(warmup.UNITS, 2, err) == 2 * len(plan[0][0]) + 5 * len(plan[1][0])
+    assert compiled == list(plan[0][0])
+    assert err.getvalue() == ""
+
+
+def test_a_warm_up_process_compiles_its_units_in_order(monkeypatch, capsys):
+    monkeypatch.setattr(warmup, "_compile_unit", lambda unit: len(unit))
+    assert warmup._child(["mesh", "reconstruct"]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(e["unit"], e["kernels"]) for e in lines] == [("mesh", 4), ("reconstruct", 11)]
 
 
 def test_the_cli_warms_a_command_before_its_work(monkeypatch):
@@ -287,7 +421,7 @@ def test_bpa_warmup_reports_what_it_compiled(monkeypatch, capsys):
     assert warmup_command.run(Namespace(quiet=False)) == 0
     captured = capsys.readouterr()
     assert "compiled: 11 kernel specialisations (average) in " in captured.out
-    assert "bpa warmup: compiling average (about " in captured.err
+    assert "bpa warmup: average: compiling kernels once for this machine (about " in captured.err
 
 
 # ----------------------------------------------------------------------------------------------

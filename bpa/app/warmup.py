@@ -7,13 +7,14 @@ first run on a machine pays the compile time. This module makes that wait honest
   kernels a command needs are in the cache;
 * :func:`prepare` (called by the CLI before a command's work) prints one line, ``compiling
   kernels once for this machine (about N s), cached in DIR``, and compiles them on tiny inputs,
-  in separate processes side by side where CPUs are free, so that no progress bar counts
-  compile time;
+  side by side on as many processes as CPUs are idle now (:func:`free_cpus`), so that no
+  progress bar counts compile time;
 * :func:`warm` does the same for every unit (``bpa warmup``), and :func:`cache_location`
   says where Numba keeps the cache, by Numba's own rules.
 
-A *unit* is what one warm-up process compiles, on the same public calls and argument types
-as the real work (types, not sizes, decide what Numba compiles):
+A *unit* is a share of the warm-up, on the same public calls and argument types as the real
+work (types, not sizes, decide what Numba compiles); the units are shared out between the
+processes longest first (:func:`_plan`), this process taking one share itself:
 
 ``scan``        the virtual rig and the scan loop: rendering, the laser-line profiler, the
                 camera model, triangulation, the scan's normals
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -53,9 +55,10 @@ from bpa.spacing import mean_spacing
 from hardware import place_object, scan, virtual_rig
 
 __all__ = ["UNITS", "COMMAND_UNITS", "COMPILE_SECONDS", "CacheLocation", "WarmupResult",
-           "cache_location", "cold_units", "estimate_seconds", "free_cpus", "warm", "prepare"]
+           "announcement", "cache_location", "cold_units", "estimate_seconds", "free_cpus", "idle_cpus",
+           "warm", "prepare"]
 
-#: Every warm-up unit, longest compile first.
+#: Every warm-up unit.
 UNITS = ("mesh", "scan", "reconstruct", "average")
 
 #: The units each ``bpa`` sub-command needs (commands not listed compile nothing).
@@ -70,23 +73,27 @@ COMMAND_UNITS = {
     "warmup": UNITS,
 }
 
-#: Seconds one process takes to compile each unit on a cold cache, for the estimate in the
-#: message: the per-kernel compile times of ``bpa demo --steps 60`` (2026-12-16, commit
-#: adb1873, a 2-core Linux machine at low load; ``python -m bpa.app.benchmarking compile --
-#: demo --steps 60``, see docs/first-run.md) summed over the kernels each unit compiles.
-COMPILE_SECONDS = {"mesh": 27.0, "scan": 15.0, "reconstruct": 25.0, "average": 4.0}
+#: CPU seconds one process takes to compile each unit alone on a fresh cache, for the estimate
+#: in the message and for sharing the units out between processes (2026-12-16, commit
+#: 48832bc, a 2-core Linux machine; user + system CPU seconds of ``_compile_unit``, which a
+#: busy machine inflates far less than wall seconds; see docs/first-run.md).
+COMPILE_SECONDS = {"mesh": 14.5, "scan": 16.0, "reconstruct": 13.0, "average": 6.5}
 
-#: Seconds a warm-up process takes to start (imports), added to the estimate.
-_START_SECONDS = 3.0
+#: Seconds a warm-up process takes to start (interpreter and imports), added to the estimate
+#: of each process started (not of this one, which compiles its share itself).
+_START_SECONDS = 1.5
 
 #: Our packages: kernels of these are the ones a manifest lists.
 _PACKAGES = ("bpa", "averaging", "triangulation", "hardware")
 
 _MANIFEST = "bpa-warmup-{unit}.json"
 
-#: A unit that compiles mostly what another one does starts after it, and then loads that
-#: part from the cache instead of compiling it a second time side by side.
+#: A unit that compiles mostly what another one does is compiled after it in the same
+#: process, which then holds that part compiled instead of compiling it a second time side by
+#: side ...
 _AFTER = {"reconstruct": "mesh"}
+#: ... and then compiles only the rest (CPU seconds, measured as :data:`COMPILE_SECONDS`).
+_AFTER_SECONDS = {"reconstruct": 1.0}
 
 
 @dataclass(frozen=True)
@@ -312,24 +319,73 @@ def cold_units(units=UNITS) -> tuple:
     return tuple(u for u in _units(units) if not _unit_is_warm(u))
 
 
-def free_cpus() -> int:
-    """CPUs not busy with other work now: the CPU count less the 1-minute load beyond one
-    process (ours), at least 1. Compiling side by side on a machine that is already busy only
-    adds the processes' start-up and the kernels they share."""
-    cpus = os.cpu_count() or 1
+#: Where Linux counts each CPU's busy and idle time since boot (ticks).
+_PROC_STAT = Path("/proc/stat")
+
+#: Seconds between the two readings of :data:`_PROC_STAT`: long enough for a few hundred
+#: ticks on two cores, short enough not to be felt before a command starts.
+_SAMPLE_SECONDS = 0.15
+
+
+def _cpu_ticks():
+    """(idle, total) ticks of all CPUs together and the number of CPUs, from /proc/stat; None
+    where it cannot be read (not Linux)."""
+    try:
+        lines = _PROC_STAT.read_text().splitlines()
+    except OSError:
+        return None
+    try:
+        # cpu  user nice system idle iowait irq softirq steal guest guest_nice
+        ticks = [int(v) for v in lines[0].split()[1:9]]
+    except (IndexError, ValueError):
+        return None
+    if len(ticks) < 5:
+        return None
+    n = sum(1 for line in lines if line.startswith("cpu") and line[3:4].isdigit())
+    return ticks[3] + ticks[4], sum(ticks), max(n, 1)
+
+
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def idle_cpus(interval: float = _SAMPLE_SECONDS) -> float:
+    """How many CPUs sit idle now: /proc/stat read twice, ``interval`` seconds apart.
+
+    What the CPUs do now, not the 1-minute load average, which trails a minute behind (the
+    load of a job that has just ended still reads as busy). Where /proc/stat is missing, the
+    CPU count less the 1-minute load average beyond one process (this one), and where that is
+    missing too, every CPU.
+
+    Returns
+    -------
+    float
+        Between 0 and the number of CPUs this process may run on.
+    """
+    cpus = _usable_cpus()
+    first = _cpu_ticks()
+    if first is not None:
+        time.sleep(interval)
+        second = _cpu_ticks()
+        if second is not None and second[1] > first[1]:
+            idle = second[2] * (second[0] - first[0]) / (second[1] - first[1])
+            return float(min(cpus, max(0.0, idle)))
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # no load average on this platform
-        return cpus
-    return max(1, min(cpus, int(cpus - max(0.0, load - 1.0))))
+        return float(cpus)
+    return float(min(cpus, max(0.0, cpus - max(0.0, load - 1.0))))
 
 
-def _busy() -> bool:
-    """Whether other work already keeps every CPU busy (the 1-minute load above the CPU count)."""
-    try:
-        return os.getloadavg()[0] > (os.cpu_count() or 1)
-    except (AttributeError, OSError):
-        return False
+def free_cpus(idle=None) -> int:
+    """CPUs free for compiling side by side: the idle CPUs (:func:`idle_cpus`, or ``idle`` when
+    given) rounded to the nearest whole one, at least 1. Compiling side by side on CPUs that
+    other work keeps busy only adds the processes' start-up and the kernels they share."""
+    idle = idle_cpus() if idle is None else float(idle)
+    return max(1, min(_usable_cpus(), int(math.floor(idle + 0.5))))
 
 
 def _processes(n_units: int, processes) -> int:
@@ -340,13 +396,30 @@ def _processes(n_units: int, processes) -> int:
     return max(1, min(int(processes), n_units))
 
 
-def _schedule(units, processes: int) -> float:
-    """Wall seconds of running ``units`` longest first on ``processes`` processes."""
-    loads = [0.0] * processes
-    for u in sorted(units, key=lambda u: -COMPILE_SECONDS[u]):
-        i = loads.index(min(loads))
-        loads[i] += COMPILE_SECONDS[u] + _START_SECONDS
-    return max(loads) if loads else 0.0
+def _groups(units) -> list:
+    """``units`` in groups that one process compiles one after the other: a unit of
+    :data:`_AFTER` joins the unit it follows (it then compiles only what that one did not);
+    each group with its estimated seconds, longest first."""
+    groups = {u: [u] for u in units if _AFTER.get(u) not in units}
+    for u in units:
+        if _AFTER.get(u) in units:
+            groups[_AFTER[u]].append(u)
+
+    def seconds(group):
+        return sum(_AFTER_SECONDS[u] if u in _AFTER and _AFTER[u] in group else COMPILE_SECONDS[u]
+                   for u in group)
+    return sorted(((tuple(g), seconds(g)) for g in groups.values()), key=lambda gs: -gs[1])
+
+
+def _plan(units, processes: int) -> list:
+    """The units of each process, longest group first onto the least loaded process; process
+    0 is this one (no start-up), the others are started. Returns ``[(units, seconds), ...]``,
+    this process first, without processes left empty."""
+    plan = [([], 0.0)] + [([], _START_SECONDS) for _ in range(processes - 1)]
+    for group, seconds in _groups(tuple(units)):
+        i = min(range(len(plan)), key=lambda k: plan[k][1])
+        plan[i] = (plan[i][0] + list(group), plan[i][1] + seconds)
+    return [(tuple(u), s) for k, (u, s) in enumerate(plan) if u or k == 0]
 
 
 def estimate_seconds(units, processes=None) -> float:
@@ -361,11 +434,13 @@ def estimate_seconds(units, processes=None) -> float:
     Returns
     -------
     float
-        From :data:`COMPILE_SECONDS` (a 2-core machine's figures; faster machines compile
-        faster).
+        The longest process of the plan (:data:`COMPILE_SECONDS`, a 2-core machine's figures;
+        faster machines compile faster).
     """
     units = _units(units)
-    return _schedule(units, _processes(len(units), processes)) if units else 0.0
+    if not units:
+        return 0.0
+    return max(s for _, s in _plan(units, _processes(len(units), processes)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -386,51 +461,73 @@ def _misses() -> int:
 
 
 def _child(argv) -> int:
-    """Entry point of a warm-up process: compile one unit, print what it compiled as JSON."""
-    t = time.perf_counter()
-    kernels = _compile_unit(argv[0])
-    print(json.dumps({"unit": argv[0], "kernels": kernels, "seconds": time.perf_counter() - t}))
+    """Entry point of a warm-up process: compile the units of ``argv`` one after the other,
+    printing one JSON line per unit (its name, kernels compiled, seconds) as each is done."""
+    for unit in argv:
+        t = time.perf_counter()
+        kernels = _compile_unit(unit)
+        print(json.dumps({"unit": unit, "kernels": kernels, "seconds": time.perf_counter() - t}), flush=True)
     return 0
 
 
-def _run_processes(units, processes: int, stream) -> int:
-    """Compile each unit in its own process, ``processes`` at a time; the kernels compiled.
+def _finished(log) -> dict:
+    """unit -> kernels compiled, from a warm-up process's JSON lines (other output skipped)."""
+    log.seek(0)
+    done = {}
+    for line in log.read().splitlines():
+        try:
+            entry = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(entry, dict) and "unit" in entry:
+            done[entry["unit"]] = int(entry["kernels"])
+    return done
 
-    With one process at a time the units are compiled in this process instead (no start-up,
-    no kernel compiled twice, and this process then holds them loaded)."""
-    if processes == 1:
-        return sum(_compile_unit(unit) for unit in sorted(units, key=lambda u: -COMPILE_SECONDS[u]))
+
+def _run_processes(units, processes: int, stream) -> int:
+    """Compile ``units`` on ``processes`` processes side by side (:func:`_plan`); the kernels compiled.
+
+    This process compiles its share itself while the others run (one start-up fewer, and it
+    then holds those kernels loaded); with one process, everything is compiled here."""
+    plan = _plan(units, processes)
     code = "import sys; from bpa.app.warmup import _child; sys.exit(_child(sys.argv[1:]))"
-    todo = sorted(units, key=lambda u: -COMPILE_SECONDS[u])
-    running, kernels = {}, 0
+    kernels = 0
     with tempfile.TemporaryDirectory(prefix="bpa-warmup-log-") as logs:
-        while todo or running:
-            busy = set(todo) | set(running)
-            ready = [u for u in todo if _AFTER.get(u) not in busy]
-            while ready and len(running) < processes:
-                unit = ready.pop(0)
-                todo.remove(unit)
-                log = open(Path(logs) / f"{unit}.log", "w+")  # a file, not a pipe: never blocks
-                running[unit] = (subprocess.Popen([sys.executable, "-c", code, unit], stdout=log,
-                                                  stderr=subprocess.STDOUT, text=True), log)
-            done = [u for u, (proc, _) in running.items() if proc.poll() is not None]
-            if not done:
-                time.sleep(0.05)
-                continue
-            for unit in done:
-                proc, log = running.pop(unit)
+        started = []
+        for k, (share, _) in enumerate(plan[1:], start=1):
+            log = open(Path(logs) / f"process-{k}.log", "w+")  # a file, not a pipe: never blocks
+            started.append((share, log, subprocess.Popen([sys.executable, "-c", code, *share], stdout=log,
+                                                         stderr=subprocess.STDOUT, text=True)))
+        kernels += sum(_compile_unit(unit) for unit in plan[0][0])
+        for share, log, proc in started:
+            proc.wait()
+            done = _finished(log)
+            kernels += sum(done.values())
+            left = [u for u in share if u not in done]
+            if left and stream is not None:
+                # a process that failed (killed, out of memory ...): its units are compiled here
                 log.seek(0)
-                lines = log.read().strip().splitlines()
-                log.close()
-                if proc.returncode == 0:
-                    kernels += json.loads(lines[-1])["kernels"]
-                    continue
-                # A process that failed (killed, out of memory ...): compile the unit here instead.
-                if stream is not None:
-                    print(f"bpa: the warm-up process for {unit!r} failed "
-                          f"({(lines or ['no output'])[-1]}); compiling it here", file=stream, flush=True)
-                kernels += _compile_unit(unit)
+                last = (log.read().strip().splitlines() or ["no output"])[-1]
+                print(f"bpa: the warm-up process for {', '.join(map(repr, left))} failed ({last}); "
+                      f"compiling {'it' if len(left) == 1 else 'them'} here", file=stream, flush=True)
+            kernels += sum(_compile_unit(unit) for unit in left)
+            log.close()
     return kernels
+
+
+def _busy(idle=None) -> bool:
+    """Whether other work keeps the CPUs busy: less than half a CPU idle (now, or ``idle``)."""
+    return (idle_cpus() if idle is None else idle) < 0.5
+
+
+def announcement(units, processes: int, idle=None) -> str:
+    """``compiling kernels once for this machine (about N s[, ...])``: the line said before a
+    warm-up of ``units`` on ``processes`` processes; ``idle`` is the CPUs found idle (measured
+    now when None)."""
+    side = f", {processes} processes side by side" if processes > 1 else ""
+    busy = ", longer while other work keeps the CPUs busy" if _busy(idle) else ""
+    return (f"compiling kernels once for this machine (about {estimate_seconds(units, processes):.0f} s"
+            f"{side}{busy})")
 
 
 def warm(units=UNITS, *, processes=None, stream=None) -> WarmupResult:
@@ -457,11 +554,15 @@ def warm(units=UNITS, *, processes=None, stream=None) -> WarmupResult:
     """
     units = _units(units)
     t = time.perf_counter()
-    n = _processes(max(1, len(units)), processes)
+    if processes is not None:
+        _processes(1, processes)  # checked even when nothing is cold
     cold = cold_units(units)
-    n = min(n, len(cold))
-    kernels = _run_processes(cold, n, stream) if cold else 0
-    return WarmupResult(units, cold, kernels, time.perf_counter() - t, n, cache_location())
+    if not cold:
+        return WarmupResult(units, cold, 0, time.perf_counter() - t, 0, cache_location())
+    # one unit needs one process: no need to look at the CPUs
+    n = _processes(len(cold), processes if processes is not None or len(cold) > 1 else 1)
+    kernels = _run_processes(cold, n, stream)
+    return WarmupResult(units, cold, kernels, time.perf_counter() - t, len(_plan(cold, n)), cache_location())
 
 
 def prepare(command: str, *, quiet: bool = False, stream=None):
@@ -487,8 +588,9 @@ def prepare(command: str, *, quiet: bool = False, stream=None):
     cold = cold_units(COMMAND_UNITS.get(command, ()))
     if not cold:
         return None
+    idle = idle_cpus() if len(cold) > 1 else None  # one look at the CPUs, for the plan and the line
+    processes = free_cpus(idle) if idle is not None else 1
     if not quiet:
-        busy = ", longer while other work keeps the CPUs busy" if _busy() else ""
-        print(f"bpa: compiling kernels once for this machine (about {estimate_seconds(cold):.0f} s{busy}), "
-              f"cached in {cache_location().describe()}", file=stream, flush=True)
-    return warm(cold, stream=stream)
+        print(f"bpa: {announcement(cold, processes, idle)}, cached in {cache_location().describe()}",
+              file=stream, flush=True)
+    return warm(cold, processes=processes, stream=stream)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 
-from bpa.app.warmup import UNITS, cache_location, cold_units, estimate_seconds, warm
+from bpa.app.warmup import UNITS, announcement, cache_location, cold_units, free_cpus, idle_cpus, warm
 
 
 def run(args) -> int:
@@ -14,10 +14,12 @@ def run(args) -> int:
     """
     quiet = bool(getattr(args, "quiet", False))
     cold = cold_units(UNITS)
+    idle = idle_cpus() if len(cold) > 1 else None  # one look at the CPUs, for the plan and the line
+    processes = free_cpus(idle) if idle is not None else 1
     if cold and not quiet:
-        print(f"bpa warmup: compiling {', '.join(cold)} (about {estimate_seconds(cold):.0f} s) ...",
+        print(f"bpa warmup: {', '.join(cold)}: {announcement(cold, processes, idle)} ...",
               file=sys.stderr, flush=True)
-    result = warm(UNITS, stream=sys.stderr)
+    result = warm(UNITS, processes=processes, stream=sys.stderr)
     if quiet:
         return 0
     if result.compiled:
