@@ -397,3 +397,72 @@ def test_fit_keeps_amplitude_and_width_of_a_flat_topped_stripe(angle, noise, wid
     assert abs(line.cols[i] - u[row]) < 5 * noise * math.sqrt(2 * width / math.sqrt(math.pi))
     # and no row of the frame lost its stripe that way
     assert line.peak.min() > 0.5 and line.width.min() > 0.3 * width
+
+
+# ------------------------------------------------------------------ the stripe's end
+def _naive_edge_sigma(line):
+    """Reference for edge_sigma: plain loops over every pair of samples."""
+    out = np.zeros(len(line))
+    for i in range(len(line)):
+        near = [line.peak[j] for j in range(len(line))
+                if j != i and abs(int(line.rows[j]) - int(line.rows[i])) <= 3]
+        deficit = 1.0
+        if near and np.median(near) > 0:
+            deficit = min(max(1.0 - line.peak[i] / np.median(near), 0.0), 1.0)
+        allow = 3.0 / line.quality[i] if line.quality[i] > 0 else 0.0
+        if not line.quality[i] > 0:
+            deficit = 1.0
+        out[i] = 2.0 * math.sqrt(max(deficit ** 2 - allow ** 2, 0.0))
+    return out
+
+
+def test_edge_sigma_matches_a_naive_reference_in_any_order():
+    rng = np.random.default_rng(4)
+    k = 400
+    rows = np.sort(rng.choice(300, k))                       # gaps and repeated rows
+    peak = rng.uniform(0.2, 1.0, k)
+    quality = rng.choice([5.0, 50.0, np.inf, 0.0], k)
+    line = LaserLine(rows, np.full(k, 100.0), np.full(k, 1.5), peak, quality)
+    expected = _naive_edge_sigma(line)
+    np.testing.assert_allclose(triangulation.edge_sigma(line), expected, rtol=1e-12, atol=0)
+    perm = rng.permutation(k)
+    shuffled = LaserLine(rows[perm], line.cols, line.width, peak[perm], quality[perm])
+    np.testing.assert_allclose(triangulation.edge_sigma(shuffled), expected[perm], rtol=1e-12,
+                               atol=0)
+    assert triangulation.edge_sigma(LaserLine.empty()).shape == (0,)
+    with pytest.raises(TypeError, match="line must be a LaserLine"):
+        triangulation.edge_sigma(np.zeros(3))
+
+
+def test_edge_sigma_is_zero_on_a_uniform_stripe_and_grows_as_its_end_dims():
+    k = 40
+    peak = np.ones(k)
+    peak[-3:] = [0.8, 0.5, 0.2]                              # the stripe fades at its end
+    line = LaserLine(np.arange(k), np.full(k, 100.0), np.full(k, 1.5),
+                     peak * (1 + 0.005 * np.sin(np.arange(k))), np.full(k, 100.0))
+    edge = triangulation.edge_sigma(line)
+    assert np.all(edge[:-3] == 0.0)
+    assert 0.0 < edge[-3] < edge[-2] < edge[-1] <= 2.0
+    # a lone sample has no support along the stripe
+    lone = LaserLine(np.array([5]), np.array([10.0]), np.ones(1), np.ones(1), np.array([np.inf]))
+    assert triangulation.edge_sigma(lone).tolist() == [2.0]
+
+
+@pytest.mark.parametrize("axis", ["rows", "cols"])
+def test_point_sigma_adds_the_edge_term_across_scan_lines(axis):
+    rng = np.random.default_rng(8)
+    cam = _camera(30, distortion=[-0.25, 0.08, 0.001, -0.002, 0.0])
+    k = 60
+    line = LaserLine(np.arange(200, 200 + k), 300 + 20 * rng.random(k), np.full(k, 1.6),
+                     rng.uniform(0.3, 1.0, k), np.full(k, 80.0), axis)
+    h = 1e-4
+
+    def world(du, dv):   # naive reference: intersect the rays of shifted pixels
+        uv = line.pixels + (np.array([du, dv]) if axis == "rows" else np.array([dv, du]))
+        return intersect_plane(cam.center, cam.pixel_rays(uv), PLANE)
+
+    along = np.linalg.norm(world(h, 0) - world(-h, 0), axis=1) / (2 * h)
+    across = np.linalg.norm(world(0, h) - world(0, -h), axis=1) / (2 * h)
+    expected = np.hypot(along * stripe_sigma(line), across * triangulation.edge_sigma(line))
+    np.testing.assert_allclose(point_sigma(line, cam, PLANE), expected, rtol=1e-6)
+    assert np.any(triangulation.edge_sigma(line) > 0)

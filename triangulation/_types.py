@@ -100,9 +100,10 @@ class CameraPoints(NamedTuple):
         ``colors`` is None.
     sigma : (n,) float64 or None
         Predicted standard deviation of each point's position in mm, from the stripe centre's
-        Cramér–Rao bound propagated through the ray-plane intersection
-        (:func:`triangulation.point_sigma`, docs/confidence.md); NaN where unknown (a part
-        without sigma concatenated with parts that have it). None when the cloud has none.
+        Cramér–Rao bound propagated through the ray-plane intersection and the stripe's
+        dimming at an edge (:func:`triangulation.point_sigma`, docs/confidence.md); NaN where
+        unknown (a part without sigma concatenated with parts that have it). None when the
+        cloud has none.
     """
 
     points: np.ndarray

@@ -23,6 +23,21 @@ as the ray grazes the plane (``n·d → 0``). ``dd/du`` comes from the lens mode
 undistorted coordinates, so distortion is accounted for. The point's sigma is
 ``|dX/du| · sqrt(σ_c² + pixel_floor²)``: the standard deviation of its position (in the units of
 the calibration, mm for this project's rigs) along that direction.
+
+The bound sees the noise across the stripe, not where along the stripe the light came from.
+At the stripe's end (an occlusion or silhouette edge, a rim, a crease, the junction with the
+platform) a scan line is lit only partly: the optics' blur brings it light from the surface a
+row or two away, and its centre then belongs to a point of another scan line, displaced along
+the stripe (across scan lines), which ``dX/du`` does not see. The evidence is the sample's peak
+against the peaks of its neighbours on the stripe (:func:`edge_sigma`): a peak that falls to a
+fraction ``f`` of theirs gives a standard deviation of ``DIMMING_ROWS · (1 − f)`` scan lines
+along the stripe (noise allowed for), carried through ``|dX/dv|``, the movement of the
+intersection per scan line, and added in quadrature:
+
+    sigma = sqrt((|dX/du| · sqrt(σ_c² + floor²))² + (|dX/dv| · σ_edge)²).
+
+The constants and the floor were fitted on the virtual rig (docs/confidence.md, "Sigma on the
+virtual rig"); the grazing angle of the ray to the laser plane is in ``dX/du`` and ``dX/dv``.
 """
 from __future__ import annotations
 
@@ -38,14 +53,24 @@ from ._validate import as_scalar
 from .camera import CameraModel
 from .geometry import LaserPlane
 
-__all__ = ["stripe_sigma", "depth_per_pixel", "point_sigma", "DEFAULT_PIXEL_FLOOR"]
+__all__ = ["stripe_sigma", "edge_sigma", "depth_per_pixel", "point_sigma", "DEFAULT_PIXEL_FLOOR"]
 
 #: Default floor of the stripe centre's standard deviation, in pixels, added in quadrature to
-#: the Cramér–Rao bound, so that a noise-free image (estimated noise 0, ``quality`` infinite)
-#: still gives a finite, positive sigma. At the default it raises the prediction by at most
-#: 32 % for stripes of 100 times the noise (the bound then is 0.012 px for a 1.2 px stripe);
-#: give 0 for the bound alone, or a calibration's reprojection residual for a real rig.
-DEFAULT_PIXEL_FLOOR = 0.01
+#: the Cramér–Rao bound: what the bound cannot see (the virtual rig's rendering leaves a
+#: residual of about 0.02 px on clean stripes, docs/confidence.md), and a finite, positive sigma
+#: for a noise-free image (estimated noise 0, ``quality`` infinite). Give 0 for the bound alone,
+#: or a calibration's reprojection residual for a real rig.
+DEFAULT_PIXEL_FLOOR = 0.02
+
+#: Standard deviation along the stripe, in scan lines, of a sample that has none of its
+#: neighbours' brightness (peak 0 against theirs); it falls linearly to 0 at their brightness.
+#: Fitted on the virtual rig (1.5 px blur): samples at the stripe's end err by ~1.8 scan lines.
+DIMMING_ROWS = 2.0
+#: Scan lines either side whose samples' peaks, by their median, are a sample's reference.
+DIMMING_REACH = 3
+#: A peak below the reference by less than this many noise σ (``DIMMING_NOISE / quality`` as a
+#: fraction) is noise, not dimming: the deficit is reduced by it in quadrature.
+DIMMING_NOISE = 3.0
 
 #: Stripe widths below this (pixels) are taken as this: below about one pixel the sampled
 #: profile's bound depends on the sub-pixel phase and the closed form underestimates it.
@@ -123,11 +148,111 @@ def stripe_sigma(line, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _sigma_kernel(dirs, width, quality, floor, with_stripe, fx, fy, dist, rot, center, normal,
-                  offset, axis, out):
-    """|dX/du| of the ray-plane intersection for every world ray direction ``dirs`` (n, 3),
-    times the centre's sigma when ``with_stripe``; NaN where the ray meets the plane behind
-    the camera, runs parallel to it, or ``dirs`` is NaN (undistortion failed)."""
+def _edge_kernel(rows, peak, quality, out):
+    """σ_edge of every sample, in scan lines; ``rows`` (k,) sorted ascending (ties allowed),
+    ``peak`` and ``quality`` in the same order."""
+    k = rows.shape[0]
+    near = np.empty(k)   # the neighbours' peaks (at most 2 DIMMING_REACH for distinct rows)
+    for i in range(k):
+        m = 0
+        j = i - 1
+        while j >= 0 and rows[i] - rows[j] <= DIMMING_REACH:
+            near[m] = peak[j]
+            m += 1
+            j -= 1
+        j = i + 1
+        while j < k and rows[j] - rows[i] <= DIMMING_REACH:
+            near[m] = peak[j]
+            m += 1
+            j += 1
+        deficit = 1.0   # no neighbour on the stripe, or none with a positive peak: no support
+        if m > 0:
+            ref = np.median(near[:m])
+            if ref > 0.0:
+                f = peak[i] / ref
+                deficit = min(max(1.0 - f, 0.0), 1.0) if math.isfinite(f) else 1.0
+        allow = DIMMING_NOISE / quality[i] if quality[i] > 0.0 else 0.0
+        if not quality[i] > 0.0:
+            deficit = 1.0    # no evidence at all
+        out[i] = DIMMING_ROWS * math.sqrt(max(deficit * deficit - allow * allow, 0.0))
+
+
+def edge_sigma(line):
+    """Standard deviation of every stripe sample's position along the stripe, in scan lines.
+
+    A sample whose peak falls to a fraction ``f`` of the median peak of the samples within
+    :data:`DIMMING_REACH` scan lines either side is lit partly, by its neighbours' light: the
+    stripe ends there (an occlusion or silhouette edge, a rim, the platform junction). Its
+    position along the stripe is then uncertain by ``DIMMING_ROWS · (1 − f)`` scan lines, the
+    noise's share (``DIMMING_NOISE / quality``) taken off in quadrature; a sample with no
+    neighbour gets the full :data:`DIMMING_ROWS`.
+
+    Parameters
+    ----------
+    line : LaserLine
+
+    Returns
+    -------
+    (k,) float64
+        >= 0; 0 for a sample as bright as its neighbours (within the noise).
+
+    Raises
+    ------
+    TypeError
+        ``line`` not a LaserLine.
+
+    Examples
+    --------
+    >>> from triangulation import LaserLine
+    >>> peak = np.array([1.0, 1.0, 1.0, 1.0, 0.5])       # the stripe dims at its last row
+    >>> line = LaserLine(np.arange(5), np.full(5, 10.0), np.ones(5), peak, np.full(5, 1e6))
+    >>> edge_sigma(line).round(3).tolist()
+    [0.0, 0.0, 0.0, 0.0, 1.0]
+    """
+    line = _checked_line(line)
+    return _edge_sigma(line)
+
+
+def _edge_sigma(line):
+    """:func:`edge_sigma` on a checked line (any order of rows)."""
+    out = np.empty(len(line), dtype=np.float64)
+    if len(line) == 0:
+        return out
+    rows = np.ascontiguousarray(line.rows, dtype=np.int64)
+    order = None if np.all(rows[1:] >= rows[:-1]) else np.argsort(rows, kind="stable")
+    peak = np.ascontiguousarray(line.peak, dtype=np.float64)
+    quality = np.ascontiguousarray(line.quality, dtype=np.float64)
+    if order is None:
+        _edge_kernel(rows, peak, quality, out)
+        return out
+    _edge_kernel(rows[order], peak[order], quality[order], out)
+    unsorted = np.empty_like(out)
+    unsorted[order] = out
+    return unsorted
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _plane_rate(rot, normal, d0, d1, d2, nd, s, dx, dy):
+    """|dX| of the ray-plane intersection for a change (dx, dy) of the undistorted normalised
+    coordinates: s · |e − (n·e / n·d) d| with the world direction change e = Rᵀ (dx, dy, 0)."""
+    e0 = rot[0, 0] * dx + rot[1, 0] * dy
+    e1 = rot[0, 1] * dx + rot[1, 1] * dy
+    e2 = rot[0, 2] * dx + rot[1, 2] * dy
+    r = (normal[0] * e0 + normal[1] * e1 + normal[2] * e2) / nd
+    g0 = e0 - r * d0
+    g1 = e1 - r * d1
+    g2 = e2 - r * d2
+    return s * math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _sigma_kernel(dirs, width, quality, edge, floor, with_stripe, fx, fy, dist, rot, center,
+                  normal, offset, axis, out):
+    """|dX/du| of the ray-plane intersection for every world ray direction ``dirs`` (n, 3)
+    (``u`` along the scan line); with ``with_stripe`` the point's sigma instead: that times the
+    centre's sigma, with |dX/dv| (``v`` across scan lines) times ``edge`` (scan lines) added in
+    quadrature. NaN where the ray meets the plane behind the camera, runs parallel to it, or
+    ``dirs`` is NaN (undistortion failed)."""
     k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
     nc = normal[0] * center[0] + normal[1] * center[1] + normal[2] * center[2]
     for i in range(dirs.shape[0]):
@@ -145,19 +270,17 @@ def _sigma_kernel(dirs, width, quality, floor, with_stripe, fx, fy, dist, rot, c
         if not (det != 0.0 and math.isfinite(det)):   # at the lens model's fold
             out[i] = np.nan
             continue
-        if axis == 0:      # d(x, y)/du = J⁻¹ e_u / fx
-            dx = jyy / det / fx
-            dy = -jyx / det / fx
-        else:              # d(x, y)/dv = J⁻¹ e_v / fy
-            dx = -jxy / det / fy
-            dy = jxx / det / fy
-        # world direction d = Rᵀ (x, y, 1) and its derivative Rᵀ (dx, dy, 0)
+        # d(x, y)/du = J⁻¹ e_u / fx and d(x, y)/dv = J⁻¹ e_v / fy
+        ux = jyy / det / fx
+        uy = -jyx / det / fx
+        vx = -jxy / det / fy
+        vy = jxx / det / fy
+        if axis == 1:      # the scan runs down image columns: along it is v, across it u
+            ux, uy, vx, vy = vx, vy, ux, uy
+        # world direction d = Rᵀ (x, y, 1)
         d0 = rot[0, 0] * x + rot[1, 0] * y + rot[2, 0]
         d1 = rot[0, 1] * x + rot[1, 1] * y + rot[2, 1]
         d2 = rot[0, 2] * x + rot[1, 2] * y + rot[2, 2]
-        e0 = rot[0, 0] * dx + rot[1, 0] * dy
-        e1 = rot[0, 1] * dx + rot[1, 1] * dy
-        e2 = rot[0, 2] * dx + rot[1, 2] * dy
         nd = normal[0] * d0 + normal[1] * d1 + normal[2] * d2
         length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         if not abs(nd) > PARALLEL_TOL * length:
@@ -167,14 +290,14 @@ def _sigma_kernel(dirs, width, quality, floor, with_stripe, fx, fy, dist, rot, c
         if not (s > 0.0 and math.isfinite(s)):
             out[i] = np.nan
             continue
-        ne = normal[0] * e0 + normal[1] * e1 + normal[2] * e2
-        r = ne / nd
-        g0 = e0 - r * d0
-        g1 = e1 - r * d1
-        g2 = e2 - r * d2
-        out[i] = s * math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-        if with_stripe:
-            out[i] *= _centre_sigma(width[i], quality[i], floor)
+        along_scan = _plane_rate(rot, normal, d0, d1, d2, nd, s, ux, uy)
+        if not with_stripe:
+            out[i] = along_scan
+            continue
+        out[i] = along_scan * _centre_sigma(width[i], quality[i], floor)
+        if edge[i] > 0.0:
+            across = _plane_rate(rot, normal, d0, d1, d2, nd, s, vx, vy) * edge[i]
+            out[i] = math.hypot(out[i], across)
 
 
 def _checked_geometry(line, camera, plane):
@@ -192,9 +315,11 @@ def _sigma_of_rays(line, camera, plane, dirs, floor, with_stripe=True):
     out = np.empty(len(line), dtype=np.float64)
     if len(line) == 0:
         return out
+    edge = _edge_sigma(line) if with_stripe else np.zeros(len(line))
     _sigma_kernel(np.ascontiguousarray(dirs, dtype=np.float64),
                   np.ascontiguousarray(line.width, dtype=np.float64),
-                  np.ascontiguousarray(line.quality, dtype=np.float64), floor, with_stripe,
+                  np.ascontiguousarray(line.quality, dtype=np.float64), edge, floor,
+                  bool(with_stripe),
                   float(camera.fx), float(camera.fy),
                   np.ascontiguousarray(camera.distortion, dtype=np.float64),
                   np.ascontiguousarray(camera.rotation, dtype=np.float64),
@@ -236,9 +361,11 @@ def depth_per_pixel(line, camera, plane):
 def point_sigma(line, camera, plane, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
     """Predicted standard deviation of every stripe point's position, in world units (mm).
 
-    ``depth_per_pixel(line, camera, plane) * stripe_sigma(line, pixel_floor=...)``: the
-    stripe centre's Cramér–Rao bound (plus the floor) carried through the ray-plane
-    intersection. See the module docstring and docs/confidence.md.
+    ``sqrt((depth_per_pixel · stripe_sigma)² + (|dX/dv| · edge_sigma)²)``: the stripe centre's
+    Cramér–Rao bound (plus the floor) carried through the ray-plane intersection, and the
+    uncertainty along the stripe of a sample that dims against its neighbours (the stripe's end
+    at an edge), carried through the intersection's movement per scan line. See the module
+    docstring and docs/confidence.md.
 
     Parameters
     ----------
@@ -264,11 +391,12 @@ def point_sigma(line, camera, plane, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
     --------
     >>> from triangulation import CameraModel, LaserPlane, LaserLine
     >>> cam = CameraModel.look_at((200, 0, 400), (0, 0, 0), fx=1000, width=640, height=480)
-    >>> line = LaserLine(np.array([239]), np.array([320.0]), np.array([1.6]),
-    ...                  np.array([50.0]), np.array([100.0]))
+    >>> peak = np.array([50.0, 50.0, 50.0, 50.0, 10.0])    # the last scan line dims: an edge
+    >>> line = LaserLine(np.arange(236, 241), np.full(5, 320.0), np.full(5, 1.6), peak,
+    ...                  peak / 0.5)
     >>> sig = point_sigma(line, cam, LaserPlane((1, 0, 0), 0.0))
-    >>> bool(0.0 < sig[0] < 0.1)
-    True
+    >>> bool(0.0 < sig[0] < 0.05), bool(sig[4] > 10 * sig[0])
+    (True, True)
     """
     line = _checked_geometry(line, camera, plane)
     floor = _checked_floor(pixel_floor)

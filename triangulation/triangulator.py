@@ -11,7 +11,9 @@ For a stripe centre ``(u, v)`` seen by ``camera`` at platform angle ``θ``:
 4. the view direction ``(C - X) / |C - X|`` is rotated the same way, so each point knows where
    the camera that saw it was (for normal orientation and for per-camera clouds);
 5. each point's predicted standard deviation (:func:`triangulation.point_sigma`: the stripe
-   centre's Cramér–Rao bound through the intersection's sensitivity) goes with it as ``sigma``.
+   centre's Cramér–Rao bound through the intersection's sensitivity, and the uncertainty along
+   the stripe of a sample that dims against its neighbours at an edge) goes with it as
+   ``sigma``.
 """
 from __future__ import annotations
 
