@@ -74,6 +74,20 @@ def _radius(text: str):
     return value
 
 
+def _max_sigma(text: str):
+    """``bpa demo --max-sigma``: a positive, finite length, ``'auto'`` or ``'none'`` (None)."""
+    word = text.strip().lower()
+    if word in ("auto", "none"):
+        return None if word == "none" else "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive length, 'auto' or 'none', got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive, finite length, 'auto' or 'none', got {text!r}")
+    return value
+
+
 def _counts(minimum: int):
     """A comma-separated list of whole numbers >= ``minimum`` (``'100000,1000000'``)."""
     def parse(text: str) -> list:
@@ -198,6 +212,14 @@ def _close_holes(p) -> None:
                         "(bpa.close_holes; a count, dimensionless); default: leave holes open")
 
 
+def _weights(p) -> None:
+    p.add_argument("--weights", choices=("sigma", "equal"), default="sigma",
+                   help="how an averaged point weighs the points it merges: sigma (default): by "
+                        "inverse variance 1/sigma^2, from the per-point sigma (predicted standard "
+                        "deviation) the camera clouds carry (clouds without one are averaged with "
+                        "equal weights); equal: all alike, the paper's method")
+
+
 _MESH_SCALE_HELP = ("scale factor for --mesh (dimensionless, e.g. 1000 for a mesh in metres); "
                     "default the automatic unit rule (10..200 mm as it is, else scaled to 100 mm)")
 
@@ -235,6 +257,11 @@ def _demo(p) -> None:
     _radius_factor(p)
     p.add_argument("--measured-d", action="store_true",
                    help="take d(P') measured on the averaged cloud instead of the paper's 2*min d(P_i)")
+    _weights(p)
+    p.add_argument("--max-sigma", type=_max_sigma, default="auto", metavar="MM",
+                   help="leave the averaged points whose merged sigma exceeds MM (in mm) out of the "
+                        "mesh; 'auto' (default): 8 times the median merged sigma, with --weights sigma; "
+                        "'none': keep every point")
     p.add_argument("--no-preview", action="store_true", help="do not render preview.png")
     p.add_argument("--warn-only", action="store_true",
                    help="exit with status 0 even when the mesh misses its acceptance target or "
@@ -318,6 +345,7 @@ def _average(p) -> None:
                         "pairs: mutual nearest neighbours within s; grid: the paper's fixed grid")
     p.add_argument("--match-radius", type=_length, default=None, metavar="R",
                    help="largest distance between averaged points, in the clouds' units (match, pairs)")
+    _weights(p)
     _radius_factor(p)
     p.add_argument("--unit", default="mm", metavar="NAME", help=_UNIT_HELP)
     p.add_argument("--force", action="store_true", help="overwrite OUT if it exists (never an input)")
@@ -341,6 +369,10 @@ def _reconstruct(p) -> None:
     _radius_factor(p)
     p.add_argument("--estimate-normals", action="store_true",
                    help="ignore normals in the file and estimate them (PCA + MST orientation)")
+    p.add_argument("--max-sigma", type=_length, default=None, metavar="MM",
+                   help="leave out the points whose sigma (the PLY's per-point predicted standard "
+                        "deviation, in the point file's units: mm for bpa's scans) exceeds this "
+                        "before meshing; they belong to no face (default: keep every point)")
     p.add_argument("--sample", choices=["bunny", "spot", "fandisk"],
                    help="use a built-in cloud sampled from a bundled mesh instead of INPUT")
     p.add_argument("--sample-points", type=int, default=100_000, metavar="N",
@@ -512,6 +544,11 @@ def _reconstruct_conflicts(args) -> str | None:
                 "running one: give one of them")
     if args.workers is not None and args.workers < 1:
         return f"--workers must be >= 1, got {args.workers}"
+    if args.max_sigma is not None:
+        if args.sample:
+            return "--max-sigma needs an INPUT whose points carry a sigma; --sample has none"
+        if args.distributed:
+            return "--max-sigma is not available with --distributed"
     if args.radius and "auto" in args.radius:
         if len(args.radius) > 1:
             return "--radius auto chooses every radius: give it alone, or give numbers only"
@@ -544,8 +581,11 @@ def _demo_conflicts(args) -> str | None:
     problem = _fuse_conflicts(args)
     if problem:
         return problem
+    if isinstance(args.max_sigma, float) and args.weights == "equal":
+        return "--max-sigma MM needs the merged sigma of --weights sigma; give --max-sigma none"
     if args.poses >= 2:
-        for flag, given in (("--radius", args.radius is not None), ("--measured-d", args.measured_d)):
+        for flag, given in (("--radius", args.radius is not None), ("--measured-d", args.measured_d),
+                            ("--max-sigma", isinstance(args.max_sigma, float))):
             if given:
                 return (f"{flag} is not available with --poses: the fused model takes the paper's "
                         f"r = c*d(P'), d(P') = 2*min d(P_i)")

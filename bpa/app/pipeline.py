@@ -41,7 +41,8 @@ from bpa import Mesh, estimate_normals, reconstruct
 from bpa.app._checks import d_choice, integer, positive_float, positive_int
 from bpa.app._config import DEFAULT_STEPS
 from bpa.app.preview import save_preview
-from bpa.app.report import COLOR_TARGET, color_report, mesh_report
+from bpa.app.report import (COLOR_TARGET, color_report, confidence_report, distances_to_truth, mesh_report,
+                            vertex_report)
 from bpa.colour import linear_to_srgb, srgb_to_linear
 from bpa.io import PointData, json_safe, read_points, write_points
 from bpa.radii import ResolutionWarning, auto_radii, bridged_gap, normal_neighbours
@@ -56,7 +57,8 @@ __all__ = [
     "VirtualScan", "ScanClouds", "ScanColors", "DemoResult", "virtual_scan", "read_scan_clouds",
     "read_scan_colors", "point_colors", "average", "paper_radius", "resolution_check", "mesh_from_cloud",
     "scan_to_mesh", "say", "DEMO_FILES", "DEFAULT_STEPS", "PREVIEW_VIEWS", "AUTO", "NO_COLOR",
-    "mesh_colors", "write_averaged", "color_audit",
+    "mesh_colors", "write_averaged", "color_audit", "read_scan_sigma", "sigma_property", "WEIGHTS",
+    "SIGMA_PROPERTY", "SIGMA_FACTOR",
 ]
 
 #: The ``radius`` that asks for radii fitted to the scan's resolution (:func:`bpa.radii.auto_radii`).
@@ -75,6 +77,19 @@ NO_COLOR = (128, 128, 128)
 
 #: The per-point property of a point PLY that marks which colours are valid (uchar 0/1).
 COLOR_VALID_PROPERTY = "color_valid"
+
+#: The per-point property of a point PLY that holds each point's predicted standard deviation
+#: (mm, float): the scan's camera clouds and ``averaged.ply`` carry it (docs/confidence.md).
+SIGMA_PROPERTY = "sigma"
+
+#: How the averaging weighs the members of a merged point: ``"sigma"`` (the default) by inverse
+#: variance, 1/sigma², where every camera cloud carries its points' sigma (a cloud without sigma
+#: is averaged with equal weights, exactly as before); ``"equal"`` all alike, the paper's method.
+WEIGHTS = ("sigma", "equal")
+
+#: ``max_sigma="auto"`` of :func:`scan_to_mesh`: points whose merged sigma exceeds this many
+#: times the averaged cloud's median sigma are left out of the meshing (docs/accuracy.md).
+SIGMA_FACTOR = 8.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -323,6 +338,60 @@ def point_colors(data) -> tuple:
     return colors, valid
 
 
+def sigma_property(data):
+    """The ``sigma`` property of a point file read by :func:`bpa.io.read_points`.
+
+    Parameters
+    ----------
+    data : bpa.io.PointData
+
+    Returns
+    -------
+    (n,) float64 or None
+        Each point's predicted standard deviation (a new array; a float32 file's values
+        widened exactly); None when the file has no ``sigma`` property.
+
+    Raises
+    ------
+    TypeError
+        A ``sigma`` property that is not of real numbers.
+    """
+    values = data.properties.get(SIGMA_PROPERTY)
+    if values is None:
+        return None
+    values = np.asarray(values)
+    if values.dtype.kind not in "iuf":
+        raise TypeError(f"the point file's {SIGMA_PROPERTY!r} property must hold real numbers, "
+                        f"got dtype {values.dtype}")
+    return values.astype(np.float64)
+
+
+def read_scan_sigma(folder, *, cameras: int = 2) -> list | None:
+    """Each camera cloud's per-point sigma of a finished scan, in the order of
+    :func:`read_scan_clouds`.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Holds ``camera1.ply`` ... ``camera<cameras>.ply``.
+    cameras : int
+
+    Returns
+    -------
+    list of (n_i,) float64, or None
+        The ``sigma`` property of every camera cloud (mm; NaN where a resumed scan joined parts
+        without it); None when any camera cloud lacks it (a scan made before the clouds carried
+        sigma): such a scan is averaged with equal weights, exactly as before.
+
+    Raises
+    ------
+    ValueError
+        A camera cloud is missing.
+    """
+    sigma = [sigma_property(x) for x in _read_camera_files(Path(folder), cameras)]
+    return None if any(s is None for s in sigma) else sigma
+
+
 def read_scan_colors(folder, *, cameras: int = 2) -> ScanColors:
     """The camera clouds' colours of a finished scan, in the order of :func:`read_scan_clouds`.
 
@@ -377,8 +446,40 @@ def _color_options(clouds, colors, color_valid, view_dirs) -> dict:
     return kw
 
 
+def _weights_choice(weights) -> str:
+    if not isinstance(weights, str) or weights not in WEIGHTS:
+        raise ValueError(f"weights must be one of {', '.join(map(repr, WEIGHTS))}, got {weights!r}")
+    return weights
+
+
+def _carried_sigma(clouds) -> list | None:
+    """The sigma the ``CameraPoints`` carry, when every cloud carries a usable one (finite and
+    > 0 everywhere: a resumed scan that joined parts without sigma has NaN there); else None."""
+    carried = [c.sigma if isinstance(c, CameraPoints) else None for c in clouds]
+    if any(s is None for s in carried):
+        return None
+    if not all(np.isfinite(s).all() and (s > 0).all() for s in carried):
+        return None
+    return carried
+
+
+def _sigma_options(clouds, sigma, weights) -> dict:
+    """The ``sigma`` keyword of :func:`averaging.average_clouds`: the given ``sigma`` (checked
+    there), else the ``CameraPoints``' own (:func:`_carried_sigma`); empty for ``weights="equal"``
+    and for clouds without sigma, so that they are averaged exactly as before."""
+    if _weights_choice(weights) == "equal":
+        if sigma is not None:
+            raise ValueError("sigma given with weights='equal': give weights='sigma' to use it")
+        return {}
+    if sigma is None:
+        sigma = _carried_sigma(clouds)
+    if sigma is None or all(s is None for s in sigma):
+        return {}
+    return {"sigma": list(sigma)}
+
+
 def average(clouds, normals=None, *, method=None, region_size=None, colors=None, color_valid=None,
-            view_dirs=None) -> AveragedCloud:
+            view_dirs=None, sigma=None, weights: str = "sigma") -> AveragedCloud:
     """The paper's averaging routine on the cameras' clouds (:func:`averaging.average_clouds`).
 
     Parameters
@@ -399,16 +500,31 @@ def average(clouds, normals=None, *, method=None, region_size=None, colors=None,
         Unit vectors toward the camera that saw each point: with ``normals`` they weight the
         colours of merged points by how squarely each camera saw the surface. Default: the
         ``CameraPoints``' own.
+    sigma : sequence of (n_i,) float64, optional
+        Each point's predicted standard deviation (mm, finite, > 0), one entry per cloud.
+        Default: the sigma the ``CameraPoints`` carry, when every cloud carries a finite one.
+    weights : {"sigma", "equal"}
+        ``"sigma"`` (default): merged points are inverse-variance means (1/sigma²) where sigma
+        is known (given or carried), plain means otherwise. ``"equal"``: always plain means,
+        the paper's method (``sigma`` must then be None).
 
     Returns
     -------
     averaging.AveragedCloud
         With ``colors`` and ``color_valid`` when any cloud has colour (averaged in linear
-        light); its points, normals and counts do not depend on the colours.
+        light); its points, normals and counts do not depend on the colours. ``sigma`` (m,)
+        float64 when the merging was weighted by it, else None.
+
+    Raises
+    ------
+    ValueError
+        No clouds, an unknown ``weights``, ``sigma`` with ``weights="equal"``, and what
+        :func:`averaging.average_clouds` refuses.
     """
     if clouds is None or len(clouds) == 0:
         raise ValueError("clouds must hold at least one cloud")
     kw = {} if method is None else {"method": method}
+    kw.update(_sigma_options(clouds, sigma, weights))
     kw.update(_color_options(clouds, colors, color_valid, view_dirs))
     points = [c.points if isinstance(c, CameraPoints) else c for c in clouds]
     return average_clouds(points, normals=normals, region_size=region_size, **kw)
@@ -416,8 +532,9 @@ def average(clouds, normals=None, *, method=None, region_size=None, colors=None,
 
 def write_averaged(path, averaged: AveragedCloud, *, force: bool = False) -> Path:
     """Write an averaged cloud as PLY: points, normals (when it has them), the per-cloud counts
-    ``count_0``, ``count_1`` ... (int32) and, when it has colour, ``red green blue`` (uchar)
-    with the ``color_valid`` flags (uchar 0/1) that :func:`point_colors` reads back.
+    ``count_0``, ``count_1`` ... (int32), ``sigma`` (float32, mm) when the merging was
+    weighted by it (:func:`sigma_property` reads it back) and, when it has colour, ``red green
+    blue`` (uchar) with the ``color_valid`` flags (uchar 0/1) that :func:`point_colors` reads back.
 
     Parameters
     ----------
@@ -431,6 +548,8 @@ def write_averaged(path, averaged: AveragedCloud, *, force: bool = False) -> Pat
     Path
     """
     props = {f"count_{i}": averaged.counts[:, i].astype(np.int32) for i in range(averaged.counts.shape[1])}
+    if averaged.sigma is not None:   # float32, as the camera clouds carry it
+        props[SIGMA_PROPERTY] = averaged.sigma.astype(np.float32)
     if averaged.colors is not None:
         props[COLOR_VALID_PROPERTY] = np.asarray(averaged.color_valid, dtype=np.uint8)
     return write_points(path, averaged.points, averaged.normals, props, colors=averaged.colors, force=force)
@@ -711,7 +830,8 @@ def _auto_ball(vs: VirtualScan, av: AveragedCloud, c: float, d: str) -> tuple:
 def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 2.5,
                  d: str = "estimate", method=None, width: int = 1280, height: int = 960, seed: int = 0,
                  scale=None, samples: int = 20_000, preview: bool = True, progress: bool = False,
-                 force: bool = False, radius=None, color_pass: bool = False) -> DemoResult:
+                 force: bool = False, radius=None, color_pass: bool = False,
+                 weights: str = "sigma", max_sigma=AUTO) -> DemoResult:
     """Scan an object on the virtual rig and turn it into a mesh: what ``bpa demo`` does.
 
     Stages: place the object (:func:`hardware.place_object`), scan it (:func:`virtual_scan`),
@@ -754,6 +874,18 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
     color_pass : bool
         Colour from a lit colour pass per step (see :func:`virtual_scan`). Either way a scan
         with colour gets ``report.json``'s ``color`` (:func:`color_audit`).
+    weights : {"sigma", "equal"}
+        How merged points weigh their members (see :func:`average`): ``"sigma"`` (default) by
+        inverse variance, with the sigma the scan gives every point; ``"equal"``, the paper's
+        plain means, bit for bit as before. With ``"sigma"``, ``averaged.ply`` keeps the
+        merged sigma (``1/sqrt(sum 1/sigma²)``) and the report the ``confidence`` table.
+    max_sigma : float, "auto" or None
+        Leave the averaged points whose merged sigma exceeds this (mm) out of the meshing
+        (:func:`bpa.reconstruct`'s ``max_sigma``; they belong to no face). ``"auto"``
+        (default): :data:`SIGMA_FACTOR` times the median merged sigma, and nothing left out
+        when the averaging had no sigma (``weights="equal"``, or a scan without sigma).
+        ``None``: keep every point. A number needs a sigma (``weights="sigma"`` and a scan
+        that carries one). docs/accuracy.md measures what it gains.
 
     Returns
     -------
@@ -773,6 +905,8 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         ``out`` holds a finished demo or an earlier run's files and ``force`` is false.
     """
     settings = _scan_settings(steps, width, height, seed, color_pass)
+    weights = _weights_choice(weights)
+    max_sigma = _sigma_limit(max_sigma, weights)
     c = positive_float("c", c)
     auto = _auto_check(radius)
     if radius is not None and not auto:
@@ -795,6 +929,7 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         st.say("[2/5] average the two clouds")
         kw = {} if method is None else {"method": method}
         normals, normals_k = st.timed("normals", _auto_normals, vs) if auto else (vs.normals, None)
+        kw.update(_sigma_options(vs.clouds, None, weights))
         kw.update(_color_options(vs.clouds, None, None, None))
         av = st.timed("average", average_clouds, [cl.points for cl in vs.clouds], normals=normals, **kw)
         d_union = st.timed("d_union", mean_spacing, np.concatenate([cl.points for cl in vs.clouds]))
@@ -808,18 +943,26 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
 
         st.say("[3/5] Ball-Pivoting")
         cloud = _cloud(av.points, av.colors, av.color_valid)
+        limit = _sigma_threshold(av, max_sigma)
+        sigma_kw = {} if limit is None else {"sigma": av.sigma, "max_sigma": limit}
         m = st.timed("reconstruct", reconstruct, cloud, radii if auto else radii[0],
-                     normals=av.normals, progress=progress)
-        st.say(f"      {m.n_faces} faces in {st.timings['reconstruct']:.1f} s")
+                     normals=av.normals, progress=progress, **sigma_kw)
+        st.say(f"      {m.n_faces} faces in {st.timings['reconstruct']:.1f} s"
+               + ("" if limit is None else f"; {m.stats.low_confidence} points with sigma above "
+                                           f"{limit:.3g} mm left out"))
 
         st.say("[4/5] audit against the true surface")
-        aud = st.timed("audit", mesh_report, m, placement.mesh, samples=samples, seed=seed)
+        keep = None if limit is None else av.sigma <= limit
+        aud = st.timed("audit", mesh_report, m, placement.mesh, samples=samples, seed=seed, keep=keep)
         dist = aud["distance"]
         if dist["mesh_to_truth"]:
             st.say(f"      mesh->truth Hausdorff {dist['mesh_to_truth']['hausdorff']:.3g} mm, "
                    f"RMS {dist['mesh_to_truth']['rms']:.3g} mm; truth->mesh Hausdorff "
                    f"{dist['truth_to_mesh']['hausdorff']:.3g} mm (object {aud['object_size_mm']:.1f} mm)")
         report = _demo_report(vs, av, d_union, m, aud, c=c, d=d)
+        report["averaging"]["max_sigma"] = _sigma_filter_report(max_sigma, limit, m)
+        report.update(st.timed("truth_distances", _point_errors, av, m, placement.mesh, samples, seed))
+        _say_point_errors(st, report)
         report["resolution"] = check
         report["color"] = _color_stage(st, vs, av, m, normals, method, seed)
         if auto or radius is not None:
@@ -835,6 +978,61 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
             paths["report.json"] = folder / "report.json"
             (folder / "report.json").write_text(json.dumps(json_safe(report), indent=1, allow_nan=False) + "\n")
         return DemoResult(vs.clouds, av, m, placement.mesh, radii[0], report, paths, tuple(radii))
+
+
+def _sigma_limit(max_sigma, weights: str):
+    """A checked ``max_sigma`` of :func:`scan_to_mesh`: None, ``"auto"`` or a float > 0."""
+    if max_sigma is None or (isinstance(max_sigma, str) and max_sigma == AUTO):
+        return max_sigma
+    if isinstance(max_sigma, str):
+        raise ValueError(f"max_sigma must be a number > 0 (mm), {AUTO!r} or None, got {max_sigma!r}")
+    value = positive_float("max_sigma", max_sigma)
+    if weights == "equal":
+        raise ValueError("max_sigma needs the merged sigma: give weights='sigma' (or max_sigma=None)")
+    return value
+
+
+def _sigma_threshold(av: AveragedCloud, max_sigma) -> float | None:
+    """The sigma (mm) above which averaged points are left out of the meshing, or None."""
+    if max_sigma is None or (max_sigma == AUTO and av.sigma is None):
+        return None
+    if av.sigma is None:
+        raise ValueError(f"max_sigma = {max_sigma:g} mm, but the scan's points carry no sigma to "
+                         f"compare with it")
+    return SIGMA_FACTOR * float(np.median(av.sigma)) if max_sigma == AUTO else float(max_sigma)
+
+
+def _sigma_filter_report(max_sigma, limit, m: Mesh) -> dict:
+    """``report.json``'s ``averaging.max_sigma``: the rule, the threshold and the points left out."""
+    rule = ("none" if limit is None else
+            f"{SIGMA_FACTOR:g} * median sigma (auto)" if max_sigma == AUTO else "given")
+    return {"rule": rule, "mm": limit, "left_out": int(m.stats.low_confidence)}
+
+
+def _point_errors(av: AveragedCloud, m: Mesh, truth, samples: int, seed: int) -> dict:
+    """``report.json``'s ``vertices`` (:func:`~bpa.app.report.vertex_report`) and ``confidence``
+    (:func:`~bpa.app.report.confidence_report` by sigma decile; None when the averaging had no
+    sigma), from one exact measurement of the distance to the true surface of ``samples`` of
+    the vertices the faces use (seeded; all of them when fewer)."""
+    used = np.unique(m.faces) if m.n_faces else np.zeros(0, np.int64)
+    pick = used if len(used) <= samples else \
+        np.sort(np.random.default_rng(seed).choice(used, samples, replace=False))
+    dist = distances_to_truth(av.points[pick], truth)
+    conf = None
+    if av.sigma is not None and len(pick) >= 10:
+        conf = confidence_report(av.points[pick], av.sigma[pick], distances=dist)
+    return {"vertices": vertex_report(dist, used=len(used)), "confidence": conf}
+
+
+def _say_point_errors(st: _Stages, report: dict) -> None:
+    v = report["vertices"]
+    st.say(f"      {100 * v['far_fraction']:.2f} % of the mesh vertices ({v['far']} of {v['judged']} sampled) lie "
+           f"farther than {v['far_mm']:g} mm from the truth")
+    conf = report["confidence"]
+    if conf is not None:
+        best, worst = conf["rows"][0], conf["rows"][-1]
+        st.say(f"      by sigma decile: best RMS error {best['error_rms']:.3g} mm (sigma {best['sigma_rms']:.3g}), "
+               f"worst {worst['error_rms']:.3g} mm (sigma {worst['sigma_rms']:.3g})")
 
 
 def _color_stage(st: _Stages, vs: VirtualScan, av: AveragedCloud, m: Mesh, normals, method, seed):
@@ -978,7 +1176,8 @@ def _demo_report(vs: VirtualScan, av: AveragedCloud, d_union: float, m: Mesh, au
         "scan": dict(vs.settings, points={f"camera{i + 1}": k for i, k in enumerate(n)},
                      points_total=int(sum(n)), timings_s=vs.timings),
         "averaging": {
-            "method": av.method, "region_size": float(av.region_size), "max_shift": float(av.max_shift),
+            "method": av.method, "weights": "equal" if av.sigma is None else "sigma",
+            "region_size": float(av.region_size), "max_shift": float(av.max_shift),
             "points": int(len(av.points)), "merged_points": int(np.count_nonzero(av.merged)),
             "d": {**{f"P{i + 1}": float(x) for i, x in enumerate(av.d_clouds)}, "P": float(d_union),
                   "P_prime_estimate": float(av.d_estimate), "P_prime_measured": float(av.d_measured)},

@@ -23,7 +23,7 @@ from bpa.audit import edge_report
 from bpa.audit import empty_ball_check as _check_faces
 
 __all__ = ["mesh_report", "surface_distances", "empty_ball_check", "color_report", "ACCEPTANCE_TARGET",
-           "COLOR_TARGET"]
+           "COLOR_TARGET", "distances_to_truth", "confidence_report", "vertex_report", "FAR_MM"]
 
 #: The acceptance target of a scan, in words (``report.json`` carries it).
 ACCEPTANCE_TARGET = ("Hausdorff distance < 1 % of the object size, no non-manifold edges, "
@@ -49,6 +49,25 @@ def _point_to_mesh(points, triangles, k=16):
     rep = np.repeat(points, k, axis=0)
     cp = trimesh.triangles.closest_point(triangles[idx.ravel()], rep)
     return np.linalg.norm(cp - rep, axis=1).reshape(-1, k).min(axis=1)
+
+
+def distances_to_truth(points, truth) -> np.ndarray:
+    """The exact distance of each point to the true surface (``trimesh.proximity``).
+
+    Parameters
+    ----------
+    points : (n, 3) array_like of float
+    truth : trimesh.Trimesh
+
+    Returns
+    -------
+    (n,) float64
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.zeros(0)
+    _, dist, _ = trimesh.proximity.closest_point(truth, pts)
+    return np.asarray(dist, dtype=np.float64)
 
 
 def _stats(d) -> dict:
@@ -93,13 +112,13 @@ def surface_distances(mesh, truth, *, samples: int = 20_000, seed: int = 0, cove
                 "truth_to_mesh": {"mean": math.inf, "rms": math.inf, "hausdorff": math.inf, "p99": math.inf},
                 "covered_fraction": 0.0, "cover_tol_mm": float(cover_tol)}
     a, _ = trimesh.sample.sample_surface(tm, samples, seed=seed)
-    _, da, _ = trimesh.proximity.closest_point(truth, a)
+    da = distances_to_truth(a, truth)
     db = _point_to_mesh(np.asarray(b), np.asarray(tm.triangles))
-    return {"samples": samples, "mesh_to_truth": _stats(np.asarray(da)), "truth_to_mesh": _stats(db),
+    return {"samples": samples, "mesh_to_truth": _stats(da), "truth_to_mesh": _stats(db),
             "covered_fraction": float(np.mean(db <= cover_tol)), "cover_tol_mm": float(cover_tol)}
 
 
-def empty_ball_check(mesh: Mesh, *, sample: int = 5000, seed: int = 0, tree=None) -> dict:
+def empty_ball_check(mesh: Mesh, *, sample: int = 5000, seed: int = 0, tree=None, keep=None) -> dict:
     """Check Ball-Pivoting's guarantee on a sample of a mesh's faces: the ball of the face's
     radius (``mesh.face_radius``) through its three vertices, on its normal side, holds no
     input point.
@@ -110,7 +129,12 @@ def empty_ball_check(mesh: Mesh, *, sample: int = 5000, seed: int = 0, tree=None
     sample, seed : int
         How many faces to check, and the seed that picks them.
     tree : scipy.spatial.cKDTree, optional
-        A tree over ``mesh.vertices``, reused when several meshes share one cloud.
+        A tree over ``mesh.vertices`` (over the kept ones, with ``keep``), reused when several
+        meshes share one cloud.
+    keep : (n,) bool, optional
+        The points the reconstruction kept (``bpa.reconstruct``'s ``max_sigma`` leaves the
+        others out, and its guarantee holds among the kept points): the balls are checked
+        against these only. Default every vertex.
 
     Returns
     -------
@@ -119,11 +143,20 @@ def empty_ball_check(mesh: Mesh, *, sample: int = 5000, seed: int = 0, tree=None
         ``no_ball`` (faces whose circumradius exceeds their radius: cannot be a BPA face); see
         :func:`bpa.audit.empty_ball_check`.
     """
-    return _check_faces(mesh.vertices, mesh.faces, np.asarray(mesh.face_radius, dtype=np.float64),
+    points, faces = mesh.vertices, mesh.faces
+    if keep is not None:
+        keep = np.asarray(keep)
+        if keep.dtype != np.bool_ or keep.shape != (len(points),):
+            raise TypeError(f"keep must be ({len(points)},) bool, got {keep.dtype} {keep.shape}")
+        if not keep[faces].all():
+            raise ValueError("keep leaves out a vertex that a face uses")
+        renumber = np.cumsum(keep) - 1   # a kept vertex's index among the kept points
+        points, faces = points[keep], renumber[faces]
+    return _check_faces(points, faces, np.asarray(mesh.face_radius, dtype=np.float64),
                         sample=sample, seed=seed, tree=tree)
 
 
-def mesh_report(mesh, truth, *, samples: int = 20_000, seed: int = 0, tree=None) -> dict:
+def mesh_report(mesh, truth, *, samples: int = 20_000, seed: int = 0, tree=None, keep=None) -> dict:
     """How good a reconstruction is: edges, holes, area, distances to the true surface.
 
     Parameters
@@ -135,6 +168,8 @@ def mesh_report(mesh, truth, *, samples: int = 20_000, seed: int = 0, tree=None)
         Surface samples per direction and their seed (see :func:`surface_distances`).
     tree : scipy.spatial.cKDTree, optional
         For a bpa.Mesh: a tree over its vertices, for the empty-ball check.
+    keep : (n,) bool, optional
+        For a bpa.Mesh made with ``max_sigma``: the points it kept (see :func:`empty_ball_check`).
 
     Returns
     -------
@@ -155,7 +190,7 @@ def mesh_report(mesh, truth, *, samples: int = 20_000, seed: int = 0, tree=None)
     tm = _as_trimesh(mesh)
     rep = edge_report(np.asarray(tm.faces))
     if isinstance(mesh, Mesh):
-        rep["empty_ball"] = empty_ball_check(mesh, seed=seed, tree=tree)
+        rep["empty_ball"] = empty_ball_check(mesh, seed=seed, tree=tree, keep=keep)
     size = float(np.max(truth.extents))
     dist = surface_distances(tm, truth, samples=samples, seed=seed)
     rep.update({"area_mm2": float(tm.area) if len(tm.faces) else 0.0, "true_area_mm2": float(truth.area),
@@ -183,6 +218,153 @@ def _acceptance(rep: dict, m2t: float, t2m: float, size: float) -> dict:
         "truth_to_mesh": bool(clean and t2m < 0.01 * size),
         "symmetric": bool(clean and max(m2t, t2m) < 0.01 * size),
     }
+
+
+#: The distance to the truth beyond which a point or mesh vertex counts as far (mm): ten times
+#: the demo's mean error, the spikes that the Hausdorff distance sees.
+FAR_MM = 0.2
+
+
+def _checked_distances(distances, n: int) -> np.ndarray:
+    d = np.asarray(distances)
+    if d.dtype.kind not in "iuf":
+        raise TypeError(f"distances must hold real numbers, got dtype {d.dtype}")
+    if d.shape != (n,):
+        raise ValueError(f"distances must have shape ({n},), one per point, got {d.shape}")
+    if not (np.isfinite(d).all() and (d >= 0).all()):
+        raise ValueError("distances must be finite and >= 0")
+    return d.astype(np.float64)
+
+
+def _far_mm(far_mm) -> float:
+    if isinstance(far_mm, bool) or not isinstance(far_mm, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(far_mm) or far_mm <= 0:
+        raise ValueError(f"far_mm must be a finite number > 0, got {far_mm!r}")
+    return float(far_mm)
+
+
+def confidence_report(points, sigma, truth=None, *, distances=None, bins: int = 10,
+                      far_mm: float = FAR_MM) -> dict:
+    """Does sigma predict the error? The points sorted by sigma into bins (deciles by default),
+    each bin's measured distance to the true surface against its predicted sigma.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like of float
+        For example an averaged cloud's points (mm).
+    sigma : (n,) array_like of float
+        Each point's predicted standard deviation (mm), finite and > 0.
+    truth : trimesh.Trimesh, optional
+        The true surface; not needed when ``distances`` is given.
+    distances : (n,) array_like of float, optional
+        Each point's distance to the true surface, when already measured
+        (:func:`distances_to_truth`).
+    bins : int
+        How many bins of (near) equal count, 1 ... n; the best (smallest sigma) first.
+    far_mm : float
+        A point farther than this from the truth counts as far (default :data:`FAR_MM`).
+
+    Returns
+    -------
+    dict
+        ``points``, ``bins``, ``far_mm`` and ``rows``: per bin ``points``, ``sigma_min``,
+        ``sigma_max``, ``sigma_rms`` (the RMS predicted sigma), ``error_rms``, ``error_p95``,
+        ``error_max`` (distances to the truth, mm), ``ratio`` (``sigma_rms / error_rms``: 1
+        where sigma is right, above 1 where it is pessimistic; None for an error of 0) and
+        ``far_fraction`` (share farther than ``far_mm``). ``worst_to_best``: the last bin's
+        ``error_rms`` over the first's (None when the first is 0).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Arrays of the wrong dtype or shape, sigma not finite or <= 0, bins outside 1 ... n,
+        neither ``truth`` nor ``distances``.
+
+    Examples
+    --------
+    >>> flat = trimesh.creation.box(extents=(100.0, 100.0, 1.0))
+    >>> pts = np.zeros((4, 3)); pts[:, 2] = [0.5, 0.5, 0.6, 0.9]   # 0, 0, 0.1, 0.4 mm off
+    >>> rows = confidence_report(pts, [0.01, 0.02, 0.1, 0.3], flat, bins=2)["rows"]
+    >>> [round(r["error_rms"], 3) for r in rows], [r["far_fraction"] for r in rows]
+    ([0.0, 0.292], [0.0, 0.5])
+    """
+    pts = np.asarray(points)
+    if pts.dtype.kind not in "iuf" or pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must be an (n, 3) array of real numbers, got {pts.dtype} {pts.shape}")
+    n = len(pts)
+    sig = np.asarray(sigma)
+    if sig.dtype.kind not in "iuf":
+        raise TypeError(f"sigma must hold real numbers, got dtype {sig.dtype}")
+    if sig.shape != (n,):
+        raise ValueError(f"sigma must have shape ({n},), one per point, got {sig.shape}")
+    if not (np.isfinite(sig).all() and (sig > 0).all()):
+        raise ValueError("sigma must be finite and > 0")
+    bins = positive_int("bins", bins, 1, max(n, 1))
+    far_mm = _far_mm(far_mm)
+    if distances is None:
+        if truth is None:
+            raise ValueError("give the truth or the points' distances to it")
+        distances = distances_to_truth(pts, truth)
+    dist = _checked_distances(distances, n)
+    order = np.argsort(sig, kind="stable")
+    rows = [_bin_row(sig[idx].astype(np.float64), dist[idx], far_mm)
+            for idx in np.array_split(order, bins)]
+    first, last = rows[0]["error_rms"], rows[-1]["error_rms"]
+    return {"points": int(n), "bins": int(bins), "far_mm": far_mm, "rows": rows,
+            "worst_to_best": (last / first) if first > 0 else None}
+
+
+def _bin_row(sig: np.ndarray, dist: np.ndarray, far_mm: float) -> dict:
+    """One row of :func:`confidence_report`: a bin's predicted sigma against its measured error."""
+    error_rms = float(np.sqrt(np.mean(dist * dist)))
+    sigma_rms = float(np.sqrt(np.mean(sig * sig)))
+    return {"points": int(len(sig)), "sigma_min": float(sig.min()), "sigma_max": float(sig.max()),
+            "sigma_rms": sigma_rms, "error_rms": error_rms,
+            "error_p95": float(np.quantile(dist, 0.95)), "error_max": float(dist.max()),
+            "ratio": (sigma_rms / error_rms) if error_rms > 0 else None,
+            "far_fraction": float(np.mean(dist > far_mm))}
+
+
+def vertex_report(distances, *, used=None, far_mm: float = FAR_MM) -> dict:
+    """How far a mesh's vertices lie from the truth: the spikes that the Hausdorff distance sees.
+
+    Parameters
+    ----------
+    distances : (k,) array_like of float
+        The distance to the true surface of each judged vertex (:func:`distances_to_truth`):
+        every vertex the faces use, or a seeded sample of them.
+    used : int, optional
+        How many vertices the faces use (default k: every one judged).
+    far_mm : float
+        A vertex farther than this counts as far (default :data:`FAR_MM`).
+
+    Returns
+    -------
+    dict
+        ``used``, ``judged`` (k), ``far`` (judged vertices farther than ``far_mm``),
+        ``far_fraction`` (of the judged; 0 when none is judged), ``far_mm`` and ``max_mm`` (the
+        farthest judged vertex; 0 when none is).
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``distances`` not real numbers >= 0; ``used`` below k; a bad ``far_mm``.
+
+    Examples
+    --------
+    >>> vertex_report([0.01, 0.05, 0.3, 0.02])["far_fraction"]
+    0.25
+    """
+    d = np.asarray(distances)
+    if d.ndim != 1:
+        raise ValueError(f"distances must be one-dimensional, got shape {d.shape}")
+    d = _checked_distances(d, len(d))
+    used = len(d) if used is None else positive_int("used", used, len(d))
+    far_mm = _far_mm(far_mm)
+    far = int(np.count_nonzero(d > far_mm))
+    return {"used": int(used), "judged": int(len(d)), "far": far,
+            "far_fraction": far / len(d) if len(d) else 0.0, "far_mm": far_mm,
+            "max_mm": float(d.max()) if len(d) else 0.0}
 
 
 def _checked_colour_rows(name: str, values, n: int, *, linear: bool) -> np.ndarray:

@@ -9,7 +9,7 @@ import numpy as np
 
 from averaging import average_clouds, ball_radius
 from bpa.app._checks import check_outputs, cli_positive
-from bpa.app.pipeline import point_colors, write_averaged
+from bpa.app.pipeline import point_colors, sigma_property, write_averaged
 from bpa.io import json_safe, read_points
 from bpa.spacing import mean_spacing
 
@@ -46,6 +46,12 @@ def run(args) -> int:
     pairs = [point_colors(d) for d in data]
     if any(c is not None for c, _ in pairs):   # coloured clouds: the colours are averaged too
         kw.update(colors=[c for c, _ in pairs], color_valid=[v for _, v in pairs])
+    sigma = [sigma_property(d) for d in data] if args.weights == "sigma" else [None]
+    if all(x is not None for x in sigma):      # inverse-variance means where every cloud has sigma
+        kw["sigma"] = sigma
+    elif any(x is not None for x in sigma):
+        print("bpa average: not every cloud has a sigma property; averaging with equal weights",
+              file=sys.stderr)
     out = average_clouds(clouds, normals=normals, region_size=args.region_size, method=args.method, **kw)
     n_union = sum(map(len, clouds))
     d_union = float(mean_spacing(np.concatenate(clouds))) if n_union > 1 else 0.0
@@ -67,6 +73,9 @@ def run(args) -> int:
     }
     if out.colors is not None:   # only for coloured clouds: the output of others is as before
         result["colored"] = int(np.count_nonzero(out.color_valid))
+    if out.sigma is not None:    # likewise only for clouds with sigma
+        result["weights"] = "sigma"
+        result["sigma_median"] = float(np.median(out.sigma)) if len(out.sigma) else None
     if args.json:
         print(json.dumps(json_safe(result), indent=1, allow_nan=False))
     elif not args.quiet:
@@ -89,6 +98,10 @@ def summary_lines(result: dict) -> list:
     if result.get("colored") is not None:
         lines.append(f"colour : {result['colored']} of {result['points']} points coloured "
                      f"(averaged in linear light), {result['points'] - result['colored']} without colour")
+    if result.get("weights") == "sigma":
+        median = result["sigma_median"]
+        lines.append(f"sigma  : merged by inverse variance (1/sigma^2); median merged sigma "
+                     + ("-" if median is None else f"{median:.6e} {u}"))
     c = result["radius_factor"]
     if result["radius"] is not None:
         lines.append(f"r      = {result['radius']:.6e} {u}   (suggested ball radius c*d(P'), c = {c:g})")

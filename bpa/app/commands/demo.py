@@ -43,7 +43,7 @@ def run(args) -> int:
                        d="measured" if args.measured_d else "estimate", width=args.width,
                        height=args.height, seed=args.seed, scale=args.mesh_scale,
                        preview=not args.no_preview, progress=not args.quiet, force=args.force,
-                       radius=args.radius)
+                       radius=args.radius, weights=args.weights, max_sigma=args.max_sigma)
     if args.json:
         print(json.dumps(json_safe({"radius": res.radius, "report": res.report,
                                     "paths": {k: str(v) for k, v in res.paths.items()}}),
@@ -68,8 +68,12 @@ def _summary(res) -> None:
     m, dist = r["mesh"], r["distance"]
     size = m["object_size_mm"]
     print(f"object  : {r['object']['source']} ({size:.1f} mm; {r['object']['rule']})")
+    av = r["averaging"]
     print(f"points  : {r['scan']['points']['camera1']} + {r['scan']['points']['camera2']} -> "
-          f"{r['averaging']['points']} averaged")
+          f"{av['points']} averaged ({av['weights']} weights)")
+    if av["max_sigma"]["mm"] is not None:
+        print(f"          {av['max_sigma']['left_out']} points with sigma above {av['max_sigma']['mm']:.3g} mm "
+              f"left out of the mesh ({av['max_sigma']['rule']})")
     radii = res.radii or (res.radius,)  # several with radius="auto"
     print(f"radius  : r = {', '.join(f'{x:.4g}' for x in radii)} mm ({r['ball']['rule']}, "
           f"c = {r['ball']['c']:g})")
@@ -86,11 +90,31 @@ def _summary(res) -> None:
         print(f"          truth->mesh mean {b['mean']:.3g}, RMS {b['rms']:.3g}, Hausdorff "
               f"{b['hausdorff']:.3g} mm ({100 * b['hausdorff'] / size:.2f} %; surface no camera "
               f"saw counts here); {100 * dist['covered_fraction']:.1f} % of the true surface covered")
+    v = r["vertices"]
+    print(f"vertices: {100 * v['far_fraction']:.2f} % farther than {v['far_mm']:g} mm from the truth "
+          f"({v['far']} of {v['judged']} sampled of {v['used']}), farthest {v['max_mm']:.3g} mm")
+    for line in confidence_lines(r.get("confidence")):
+        print(line)
     t = r["timings_s"]
     print("time    : " + ", ".join(f"{k} {t[k]:.1f} s" for k in
                                   ("scan", "average", "reconstruct", "audit", "write", "preview", "total")
                                   if k in t))
     print(f"wrote   : {', '.join(str(p) for p in res.paths.values())}")
+
+
+def confidence_lines(confidence) -> list:
+    """The summary's table of the error against the truth per sigma decile (none without sigma)."""
+    if not confidence:
+        return []
+    lines = [f"sigma   : by decile of sigma, {confidence['points']} sampled vertices, µm "
+             f"(ratio = RMS sigma / RMS error; far = share beyond {confidence['far_mm']:g} mm)",
+             "          decile   RMS sigma   RMS error     p95     max   ratio    far"]
+    for k, row in enumerate(confidence["rows"], start=1):
+        ratio = "-" if row["ratio"] is None else f"{row['ratio']:.2f}"
+        lines.append(f"          {k:>6} {1e3 * row['sigma_rms']:>11.1f} {1e3 * row['error_rms']:>11.1f} "
+                     f"{1e3 * row['error_p95']:>7.1f} {1e3 * row['error_max']:>7.1f} {ratio:>7} "
+                     f"{100 * row['far_fraction']:>5.1f} %")
+    return lines
 
 
 def _run_poses(args) -> int:

@@ -5,6 +5,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 import bpa
 import bpa.distributed
 from bpa.app._checks import check_outputs, cli_positive
@@ -33,12 +35,14 @@ def run(args) -> int:
     for path in (out, stats_path):
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-    colors = None
+    colors, sigma_kw = None, {}
     if args.sample:
         points, normals = sample_cloud(args.sample, args.sample_points, seed=0)
     else:
         data = read_points(args.input, columns=args.columns)
         points, normals, colors = data.points, data.normals, data.colors
+        if args.max_sigma is not None:
+            sigma_kw = {"sigma": _input_sigma(args.input, data), "max_sigma": args.max_sigma}
     if args.estimate_normals:
         normals = None
     # a coloured input keeps its colours (Mesh.colors, written by Mesh.save); the faces are
@@ -53,7 +57,7 @@ def run(args) -> int:
         mesh = _run_distributed(args, cloud, normals, radii)
     else:
         mesh = bpa.reconstruct(cloud, radii, normals=normals, radius_factor=args.radius_factor,
-                               max_memory=args.max_memory, progress=progress)
+                               max_memory=args.max_memory, progress=progress, **sigma_kw)
     mesh.save(out, force=args.force)
     stats = mesh.stats.as_dict()
     if stats_path is not None:
@@ -69,9 +73,27 @@ def run(args) -> int:
         print(f"{len(points)} points -> {mesh.n_faces} faces, {s.boundary_edge_count} boundary edges, "
               f"radii {', '.join(f'{r:.6g}' for r in s.radii)} {args.unit} ({s.radius_rule}), "
               f"{took}-> {out}")
+        if sigma_kw:
+            print(f"{s.low_confidence} points with sigma above {args.max_sigma:g} {args.unit} left out")
     if mesh.stats.reason and not args.quiet:
         print(f"bpa reconstruct: note: {mesh.stats.reason}", file=sys.stderr)
     return 0
+
+
+def _input_sigma(path, data):
+    """INPUT's per-point ``sigma`` for ``--max-sigma``: refused when the file has none or holds
+    values that are not finite and > 0 (a CommandError naming the file, before any meshing)."""
+    # read here, not through bpa.app.pipeline.sigma_property: that module brings the rig and
+    # the averaging, which meshing a file does not need
+    sigma = data.properties.get("sigma")
+    if sigma is None:
+        raise CommandError(f"--max-sigma needs a 'sigma' property in INPUT {str(path)!r} (the camera "
+                           f"and averaged PLYs of bpa scan, bpa demo and bpa average carry one)")
+    sigma = np.asarray(sigma)
+    if sigma.dtype.kind not in "iuf" or not (np.isfinite(sigma).all() and (sigma > 0).all()):
+        raise CommandError(f"INPUT {str(path)!r}: its 'sigma' property must be finite and > 0 "
+                           f"for --max-sigma")
+    return sigma.astype(np.float64)
 
 
 def _check_outputs(args) -> None:
