@@ -9,6 +9,9 @@ import pytest
 
 import averaging
 import averaging.merge
+import hardware
+import trimesh
+import triangulation
 import triangulation.confidence
 import triangulation.triangulator
 from triangulation import (CameraModel, CameraPoints, LaserLine, LaserPlane, TurntableAxis,
@@ -466,3 +469,25 @@ def test_point_sigma_adds_the_edge_term_across_scan_lines(axis):
     expected = np.hypot(along * stripe_sigma(line), across * triangulation.edge_sigma(line))
     np.testing.assert_allclose(point_sigma(line, cam, PLANE), expected, rtol=1e-6)
     assert np.any(triangulation.edge_sigma(line) > 0)
+
+
+# ------------------------------------------------------------------ on the virtual rig
+def _rig_deciles(tmp_path, steps=8, width=960, height=720, mesh=None, seed=3):
+    """A seeded virtual scan (grey cameras) split into deciles of sigma: (measured RMS distance
+    to the true surface, RMS sigma) per decile, both cameras' points together."""
+    placement = hardware.place_object(mesh) if mesh is not None else None
+    rig = hardware.virtual_rig(placement, width=width, height=height, seed=seed, color=False)
+    result = hardware.scan(rig, steps=steps, out=tmp_path, progress=False)
+    cloud = CameraPoints.concatenate(result.clouds)
+    _, dist, _ = trimesh.proximity.closest_point(rig.mesh, cloud.points)
+    return np.array([(math.sqrt(np.mean(dist[i] ** 2)), math.sqrt(np.mean(cloud.sigma[i] ** 2)))
+                     for i in np.array_split(np.argsort(cloud.sigma, kind="stable"), 10)])
+
+
+def test_sigma_predicts_the_virtual_rigs_errors_in_every_decile(tmp_path):
+    # the spikes of the virtual scans (stripes ending at the rim, the foot, a crease) are the
+    # worst decile; before edge_sigma their sigma was 4x too small there
+    measured, predicted = _rig_deciles(tmp_path).T
+    assert measured[-1] >= 5 * measured[0], measured
+    ratio = predicted / measured
+    assert np.all((0.5 < ratio) & (ratio < 2.0)), ratio
