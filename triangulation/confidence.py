@@ -148,6 +148,21 @@ def stripe_sigma(line, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
 
 
 @nb.njit(**NUMBA_FLAGS)
+def _median_in_place(buf, m):
+    """Median of buf[:m] (m >= 1), sorting it in place: insertion sort, no allocation (m is at
+    most 2 DIMMING_REACH for a stripe's distinct rows, where np.median's copy dominated)."""
+    for i in range(1, m):
+        v = buf[i]
+        j = i - 1
+        while j >= 0 and buf[j] > v:
+            buf[j + 1] = buf[j]
+            j -= 1
+        buf[j + 1] = v
+    h = m // 2
+    return buf[h] if m % 2 == 1 else 0.5 * (buf[h - 1] + buf[h])
+
+
+@nb.njit(**NUMBA_FLAGS)
 def _edge_kernel(rows, peak, quality, out):
     """σ_edge of every sample, in scan lines; ``rows`` (k,) sorted ascending (ties allowed),
     ``peak`` and ``quality`` in the same order."""
@@ -167,7 +182,7 @@ def _edge_kernel(rows, peak, quality, out):
             j += 1
         deficit = 1.0   # no neighbour on the stripe, or none with a positive peak: no support
         if m > 0:
-            ref = np.median(near[:m])
+            ref = _median_in_place(near, m)
             if ref > 0.0:
                 f = peak[i] / ref
                 deficit = min(max(1.0 - f, 0.0), 1.0) if math.isfinite(f) else 1.0
