@@ -12,6 +12,9 @@ import pytest
 
 from benchconf import report, sizes
 from triangulation.profiler import find_laser_line  # (submodule import: works under a stale editable install too)
+from triangulation.camera import CameraModel
+from triangulation.confidence import DEFAULT_PIXEL_FLOOR, _sigma_of_rays
+from triangulation.geometry import LaserPlane
 from triangulation.synthetic import stripe_image, to_dtype
 
 FRAMES = sizes(small=[(480, 640)], full=[(480, 640), (1080, 1920)])
@@ -40,3 +43,19 @@ def test_find_laser_line(benchmark, shape, method):
     per_frame = stats.stats.median * 1e3 if stats is not None else float("nan")
     report(benchmark, frame=f"{shape[1]}x{shape[0]}", method=method, ms_per_frame=round(per_frame, 3),
            first_call_ms=round(first_ms, 1), rms_px=round(rms, 4))
+
+
+@pytest.mark.parametrize("shape", FRAMES, ids=lambda s: f"{s[1]}x{s[0]}")
+def test_point_sigma(benchmark, shape):
+    """Sigma of every stripe point of a frame (the centre's bound and the stripe-end term),
+    on rays already built, as triangulate computes it."""
+    img, _ = _frame(*shape)
+    line = find_laser_line(img)
+    cam = CameraModel.look_at((200, 0, 400), (0, 0, 0), fx=1000, width=shape[1], height=shape[0])
+    plane = LaserPlane((1, 0, 0), 0.0)
+    dirs = cam.pixel_rays(line.pixels)
+    sigma = benchmark(_sigma_of_rays, line, cam, plane, dirs, DEFAULT_PIXEL_FLOOR)
+    assert np.all(np.isfinite(sigma) & (sigma > 0))
+    stats = getattr(benchmark, "stats", None)
+    per_frame = stats.stats.median * 1e3 if stats is not None else float("nan")
+    report(benchmark, frame=f"{shape[1]}x{shape[0]}", points=len(line), ms_per_frame=round(per_frame, 4))
