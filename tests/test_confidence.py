@@ -177,6 +177,14 @@ def test_confidence_arguments_are_checked():
         point_sigma(line, cam, PLANE, pixel_floor=float("nan"))
     with pytest.raises(TypeError, match="pixel_floor must be a real number"):
         stripe_sigma(line, pixel_floor="0.1")
+    ragged = LaserLine(np.arange(3), np.zeros(3), np.ones(3), np.ones(2), np.ones(3))
+    for call in (stripe_sigma, triangulation.edge_sigma, lambda x: point_sigma(x, cam, PLANE),
+                 lambda x: depth_per_pixel(x, cam, PLANE),
+                 lambda x: triangulate(x, cam, PLANE, TurntableAxis(), 0.0)):
+        with pytest.raises(ValueError, match=r"line.peak must have shape \(3,\) like line.rows"):
+            call(ragged)
+    with pytest.raises(ValueError, match=r"line.rows must be 1-D, got shape \(2, 2\)"):
+        stripe_sigma(LaserLine(np.zeros((2, 2)), np.zeros(2), np.ones(2), np.ones(2), np.ones(2)))
 
 
 # ------------------------------------------------------------------ inverse-variance averaging

@@ -79,8 +79,17 @@ _SQRT_PI = math.sqrt(math.pi)
 
 
 def _checked_line(line):
+    """``line`` if it is a LaserLine whose five arrays are 1-D of one length (the kernels index
+    them together)."""
     if not isinstance(line, LaserLine):
         raise TypeError(f"line must be a LaserLine, got {type(line).__name__}")
+    if np.ndim(line.rows) != 1:
+        raise ValueError(f"line.rows must be 1-D, got shape {np.shape(line.rows)}")
+    k = len(line)
+    for name in ("cols", "width", "peak", "quality"):
+        if np.shape(getattr(line, name)) != (k,):
+            raise ValueError(f"line.{name} must have shape ({k},) like line.rows, got "
+                             f"{np.shape(getattr(line, name))}")
     return line
 
 
@@ -129,7 +138,7 @@ def stripe_sigma(line, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
     TypeError
         ``line`` not a LaserLine.
     ValueError
-        ``pixel_floor`` negative or not finite.
+        ``pixel_floor`` negative or not finite; a ``line`` whose arrays differ in length.
 
     Examples
     --------
@@ -215,6 +224,8 @@ def edge_sigma(line):
     ------
     TypeError
         ``line`` not a LaserLine.
+    ValueError
+        A ``line`` whose arrays differ in length.
 
     Examples
     --------
@@ -367,6 +378,8 @@ def depth_per_pixel(line, camera, plane):
     ------
     TypeError
         Arguments of the wrong type.
+    ValueError
+        A ``line`` whose arrays differ in length.
     """
     line = _checked_geometry(line, camera, plane)
     dirs = camera.pixel_rays(line.pixels) if len(line) else np.empty((0, 3))
@@ -400,7 +413,7 @@ def point_sigma(line, camera, plane, *, pixel_floor=DEFAULT_PIXEL_FLOOR):
     TypeError
         Arguments of the wrong type.
     ValueError
-        ``pixel_floor`` negative or not finite.
+        ``pixel_floor`` negative or not finite; a ``line`` whose arrays differ in length.
 
     Examples
     --------

@@ -20,10 +20,10 @@ from __future__ import annotations
 import numpy as np
 
 from ._config import PARALLEL_TOL
-from ._types import CameraPoints, LaserLine
+from ._types import CameraPoints
 from ._validate import as_int, as_scalar, rows_at
 from .camera import CameraModel
-from .confidence import DEFAULT_PIXEL_FLOOR, _checked_floor, _sigma_of_rays
+from .confidence import DEFAULT_PIXEL_FLOOR, _checked_floor, _checked_line, _sigma_of_rays
 from .geometry import LaserPlane, TurntableAxis
 
 __all__ = ["triangulate", "intersect_plane"]
@@ -92,6 +92,8 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
     ------
     TypeError
         Arguments of the wrong type.
+    ValueError
+        ``pixel_floor`` negative or not finite; a ``line`` whose arrays differ in length.
 
     Examples
     --------
@@ -102,8 +104,7 @@ def triangulate(line, camera, plane, turntable, angle, *, camera_index=0, frame=
     >>> bool(abs(pts.points[0, 0]) < 1e-9)
     True
     """
-    if not isinstance(line, LaserLine):
-        raise TypeError(f"line must be a LaserLine, got {type(line).__name__}")
+    line = _checked_line(line)
     if not isinstance(camera, CameraModel):
         raise TypeError(f"camera must be a CameraModel, got {type(camera).__name__}")
     if not isinstance(plane, LaserPlane):
