@@ -58,4 +58,5 @@ def test_point_sigma(benchmark, shape):
     assert np.all(np.isfinite(sigma) & (sigma > 0))
     stats = getattr(benchmark, "stats", None)
     per_frame = stats.stats.median * 1e3 if stats is not None else float("nan")
-    report(benchmark, frame=f"{shape[1]}x{shape[0]}", points=len(line), ms_per_frame=round(per_frame, 4))
+    report(benchmark, frame=f"{shape[1]}x{shape[0]}", points=len(line),
+           ms_per_frame=round(per_frame, 4))
