@@ -305,6 +305,38 @@ def _splat(uv, weight, sigma, nsig, img):
 
 
 @nb.njit(**NUMBA_FLAGS)
+def _splat_rows(uv, sigma, nsig, width, lo, hi):
+    """The columns :func:`_splat` (same ``uv``, ``sigma``, ``nsig``) may write in each row of an
+    image ``width`` wide: ``lo[r]..hi[r]`` inclusive, lo > hi where it writes nothing.
+
+    lo, hi (h,) i4 are written. Everything outside these spans stays exactly 0 in the stripe
+    image, so a pass over the stripe can skip it.
+    """
+    h = lo.shape[0]
+    for r in range(h):
+        lo[r] = width
+        hi[r] = -1
+    rad = int(math.ceil(nsig * sigma))
+    n = 2 * rad + 2
+    for i in range(uv.shape[0]):
+        u = uv[i, 0]
+        v = uv[i, 1]
+        if not math.isfinite(u) or not math.isfinite(v):
+            continue
+        u0 = int(math.floor(u)) - rad
+        v0 = int(math.floor(v)) - rad
+        a = max(u0, 0)
+        b = min(u0 + n - 1, width - 1)
+        if a > b:
+            continue
+        for py in range(max(v0, 0), min(v0 + n, h)):
+            if a < lo[py]:
+                lo[py] = a
+            if b > hi[py]:
+                hi[py] = b
+
+
+@nb.njit(**NUMBA_FLAGS)
 def _ambient(remap, fid_flat, face_shade, background, out):
     """Noise-free ambient image through the distortion remap.
 
@@ -395,86 +427,154 @@ def _encode_lut(lut, lin):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _ambient_rgb(remap, bu, bv, fid_flat, uv, inv_depth, faces, albedo, face_light, background,
-                 lut, out):
-    """Noise-free colour ambient image: per-vertex albedo, interpolated perspective-correctly at
-    each output pixel's exact undistorted position, times its face's light, sRGB-encoded.
+def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_light, lut, sd_lut,
+                face_area, pixels, level, sd):
+    """Noise-free colour of the output pixels that show the object, and its sensor noise σ.
 
-    remap (h*w,) i4 flat z-buffer index per output pixel (-1 outside); bu, bv (h*w,) f8 the exact
-    undistorted buffer position of each output pixel; fid_flat (H*W,) i4 face drawn per buffer
-    pixel; uv (n, 2) f8 vertex projections into the buffer, inv_depth (n,) f8 their 1 / depth;
-    faces (m, 3) i4; albedo (n, 3) f8 linear RGB; face_light (m,) f8 linear light factor;
-    background: code value where no face is drawn; lut: :func:`_encode_lut`'s table. Writes
-    out (h, w, 3) f4 code values. Barycentric weights are clamped at 0 (a position a hair
-    outside the face drawn at its nearest buffer pixel takes the face's edge).
+    Per-vertex albedo, interpolated perspective-correctly at each pixel's exact undistorted
+    position, times its face's light, sRGB-encoded. remap (h*w,) i4 flat z-buffer index per
+    output pixel (-1 outside); fid_flat (H*W,) i4 face drawn per buffer pixel (-1: none); bu, bv
+    (h*w,) f8 the exact undistorted buffer position of each output pixel; uv (n, 2) f8 vertex
+    projections into the buffer, inv_depth (n,) f8 their 1 / depth; faces (m, 3) i4; albedo (n,
+    3) f8 linear RGB; face_light (m,) f8 linear light factor; lut: :func:`_encode_lut`'s table;
+    sd_lut (L,) f4 noise σ for a signal of i DN (clamped at L - 1); face_area (m, 2) f8 scratch
+    (each face's doubled signed area in the buffer and its inverse, once per face rather than
+    once per pixel).
+
+    Writes, for the ``k`` object pixels in increasing order (``k`` is returned): pixels (>= k,)
+    i4 their flat output index, level (>= k, 3) f4 code values, sd (>= k, 3) f4 σ. Background
+    pixels are not touched: they are the background level (:func:`_compose_rgb`). Barycentric
+    weights are clamped at 0 (a position a hair outside the face drawn at its nearest buffer
+    pixel takes the face's edge). The σ is looked up here, once per camera position, because
+    the laser-off and the laser-on frame of that position both need it.
     """
-    h, w = out.shape[0], out.shape[1]
-    for r in range(h):
-        for c in range(w):
-            p = r * w + c
-            j = remap[p]
-            f = -1
-            if j >= 0:
-                f = fid_flat[j]
-            if f < 0:
-                out[r, c, 0] = background
-                out[r, c, 1] = background
-                out[r, c, 2] = background
-                continue
-            i0 = faces[f, 0]
-            i1 = faces[f, 1]
-            i2 = faces[f, 2]
-            x = bu[p]
-            y = bv[p]
-            x0 = uv[i0, 0]
-            y0 = uv[i0, 1]
-            x1 = uv[i1, 0]
-            y1 = uv[i1, 1]
-            x2 = uv[i2, 0]
-            y2 = uv[i2, 1]
-            area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
-            w0 = 1.0 / 3.0
-            w1 = 1.0 / 3.0
-            if area != 0.0:
-                inv_area = 1.0 / area
-                w0 = ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) * inv_area
-                w1 = ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) * inv_area
-            w2 = 1.0 - w0 - w1
-            q0 = max(w0, 0.0) * inv_depth[i0]
-            q1 = max(w1, 0.0) * inv_depth[i1]
-            q2 = max(w2, 0.0) * inv_depth[i2]
-            e = face_light[f] / (q0 + q1 + q2)
-            for ch in range(3):
-                a = q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]
-                out[r, c, ch] = _encode_lut(lut, a * e)
+    top = sd_lut.shape[0] - 1
+    for f in range(faces.shape[0]):
+        i0 = faces[f, 0]
+        i1 = faces[f, 1]
+        i2 = faces[f, 2]
+        area = (uv[i1, 0] - uv[i0, 0]) * (uv[i2, 1] - uv[i0, 1]) \
+            - (uv[i1, 1] - uv[i0, 1]) * (uv[i2, 0] - uv[i0, 0])
+        face_area[f, 0] = area
+        face_area[f, 1] = 1.0 / area if area != 0.0 else 0.0
+    k = 0
+    for p in range(remap.shape[0]):
+        j = remap[p]
+        if j < 0:
+            continue
+        f = fid_flat[j]
+        if f < 0:
+            continue
+        i0 = faces[f, 0]
+        i1 = faces[f, 1]
+        i2 = faces[f, 2]
+        x = bu[p]
+        y = bv[p]
+        x0 = uv[i0, 0]
+        y0 = uv[i0, 1]
+        x1 = uv[i1, 0]
+        y1 = uv[i1, 1]
+        x2 = uv[i2, 0]
+        y2 = uv[i2, 1]
+        w0 = 1.0 / 3.0
+        w1 = 1.0 / 3.0
+        if face_area[f, 0] != 0.0:
+            inv_area = face_area[f, 1]
+            w0 = ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) * inv_area
+            w1 = ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) * inv_area
+        w2 = 1.0 - w0 - w1
+        q0 = max(w0, 0.0) * inv_depth[i0]
+        q1 = max(w1, 0.0) * inv_depth[i1]
+        q2 = max(w2, 0.0) * inv_depth[i2]
+        e = face_light[f] / (q0 + q1 + q2)
+        pixels[k] = p
+        for ch in range(3):
+            a = q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]
+            v = np.float32(_encode_lut(lut, a * e))
+            level[k, ch] = v
+            sd[k, ch] = sd_lut[min(max(int(v), 0), top)]
+        k += 1
+    return k
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _compose_rgb(ambient, stripe, use_stripe, noise, offset, sd_lut, full_scale, out):
-    """Colour frame: ambient (h, w, 3) f4 + the stripe (h, w) f4 in the red channel (when
-    use_stripe) + sensor noise per channel, saturated and rounded to uint8 (h, w, 3).
+def _to_code(val, full_scale):
+    """A noisy float32 signal saturated at 0 and ``full_scale`` and rounded to uint8 (the
+    rounding in float64, as :func:`_compose` does it)."""
+    v = min(max(np.float64(val), 0.0), full_scale)
+    return np.uint8(int(v + 0.5))
 
-    The noise model is :func:`_compose`'s, read from the table at ``offset + 3 * pixel +
-    channel``.
+
+@nb.njit(**NUMBA_FLAGS)
+def _noisy_constant(value, sd, noise, stride, full_scale, out):
+    """out[t] = ``value`` plus ``sd`` times noise[stride t], saturated and rounded (a plain loop
+    over one straight run of the noise table, so that it is vectorised)."""
+    for t in range(out.shape[0]):
+        out[t] = _to_code(value + sd * noise[stride * t], full_scale)
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _compose_rgb(background, pixels, level, sd, stripe, stripe_lo, stripe_hi, use_stripe, noise,
+                 offset, sd_lut, full_scale, channels, out):
+    """Colour frame: the ambient image + the stripe in the red channel (when use_stripe) +
+    sensor noise per channel, saturated and rounded to uint8.
+
+    background: code value where no object is seen; pixels (k,) i4 (increasing), level, sd (k,
+    3) f4 from :func:`_object_rgb`; stripe (h, w) f4 (DN, read only when use_stripe) and
+    stripe_lo, stripe_hi (h,) i4 the columns of each row where it may be non-zero
+    (:func:`_splat_rows`); noise, offset, sd_lut, full_scale as :func:`_compose`, the noise of
+    channel ``ch`` of pixel ``p`` read at ``offset + 3 p + ch``. ``channels`` 3 writes out (h *
+    w * 3,) u1, the (h, w, 3) frame flattened; 1 writes out (h * w,) u1, its red channel alone
+    (the same values, the same noise).
+
+    Three passes give every value exactly what one per-value loop would: the whole frame as
+    background (a vectorised loop: most of the frame is background), the object's pixels over
+    it, then the red values the stripe touches (where the level, and so the noise σ, differ).
     """
-    h, w = out.shape[0], out.shape[1]
-    mask = noise.shape[0] - 1
+    size = noise.shape[0]
+    mask = size - 1
     top = sd_lut.shape[0] - 1
-    for r in range(h):
-        for c in range(w):
-            base = offset + 3 * (r * w + c)
-            for ch in range(3):
-                val = ambient[r, c, ch]
-                if use_stripe and ch == 0:
-                    val += stripe[r, c]
-                level = int(val)
-                if level > top:
-                    level = top
-                elif level < 0:
-                    level = 0
-                val += sd_lut[level] * noise[(base + ch) & mask]
-                if val < 0.0:
-                    val = 0.0
-                elif val > full_scale:
-                    val = full_scale
-                out[r, c, ch] = np.uint8(int(val + np.float32(0.5)))
+    fs = np.float64(full_scale)
+    bg = np.float32(background)
+    sd_bg = sd_lut[min(max(int(bg), 0), top)]
+    n = out.shape[0] * (3 // channels)      # noise values the frame spans
+    i = 0
+    while i < n:
+        j = (offset + i) & mask
+        run = min(n - i, size - j)
+        if channels == 3:
+            _noisy_constant(bg, sd_bg, noise[j:j + run], 1, fs, out[i:i + run])
+        else:                                 # the red values: every third noise value
+            first = (i + 2) // 3              # the first pixel whose red noise lies in this run
+            last = (i + run + 2) // 3
+            start = j + 3 * first - i
+            _noisy_constant(bg, sd_bg, noise[start:], 3, fs, out[first:last])
+        i += run
+    for k in range(pixels.shape[0]):
+        p = pixels[k]
+        for ch in range(channels):
+            out[channels * p + ch] = _to_code(
+                level[k, ch] + sd[k, ch] * noise[(offset + 3 * p + ch) & mask], fs)
+    if use_stripe:
+        w = stripe.shape[1]
+        k = pixels.shape[0]
+        for r in range(stripe.shape[0]):
+            if stripe_lo[r] > stripe_hi[r]:
+                continue
+            q = np.searchsorted(pixels, r * w + stripe_lo[r])   # then walk along the row
+            for c in range(stripe_lo[r], stripe_hi[r] + 1):
+                s = stripe[r, c]
+                if s == 0.0:
+                    continue
+                p = r * w + c
+                while q < k and pixels[q] < p:
+                    q += 1
+                val = level[q, 0] if q < k and pixels[q] == p else bg
+                val += s
+                lv = int(val)
+                if lv > top:
+                    lv = top
+                elif lv < 0:
+                    lv = 0
+                val += sd_lut[lv] * noise[(offset + 3 * p) & mask]
+                out[channels * p] = _to_code(val, fs)

@@ -720,6 +720,14 @@ def _write_clouds(out: Path, clouds: list, normals: list) -> list:
     return paths
 
 
+def _channel(frame: np.ndarray, channel: int) -> np.ndarray:
+    """One channel of an (h, w, c) frame as a contiguous (h, w) image (a copy)."""
+    if frame.flags.c_contiguous:
+        # a 1-D strided copy: about twice as fast as copying the 2-D view frame[:, :, channel]
+        return frame.reshape(-1)[channel::frame.shape[2]].copy().reshape(frame.shape[:2])
+    return np.ascontiguousarray(frame[:, :, channel])
+
+
 class _Loop:
     """The steps of one :func:`scan` call: move, capture off/on, profile, triangulate, save.
 
@@ -832,6 +840,49 @@ class _Loop:
         colors, valid = sample_colors(frame, rows, cols)
         return part.with_colors(colors, valid)
 
+    def _laser_images(self, on, off):
+        """The profiler's input from one camera's laser-on and laser-off frames: ``(image,
+        background, options)``.
+
+        Of a colour frame the profiler reads the laser's channel (:data:`LASER_CHANNEL`, or
+        the int ``channel`` of ``profiler_options``), handed to it as a grey image of that
+        channel alone: the profile is the same as that of the whole frame with that channel's
+        weight 1 and the others 0, bit for bit, at a third of the reading, except that only the
+        laser's channel is checked for saturation (a bright green or blue of the object does
+        not mark the stripe's pixels as clipped). A camera that delivers the laser's channel
+        alone with the laser on (the virtual rig's default) gets that channel of its colour
+        laser-off frame as the background. Channel weights, a bad channel, frames of another
+        shape or dtype go to :func:`triangulation.find_laser_line` as they are (it reports
+        them).
+
+        Raises
+        ------
+        ValueError
+            A one-channel laser-on frame with a colour laser-off frame and a ``channel`` option
+            that is not the index of one of its channels.
+        """
+        options = self.profiler_options
+        channel = options.get("channel", LASER_CHANNEL)
+        if np.ndim(on) == 2 and np.ndim(off) == 3:
+            # a colour camera that delivers the laser's channel alone with the laser on
+            if isinstance(channel, bool) or not isinstance(channel, (int, np.integer)) \
+                    or not 0 <= channel < np.shape(off)[2]:
+                raise ValueError(f"the camera delivers laser-on frames of one channel and colour "
+                                 f"laser-off frames: profiler_options channel must be the index of "
+                                 f"the laser's channel in the colour frames, got {channel!r}")
+            options = {key: value for key, value in options.items() if key != "channel"}
+            return on, _channel(np.asarray(off), int(channel)), options
+        if np.ndim(on) != 3:
+            return on, off, options
+        if isinstance(on, np.ndarray) and isinstance(off, np.ndarray) and on.shape == off.shape \
+                and on.dtype == off.dtype and isinstance(channel, (int, np.integer)) \
+                and not isinstance(channel, bool) and 0 <= channel < on.shape[2]:
+            options = {key: value for key, value in options.items() if key != "channel"}
+            return _channel(on, int(channel)), _channel(off, int(channel)), options
+        if "channel" not in options:
+            options = {**options, "channel": LASER_CHANNEL}
+        return on, off, options
+
     def _step(self, k: int):
         """Step ``k``: (the platform's reported angle in degrees, one CameraPoints per camera)."""
         rig, timings, laser = self.rig, self.timings, self.rig.lasers[self.laser]
@@ -855,10 +906,8 @@ class _Loop:
         angle = math.radians(angle_deg)
         for c in range(len(rig.cameras)):
             t0 = time.perf_counter()
-            options = self.profiler_options
-            if np.ndim(on[c]) == 3 and "channel" not in options:
-                options = {**options, "channel": LASER_CHANNEL}
-            line = find_laser_line(on[c], background=off[c], **options)
+            image, background, options = self._laser_images(on[c], off[c])
+            line = find_laser_line(image, background=background, **options)
             t1 = time.perf_counter()
             part = triangulate(line, cal.cameras[c], self.plane, cal.turntable, angle,
                                camera_index=c, frame=k)

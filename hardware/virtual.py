@@ -54,8 +54,8 @@ from triangulation import CameraModel, LaserPlane, TurntableAxis, rotation_about
 
 from . import _config as cfg
 from ._render_kernels import (
-    _ambient, _ambient_rgb, _compose, _compose_rgb, _face_shading, _laser_lit, _project_pinhole,
-    _rasterize, _slice_plane, _splat, _visible_from_camera,
+    _ambient, _compose, _compose_rgb, _face_shading, _laser_lit, _object_rgb,
+    _project_pinhole, _rasterize, _slice_plane, _splat, _splat_rows, _visible_from_camera,
 )
 from .objects import Placement, mesh_albedo, nearest_surface, pencil_holder
 from .limits import MAX_IMAGE_SIDE
@@ -178,6 +178,11 @@ class RenderSettings:
     color_pass_level : float
         Level (DN) of a white face turned to the light in a frame of the lit colour pass (the
         rig's light on); ``ambient`` is that level without it.
+    laser_frame_channels : int
+        What a colour camera delivers with the laser on: 1, its red channel alone, ``(h, w)``
+        (the laser's channel: all that the profiler reads of a laser-on frame; a third of the
+        rendering), or 3, the whole ``(h, w, 3)`` frame. The red values are the same either
+        way, bit for bit; the laser-off frames (the colour of the scan) are always whole.
     """
 
     stripe_sigma_px: float = 1.5
@@ -191,6 +196,7 @@ class RenderSettings:
     light_direction: tuple = (0.4, 1.0, 0.7)
     seed: int = 0
     color_pass_level: float = 200.0
+    laser_frame_channels: int = 1
 
     def __post_init__(self):
         if not self.stripe_sigma_px > 0.3:
@@ -199,6 +205,9 @@ class RenderSettings:
                      "shot_gain"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if isinstance(self.laser_frame_channels, bool) or self.laser_frame_channels not in (1, 3):
+            raise ValueError(f"laser_frame_channels must be 1 (the red channel) or 3 (RGB), got "
+                             f"{self.laser_frame_channels!r}")
         if not self.full_scale >= self.color_pass_level > 0:
             raise ValueError(f"color_pass_level must be in (0, full_scale = {self.full_scale}], got "
                              f"{self.color_pass_level}")
@@ -210,12 +219,13 @@ class RenderTimes:
 
     geometry: float = 0.0
     zbuffer: float = 0.0
+    ambient: float = 0.0
     stripe: float = 0.0
     compose: float = 0.0
 
     @property
     def total(self) -> float:
-        return self.geometry + self.zbuffer + self.stripe + self.compose
+        return self.geometry + self.zbuffer + self.ambient + self.stripe + self.compose
 
 
 class VirtualScene:
@@ -404,28 +414,42 @@ class VirtualScene:
         if self.color:
             out["light"] = srgb_to_linear(np.clip(shade.astype(np.float64) / self.settings.full_scale,
                                                   0.0, 1.0))
-            out["ambient"] = self._ambient_rgb(index, out, 1.0)
+            out["ambient"] = self._object_rgb(index, out, 1.0)
         else:
             ambient = np.empty((cam.height, cam.width), dtype=np.float32)
             _ambient(rm["remap"], fid.ravel(), shade, np.float32(self.settings.background), ambient)
             out["ambient"] = ambient
+        self.times.ambient += time.perf_counter() - t1
         self._cam_cache[index] = out
         return out
 
-    def _ambient_rgb(self, index: int, cs: dict, gain: float) -> np.ndarray:
-        """The noise-free colour image of camera ``index`` (h, w, 3) float32 code values, under
-        the room light times ``gain``."""
+    def _object_rgb(self, index: int, cs: dict, gain: float):
+        """The noise-free colour of the pixels of camera ``index`` that show the object, under
+        the room light times ``gain``: their flat indices (k,) int32 (increasing), (k, 3)
+        float32 code values and (k, 3) float32 noise σ (the rest of the frame is the background
+        level)."""
         cam, rm = self.cameras[index], self._remaps[index]
-        out = np.empty((cam.height, cam.width, 3), dtype=np.float32)
+        n_px = cam.height * cam.width
+        # sized for a frame full of object; only the k rows written are ever touched
+        pixels = np.empty(n_px, dtype=np.int32)
+        level = np.empty((n_px, 3), dtype=np.float32)
+        sd = np.empty((n_px, 3), dtype=np.float32)
         with np.errstate(divide="ignore"):
             inv_depth = 1.0 / cs["depth"]
-        _ambient_rgb(rm["remap"], rm["bu"], rm["bv"], cs["fid"].ravel(), cs["uv"], inv_depth,
-                     self.faces, self.albedo, np.ascontiguousarray(cs["light"] * gain),
-                     np.float32(self.settings.background), self._srgb_lut, out)
-        return out
+        k = _object_rgb(rm["remap"], cs["fid"].ravel(), rm["bu"], rm["bv"], cs["uv"], inv_depth,
+                        self.faces, self.albedo, np.ascontiguousarray(cs["light"] * gain),
+                        self._srgb_lut, self._sd_lut, np.empty((self.faces.shape[0], 2)), pixels,
+                        level, sd)
+        return pixels[:k], level[:k], sd[:k]
 
     def stripe_image(self, index: int, angle_rad: float):
         """The noise-free stripe alone, (h, w) float32 DN, and the visible samples' world points."""
+        img, pts, _ = self._stripe(index, angle_rad)
+        return img, pts
+
+    def _stripe(self, index: int, angle_rad: float):
+        """:meth:`stripe_image`, and the distorted pixel position of each visible sample
+        ((s, 2) float64, the centres of the splatted Gaussians)."""
         state = self._prepare(angle_rad)
         cs = self._camera_state(index, state)
         t0 = time.perf_counter()
@@ -441,8 +465,9 @@ class VirtualScene:
                              cs["fid"], cfg.DEPTH_TOL_MM, cfg.DEPTH_TAN_MAX, cfg.DEPTH_TOL_PX, vis)
         pts = samples[vis]
         img = np.zeros((cam.height, cam.width), dtype=np.float32)
+        pix = np.zeros((0, 2))
         if pts.shape[0]:
-            pix = cam.project(pts)
+            pix = np.ascontiguousarray(cam.project(pts))
             seg = state["sample_seg"][vis]
             pa = cam.project(state["seg_a"][seg])
             pb = cam.project(state["seg_b"][seg])
@@ -452,10 +477,9 @@ class VirtualScene:
             # sample's irradiance whatever the curve's foreshortening.
             weight = state["irradiance"][vis] * state["sample_frac"][vis] * seg_len_px \
                 * math.sqrt(2 * math.pi) * sigma
-            _splat(np.ascontiguousarray(pix), np.ascontiguousarray(np.nan_to_num(weight)), sigma,
-                   cfg.SPLAT_SIGMAS, img)
+            _splat(pix, np.ascontiguousarray(np.nan_to_num(weight)), sigma, cfg.SPLAT_SIGMAS, img)
         self.times.stripe += time.perf_counter() - t0
-        return img, pts
+        return img, pts, pix
 
     def render(self, index: int, angle_rad: float, laser_on: bool, *, lit: bool = False) -> np.ndarray:
         """One camera frame: (h, w) uint8 grey, or (h, w, 3) uint8 sRGB for a coloured scene.
@@ -485,24 +509,34 @@ class VirtualScene:
         return out
 
     def _render_rgb(self, index: int, angle_rad: float, laser_on: bool, lit: bool, cs: dict):
+        cam = self.cameras[index]
+        lo = np.empty(cam.height, dtype=np.int32)
+        hi = np.empty(cam.height, dtype=np.int32)
         if laser_on:
-            stripe, _ = self.stripe_image(index, angle_rad)
+            stripe, _, pix = self._stripe(index, angle_rad)
+            t0 = time.perf_counter()
+            _splat_rows(pix, self.settings.stripe_sigma_px, cfg.SPLAT_SIGMAS, cam.width, lo, hi)
+            self.times.stripe += time.perf_counter() - t0
         else:
             stripe = np.zeros((1, 1), dtype=np.float32)
         t0 = time.perf_counter()
         if lit:
             if "ambient_lit" not in cs:
-                cs["ambient_lit"] = self._ambient_rgb(index, cs, self._lit_gain)
-            ambient = cs["ambient_lit"]
+                cs["ambient_lit"] = self._object_rgb(index, cs, self._lit_gain)
+                self.times.ambient += time.perf_counter() - t0
+                t0 = time.perf_counter()
+            pixels, level, sd = cs["ambient_lit"]
         else:
-            ambient = cs["ambient"]
-        cam = self.cameras[index]
-        out = np.empty((cam.height, cam.width, 3), dtype=np.uint8)
+            pixels, level, sd = cs["ambient"]
+        channels = self.settings.laser_frame_channels if laser_on else 3
+        out = np.empty((cam.height, cam.width, 3) if channels == 3 else (cam.height, cam.width),
+                       dtype=np.uint8)
         key = [int(self.settings.seed), int(index), int(round(angle_rad * 1e9)) & (2**62 - 1),
                2 if lit else int(laser_on)]
         offset = int(np.random.default_rng(key).integers(0, cfg.NOISE_TABLE))
-        _compose_rgb(ambient, stripe, laser_on, self._noise, offset, self._sd_lut,
-                     np.float32(self.settings.full_scale), out)
+        _compose_rgb(np.float32(self.settings.background), pixels, level, sd, stripe, lo, hi,
+                     laser_on, self._noise, offset, self._sd_lut,
+                     np.float32(self.settings.full_scale), channels, out.reshape(-1))
         self.times.compose += time.perf_counter() - t0
         return out
 

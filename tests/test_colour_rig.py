@@ -10,6 +10,7 @@ import trimesh
 
 from bpa.colour import delta_e_2000, linear_to_lab, linear_to_srgb, srgb_to_lab
 from hardware import place_object, scan, virtual_rig
+from hardware._render_kernels import _compose_rgb
 from hardware.objects import pencil_holder, procedural_albedo
 from hardware.virtual import RenderSettings, RigGeometry, VirtualScene
 from triangulation import sample_colors
@@ -100,13 +101,36 @@ def test_white_object_renders_the_grey_levels_in_every_channel(placed):
         assert diff.max() <= 40 and np.mean(diff == 0) > 0.99
 
 
-def test_the_laser_lights_the_red_channel_only(quiet_scene):
-    off, on = quiet_scene.render(0, 0.4, False), quiet_scene.render(0, 0.4, True)
+def test_the_laser_lights_the_red_channel_only(placed):
+    whole = VirtualScene(placed.mesh, GEOMETRY, replace(QUIET, laser_frame_channels=3),
+                         albedo=placed.albedo)
+    off, on = whole.render(0, 0.4, False), whole.render(0, 0.4, True)
+    assert on.shape == (360, 480, 3)
     d = on.astype(int) - off.astype(int)
     assert d[..., 0].max() > 100 and d[..., 1:].max() == 0 and d[..., 1:].min() == 0
-    stripe, _ = quiet_scene.stripe_image(0, 0.4)
+    stripe, _ = whole.stripe_image(0, 0.4)
     exact = np.clip(np.rint(off[..., 0] + stripe), 0, 255)
     assert np.abs(on[..., 0] - exact).max() <= 1
+
+
+@pytest.mark.parametrize("settings", [RenderSettings(), RenderSettings(seed=5, background=0.0)])
+def test_laser_on_frames_are_the_red_channel_of_the_whole_frame(placed, settings):
+    """The default laser-on frame is the red channel alone: the very values (noise included) of
+    the whole frame's red channel; the laser-off frames are whole either way."""
+    red_only = VirtualScene(placed.mesh, GEOMETRY, settings, albedo=placed.albedo)
+    whole = VirtualScene(placed.mesh, GEOMETRY, replace(settings, laser_frame_channels=3),
+                         albedo=placed.albedo)
+    for cam, angle in ((0, 0.4), (1, 2.9)):
+        on = red_only.render(cam, angle, True)
+        assert on.shape == (360, 480) and on.dtype == np.uint8
+        assert np.array_equal(on, whole.render(cam, angle, True)[..., 0])
+        assert np.array_equal(red_only.render(cam, angle, False), whole.render(cam, angle, False))
+
+
+@pytest.mark.parametrize("bad", [0, 2, 4, True, "red"])
+def test_laser_frame_channels_must_be_1_or_3(bad):
+    with pytest.raises(ValueError, match="laser_frame_channels must be 1"):
+        RenderSettings(laser_frame_channels=bad)
 
 
 def test_lit_pass_is_brighter_by_its_gain(quiet_scene):
@@ -206,3 +230,93 @@ def test_an_object_larger_than_the_view_loses_colour_at_the_border_only(tmp_path
         assert np.array_equal(cloud.color_valid, inside)
     assert result.points_without_color == [int(np.sum(~c.color_valid)) for c in result.clouds]
     assert math.isfinite(float(result.clouds[0].points.sum()))
+
+
+# -- the colour frame against a naive reference of its formula ------------------------------------
+
+def _reference_frame(scene, index, angle, laser_on, lit=False, channels=3):
+    """The frame by the rig's formula, one value at a time in NumPy: the ambient colour of each
+    pixel (perspective-correct albedo times its face's light, sRGB-encoded through the table),
+    plus the stripe in red, plus the noise read at ``offset + 3 p + ch``, rounded."""
+    frame = scene.render(index, angle, laser_on, lit=lit)        # fills the camera's state
+    cs, rm, cam, s = scene._cam_cache[index], scene._remaps[index], scene.cameras[index], scene.settings
+    j = rm["remap"]
+    face = np.where(j >= 0, cs["fid"].ravel()[np.maximum(j, 0)], -1)
+    obj = np.flatnonzero(face >= 0)
+    f = face[obj]
+    corners = scene.faces[f]
+    (x0, y0), (x1, y1), (x2, y2) = (cs["uv"][corners[:, c]].T for c in range(3))
+    x, y = rm["bu"][obj], rm["bv"][obj]
+    area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / area
+        w0 = np.where(area != 0, ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) * inv, 1 / 3)
+        w1 = np.where(area != 0, ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) * inv, 1 / 3)
+    w2 = 1.0 - w0 - w1
+    iz = 1.0 / cs["depth"][corners]
+    q = np.stack([np.maximum(w0, 0.0), np.maximum(w1, 0.0), np.maximum(w2, 0.0)], axis=1) * iz
+    light = cs["light"] * (scene._lit_gain if lit else 1.0)
+    e = light[f] / (q[:, 0] + q[:, 1] + q[:, 2])
+    alb = scene.albedo[corners]                                  # (k, 3 corners, 3 channels)
+    lin = (q[:, 0, None] * alb[:, 0] + q[:, 1, None] * alb[:, 1] + q[:, 2, None] * alb[:, 2]) * e[:, None]
+    lut, n = scene._srgb_lut, scene._srgb_lut.shape[0] - 1
+    xs = np.clip(lin, 0.0, 1.0) * n
+    k = np.minimum(xs.astype(np.int64), n - 1)
+    code = np.where(lin >= 1.0, lut[n], np.where(lin > 0.0, lut[k] + (xs - k) * (lut[k + 1] - lut[k]), lut[0]))
+    ambient = np.full((cam.height * cam.width, 3), np.float32(s.background), np.float32)
+    ambient[obj] = code.astype(np.float32)
+    if laser_on:
+        ambient[:, 0] += scene.stripe_image(index, angle)[0].ravel()
+    key = [int(s.seed), int(index), int(round(angle * 1e9)) & (2**62 - 1), 2 if lit else int(laser_on)]
+    offset = int(np.random.default_rng(key).integers(0, len(scene._noise)))
+    where = (offset + np.arange(ambient.size)) & (len(scene._noise) - 1)
+    sd = scene._sd_lut[np.clip(ambient.astype(np.int64), 0, len(scene._sd_lut) - 1)]
+    val = ambient + sd * scene._noise[where].reshape(ambient.shape)
+    out = np.floor(np.clip(val.astype(np.float64), 0.0, s.full_scale) + 0.5).astype(np.uint8)
+    out = out.reshape(cam.height, cam.width, 3)
+    return frame, (out if channels == 3 else out[..., 0])
+
+
+@pytest.mark.parametrize("seed", [0, 11])
+def test_colour_frames_match_the_naive_reference(placed, seed):
+    settings = RenderSettings(seed=seed)
+    for channels in (1, 3):
+        scene = VirtualScene(placed.mesh, GEOMETRY, replace(settings, laser_frame_channels=channels),
+                             albedo=placed.albedo)
+        for index, angle in ((0, 0.4), (1, 4.1)):
+            for laser_on, lit in ((False, False), (True, False), (False, True)):
+                frame, expected = _reference_frame(scene, index, angle, laser_on, lit,
+                                                   channels if laser_on else 3)
+                assert frame.shape == expected.shape
+                assert np.array_equal(frame, expected), (channels, index, angle, laser_on, lit)
+
+
+def test_colour_frame_noise_wraps_round_the_table(placed):
+    """A frame whose noise runs past the end of the table continues at its start, in every
+    pass (background, object, stripe) and for both kinds of laser-on frame."""
+    scene = VirtualScene(placed.mesh, GEOMETRY, RenderSettings(), albedo=placed.albedo)
+    scene.render(0, 0.4, True)
+    cs, cam = scene._cam_cache[0], scene.cameras[0]
+    pixels, level, sd = cs["ambient"]
+    stripe = scene.stripe_image(0, 0.4)[0]
+    lo = np.zeros(cam.height, np.int32)
+    hi = np.full(cam.height, cam.width - 1, np.int32)               # every column
+    size = len(scene._noise)
+    n = cam.height * cam.width
+    for offset in (size - 3 * (n // 2) - 1, size - 3 * pixels[len(pixels) // 2], size - 2):
+        frames = {}
+        for channels in (1, 3):
+            out = np.empty(n * channels, np.uint8)
+            _compose_rgb(np.float32(scene.settings.background), pixels, level, sd, stripe, lo, hi,
+                         True, scene._noise, offset, scene._sd_lut, np.float32(255.0), channels, out)
+            frames[channels] = out
+        # the reference: one value at a time
+        amb = np.full((n, 3), np.float32(scene.settings.background), np.float32)
+        amb[pixels] = level
+        amb[:, 0] += stripe.ravel()
+        where = (offset + np.arange(3 * n)) & (size - 1)
+        sdv = scene._sd_lut[np.clip(amb.astype(np.int64), 0, len(scene._sd_lut) - 1)]
+        val = amb + sdv * scene._noise[where].reshape(n, 3)
+        ref = np.floor(np.clip(val.astype(np.float64), 0.0, 255.0) + 0.5).astype(np.uint8)
+        assert np.array_equal(frames[3], ref.ravel()), offset
+        assert np.array_equal(frames[1], ref[:, 0]), offset

@@ -15,7 +15,7 @@ from hardware import scan, virtual_rig
 from hardware.errors import BoardDisconnectedError, ScanExistsError
 from hardware.objects import pencil_holder, sphere
 from hardware.protocols import Rig
-from hardware.virtual import VirtualCamera
+from hardware.virtual import RenderSettings, VirtualCamera
 from faulty_devices import Exploding
 
 
@@ -331,3 +331,30 @@ def test_pose_scans_go_to_their_own_folder(tmp_path):
             scan(_rig(), steps=3, out=tmp_path / "obj", pose=bad, progress=False)
     with pytest.raises(TypeError, match="pose must be a str"):
         scan(_rig(), steps=3, out=tmp_path / "obj", pose=1, progress=False)
+
+
+def test_laser_channel_frames_give_the_scan_of_whole_colour_frames(tmp_path):
+    """The virtual cameras' default laser-on frame is the red channel alone; the scan loop
+    profiles the laser channel of whole colour frames as a grey image too: both give the very
+    points and colours of the profile of the whole frame with channel weights (1, 0, 0)."""
+    whole = virtual_rig(width=320, height=240, settings=RenderSettings(laser_frame_channels=3))
+    red = virtual_rig(width=320, height=240)
+    weighted = virtual_rig(width=320, height=240, settings=RenderSettings(laser_frame_channels=3))
+    a = scan(whole, steps=6, out=tmp_path / "whole", progress=False)
+    b = scan(red, steps=6, out=tmp_path / "red", progress=False)
+    c = scan(weighted, steps=6, out=tmp_path / "weighted", progress=False,
+             profiler_options={"channel": [1.0, 0.0, 0.0]})
+    for x, y, z in zip(a.clouds, b.clouds, c.clouds):
+        assert len(x) > 100
+        for field in ("points", "row", "col", "colors", "color_valid"):
+            assert np.array_equal(getattr(x, field), getattr(y, field)), field
+            assert np.array_equal(getattr(x, field), getattr(z, field)), field
+
+
+def test_one_channel_laser_frames_need_an_integer_channel(tmp_path):
+    with pytest.raises(ValueError, match="profiler_options channel must be the index"):
+        scan(virtual_rig(width=64, height=48), steps=2, out=tmp_path / "s", progress=False,
+             profiler_options={"channel": [0.5, 0.5, 0.0]})
+    with pytest.raises(ValueError, match="profiler_options channel must be the index"):
+        scan(virtual_rig(width=64, height=48), steps=2, out=tmp_path / "t", progress=False,
+             profiler_options={"channel": 3})
