@@ -25,8 +25,32 @@ def _moved(points, rotation, translation):
 
 
 @nb.njit(**NUMBA_FLAGS)
+def _pair(i, j, moved, moved_normals, target, target_normals, limit, min_cos, check_normals,
+          bisect):
+    """One pair of :func:`_plane_system`: (kept, residual r, |s - q|², the normal n of r)."""
+    dx = moved[i, 0] - target[j, 0]
+    dy = moved[i, 1] - target[j, 1]
+    dz = moved[i, 2] - target[j, 2]
+    d2 = dx * dx + dy * dy + dz * dz
+    nx, ny, nz = target_normals[j, 0], target_normals[j, 1], target_normals[j, 2]
+    if d2 > limit:
+        return False, 0.0, d2, nx, ny, nz
+    if check_normals:
+        mx, my, mz = moved_normals[i, 0], moved_normals[i, 1], moved_normals[i, 2]
+        if mx * nx + my * ny + mz * nz < min_cos:
+            return False, 0.0, d2, nx, ny, nz
+        if bisect:
+            nx, ny, nz = nx + mx, ny + my, nz + mz
+            norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if norm == 0.0:          # opposite normals: no bisector (only when min_cos <= -1)
+                return False, 0.0, d2, nx, ny, nz
+            nx, ny, nz = nx / norm, ny / norm, nz / norm
+    return True, dx * nx + dy * ny + dz * nz, d2, nx, ny, nz
+
+
+@nb.njit(**NUMBA_FLAGS)
 def _plane_system(moved, moved_normals, target, target_normals, index, max_distance, min_cos,
-                  centre, scale):
+                  centre, scale, symmetric=False, robust_scale=np.inf):
     """Normal equations of one point-to-plane Gauss-Newton step, over the kept pairs.
 
     A pair (source point s, its nearest target point q with normal n) is kept when
@@ -34,6 +58,15 @@ def _plane_system(moved, moved_normals, target, target_normals, index, max_dista
     normal m has m·n >= ``min_cos``. Its residual is r = (s - q)·n and its Jacobian row, for a
     small rotation ω about ``centre`` (scaled by ``scale``) and a translation τ, is
     J = [((s - centre) / scale) × n, n]; the step solves (Σ JᵀJ) x = -Σ Jᵀr.
+
+    With ``symmetric`` (and source normals), n is the unit bisector of m and the target normal
+    (the symmetric objective of Rusinkiewicz, SIGGRAPH 2019): two samples of one sphere or
+    cylinder give r = 0 however far apart on it they lie, where the plane of q alone puts the
+    source off the surface by about |s - q|²/(2 R), a bias that pushes a scan sampled in lines
+    away from the other. With a finite ``robust_scale`` c, each pair's row and residual are
+    weighted by Tukey's biweight w = (1 - (r/c)²)², and pairs with |r| >= c are not kept: the
+    points a scan put off its surface (at silhouettes and occlusions) do not pull, and the
+    weights fade smoothly, so that a pair crossing c does not make the step jump.
 
     Parameters
     ----------
@@ -46,6 +79,8 @@ def _plane_system(moved, moved_normals, target, target_normals, index, max_dista
         Nearest target point of each source point; ``n`` where none lies within the bound.
     max_distance, min_cos, scale : float
     centre : (3,) float64
+    symmetric : bool
+    robust_scale : float
 
     Returns
     -------
@@ -65,22 +100,22 @@ def _plane_system(moved, moved_normals, target, target_normals, index, max_dista
     sum_point = 0.0
     limit = max_distance * max_distance
     check_normals = moved_normals.shape[0] == moved.shape[0]
+    bisect = symmetric and check_normals
     n_target = target.shape[0]
     for i in range(moved.shape[0]):
         j = index[i]
         if j >= n_target:
             continue
-        dx = moved[i, 0] - target[j, 0]
-        dy = moved[i, 1] - target[j, 1]
-        dz = moved[i, 2] - target[j, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        if d2 > limit:
+        ok, r, d2, nx, ny, nz = _pair(i, j, moved, moved_normals, target, target_normals, limit,
+                                      min_cos, check_normals, bisect)
+        if not ok:
             continue
-        nx, ny, nz = target_normals[j, 0], target_normals[j, 1], target_normals[j, 2]
-        if check_normals and (moved_normals[i, 0] * nx + moved_normals[i, 1] * ny
-                              + moved_normals[i, 2] * nz) < min_cos:
-            continue
-        r = dx * nx + dy * ny + dz * nz
+        w = 1.0
+        if robust_scale < np.inf:
+            u = r / robust_scale
+            if u * u >= 1.0:
+                continue
+            w = (1.0 - u * u) ** 2
         px = (moved[i, 0] - centre[0]) / scale
         py = (moved[i, 1] - centre[1]) / scale
         pz = (moved[i, 2] - centre[2]) / scale
@@ -89,9 +124,9 @@ def _plane_system(moved, moved_normals, target, target_normals, index, max_dista
         row[2] = px * ny - py * nx
         row[3], row[4], row[5] = nx, ny, nz
         for a in range(6):
-            rhs[a] -= row[a] * r
+            rhs[a] -= w * row[a] * r
             for b in range(a, 6):
-                system[a, b] += row[a] * row[b]
+                system[a, b] += w * row[a] * row[b]
         kept += 1
         sum_plane += r * r
         sum_point += d2
@@ -99,3 +134,23 @@ def _plane_system(moved, moved_normals, target, target_normals, index, max_dista
         for b in range(a):
             system[a, b] = system[b, a]
     return system, rhs, kept, sum_plane, sum_point
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _plane_residuals(moved, moved_normals, target, target_normals, index, max_distance, min_cos,
+                     symmetric):
+    """Residuals r of the pairs :func:`_plane_system` keeps, before any ``robust_scale``:
+    (k,) float64, NaN where a pair is not kept."""
+    out = np.full(moved.shape[0], np.nan)
+    limit = max_distance * max_distance
+    check_normals = moved_normals.shape[0] == moved.shape[0]
+    bisect = symmetric and check_normals
+    n_target = target.shape[0]
+    for i in range(moved.shape[0]):
+        j = index[i]
+        if j < n_target:
+            ok, r, _, _, _, _ = _pair(i, j, moved, moved_normals, target, target_normals, limit,
+                                      min_cos, check_normals, bisect)
+            if ok:
+                out[i] = r
+    return out

@@ -14,7 +14,10 @@ face, and the two clouds must be brought into one frame before they are fused.
    one with the largest overlap there is kept.
 2. **Refinement.** Point-to-plane ICP on a larger sample of the source against the whole
    target, keeping only pairs closer than ``max_distance`` (by default three target spacings)
-   whose normals agree, so that only the overlap of the two scans counts.
+   whose normals agree, so that only the overlap of the two scans counts. Its residuals are
+   measured along the bisector of both normals (the symmetric objective, Rusinkiewicz 2019)
+   and weighted by Tukey's biweight, so that neither the curvature between two scans' laser
+   lines nor the points a scan put off the surface bias the result.
 3. **Checks.** The result is flagged, never silently wrong: too little overlap, a second,
    distinct alignment that fits about as well (a discrete symmetry), or point-to-plane normal
    equations that leave a motion unconstrained (a sphere, a cylinder, a plane: a continuous
@@ -66,6 +69,12 @@ SPREAD = 3.0
 SHRINK_MAX = 0.85
 #: Damping of each Gauss-Newton step, relative to the mean diagonal of its normal equations.
 DAMPING = 1e-3
+#: The refinement's steps weight each pair by Tukey's biweight of its point-to-plane residual,
+#: with this many robust standard deviations (``MAD_TO_SIGMA`` times the median absolute
+#: residual) as its scale: points a scan put off the surface, at silhouettes and occlusions,
+#: would otherwise pull the source off by a fraction of their error.
+TUKEY_C = 4.685
+MAD_TO_SIGMA = 1.4826
 #: Default ``max_distance``: this many mean target spacings.
 DISTANCE_SPACINGS = 3.0
 #: Pairs whose normals differ by more than 60 degrees are not counted.
@@ -257,28 +266,43 @@ def _spacing(cloud, rng, workers):
 
 
 class _Aligner:
-    """Point-to-plane ICP of one source sample against one target."""
+    """Point-to-plane ICP of one source sample against one target.
 
-    def __init__(self, source, target, use_normals, workers):
+    ``fine`` (the refinement, once the alignment is near): the symmetric objective (the
+    bisector of both normals), and the steps' pairs weighted by Tukey's biweight of their
+    residuals (``TUKEY_C``; the scores count every pair). On laser lines about 1 mm apart this
+    takes the worst point of a bunny scan from 0.033 to 0.004 mm of where the truth puts it
+    (docs/poses.md): the plane of the nearest target point alone puts a source point between
+    two lines off a curved surface, and points off the surface pull."""
+
+    def __init__(self, source, target, use_normals, workers, fine=False):
         self.source, self.target, self.workers = source, target, workers
         self.normals = source.normals if use_normals else np.zeros((0, 3))
         self.centre, self.scale = target.centre, target.scale
+        self.fine = fine
 
-    def system(self, rotation, translation, distance):
+    def system(self, rotation, translation, distance, weighted=False):
         moved = K._moved(self.source.points, rotation, translation)
         normals = (K._moved(self.normals, rotation, np.zeros(3)) if len(self.normals)
                    else self.normals)
         _, index = self.target.tree.query(moved, k=1, distance_upper_bound=distance,
                                           workers=self.workers)
-        return K._plane_system(moved, normals, self.target.points, self.target.normals,
-                               index.astype(np.int64), distance, NORMAL_MIN_COS, self.centre,
-                               self.scale)
+        index = index.astype(np.int64)
+        args = (moved, normals, self.target.points, self.target.normals, index, distance,
+                NORMAL_MIN_COS)
+        robust_scale = math.inf
+        if weighted and self.fine:
+            residuals = np.abs(K._plane_residuals(*args, True))
+            residuals = residuals[np.isfinite(residuals)]
+            if len(residuals) >= 6:
+                robust_scale = TUKEY_C * MAD_TO_SIGMA * float(np.median(residuals))
+        return K._plane_system(*args, self.centre, self.scale, self.fine, robust_scale)
 
     def run(self, rotation, translation, start, floor, steps, tolerance):
         """ICP steps; returns (rotation, translation, distance reached, steps, converged)."""
         distance = max(start, floor)
         for step in range(1, steps + 1):
-            system, rhs, kept, _, sum_sq = self.system(rotation, translation, distance)
+            system, rhs, kept, _, sum_sq = self.system(rotation, translation, distance, weighted=True)
             if kept < 6:
                 return rotation, translation, distance, step, False
             # damped (Levenberg-Marquardt): a direction the pairs hardly constrain (the axis of
@@ -376,7 +400,7 @@ def _global(source, target, use_normals, rng, workers):
     coarse_target = _sample(target, COARSE_TARGET_POINTS, rng)
     coarse_target = _target(coarse_target.points, coarse_target.normals)
     coarse_source = _sample(source, COARSE_SOURCE_POINTS, rng)
-    aligner = _Aligner(coarse_source, coarse_target, use_normals, 1)
+    aligner = _Aligner(coarse_source, coarse_target, use_normals, 1, False)
     floor = DISTANCE_SPACINGS * _spacing(coarse_target, rng, workers)
     start = START_DISTANCE * aligner.scale
     cs, source_axes, source_variances = _frame(_sample(source, COARSE_TARGET_POINTS, rng).points)
@@ -447,7 +471,7 @@ def _tolerance(floor):
 
 def _polish(source, target, rotation, translation, floor, use_normals, rng, workers, steps):
     """The last steps on the larger sample, and the scores; (r, t, steps, converged, score)."""
-    fine = _Aligner(_sample(source, FINE_SOURCE_POINTS, rng), target, use_normals, workers)
+    fine = _Aligner(_sample(source, FINE_SOURCE_POINTS, rng), target, use_normals, workers, True)
     r, t, _, more, converged = fine.run(rotation, translation, floor, floor, FINE_STEPS[1],
                                         _tolerance(floor))
     return r, t, steps + more, converged, fine.score(r, t, floor)
@@ -455,7 +479,7 @@ def _polish(source, target, rotation, translation, floor, use_normals, rng, work
 
 def _refine(source, target, rotation, translation, start, floor, use_normals, rng, workers):
     """Refinement and scoring at ``floor``; (rotation, translation, steps, converged, score)."""
-    mid = _Aligner(_sample(source, MID_SOURCE_POINTS, rng), target, use_normals, 1)
+    mid = _Aligner(_sample(source, MID_SOURCE_POINTS, rng), target, use_normals, 1, True)
     r, t, _, steps, _ = mid.run(rotation, translation, start, floor, FINE_STEPS[0],
                                 _tolerance(floor))
     return _polish(source, target, r, t, floor, use_normals, rng, workers, steps)
@@ -476,7 +500,11 @@ def _choose(source, target, finals, centroid, scale, start, floor, use_normals, 
     """Refine the contenders on the whole target and keep the best one.
 
     Returns (rotation, translation, steps, overlap, runner-up overlap), the overlaps measured
-    on one sample of the source at ``floor``."""
+    on one sample of the source at ``floor``. The contenders are refined the plain way, not
+    ``fine``: refined with the bisector and the robust weights (which discount the pairs that
+    contradict an alignment), the scans of
+    ``tests/test_registration.py::test_pencil_holder_ribs_do_not_fool_the_global_alignment``
+    chose the holder turned by three ribs (135°), and passed it as ok."""
     mid = _Aligner(_sample(source, MID_SOURCE_POINTS, rng), target, use_normals, 1)
     refined = []
     for run in _contenders(finals, centroid, scale):

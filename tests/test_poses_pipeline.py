@@ -97,8 +97,10 @@ def test_two_poses_register_close_to_the_truth(demo):
     truth = demo.report["truth"]["poses"]
     assert truth[0]["turned_deg"] == 0.0 and 30.0 < truth[1]["turned_deg"] <= 180.0
     assert demo.model.registration.ok
-    assert truth[1]["rotation_error_deg"] < 1.5          # 60 coarse steps; 0.05 deg at 400 (docs)
-    assert truth[1]["max_displacement_mm"] < 1.5
+    # laser lines ~6 mm apart at 60 steps: 0.10 deg and 0.11 mm (0.55 deg and 0.58 mm with the
+    # plane of the target point alone and no robust rejection); 0.0024 deg at 400 (docs)
+    assert truth[1]["rotation_error_deg"] < 0.25
+    assert truth[1]["max_displacement_mm"] < 0.25
     reg = demo.report["poses"][1]["registration"]
     assert reg["ok"] and reg["overlap"] > 0.5
 

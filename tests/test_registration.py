@@ -194,7 +194,7 @@ def test_failed_pose_is_named_and_left_out_of_the_model():
 
 
 def _naive_plane_system(moved, moved_normals, target, target_normals, index, max_distance,
-                        min_cos, centre, scale):
+                        min_cos, centre, scale, symmetric=False, robust_scale=np.inf):
     system, rhs, kept, plane, point = np.zeros((6, 6)), np.zeros(6), 0, 0.0, 0.0
     for i, j in enumerate(index):
         if j >= len(target):
@@ -205,31 +205,86 @@ def _naive_plane_system(moved, moved_normals, target, target_normals, index, max
         n = target_normals[j]
         if len(moved_normals) and moved_normals[i] @ n < min_cos:
             continue
-        row = np.concatenate([np.cross((moved[i] - centre) / scale, n), n])
+        if symmetric and len(moved_normals):
+            n = (n + moved_normals[i]) / np.linalg.norm(n + moved_normals[i])
         r = d @ n
-        system += np.outer(row, row)
-        rhs -= row * r
+        if abs(r) >= robust_scale:
+            continue
+        w = (1 - (r / robust_scale) ** 2) ** 2                  # Tukey's biweight; 1 at inf
+        row = np.concatenate([np.cross((moved[i] - centre) / scale, n), n])
+        system += w * np.outer(row, row)
+        rhs -= w * row * r
         kept += 1
         plane += r * r
         point += d @ d
     return system, rhs, kept, plane, point
 
 
-@pytest.mark.parametrize("with_normals", [False, True])
-def test_plane_system_against_naive(with_normals):
+def _random_pairs(with_normals):
     rng = np.random.default_rng(0)
     target = rng.normal(size=(200, 3))
     target_normals = rng.normal(size=(200, 3))
     target_normals /= np.linalg.norm(target_normals, axis=1, keepdims=True)
     moved = rng.normal(size=(150, 3))
     normals = rng.normal(size=(150, 3)) if with_normals else np.zeros((0, 3))
+    if with_normals:
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     index = rng.integers(0, 201, 150).astype(np.int64)      # 200 = no neighbour
+    return moved, normals, target, target_normals, index
+
+
+@pytest.mark.parametrize("symmetric, robust_scale", [(False, np.inf), (True, np.inf),
+                                                     (False, 0.5), (True, 0.5)])
+@pytest.mark.parametrize("with_normals", [False, True])
+def test_plane_system_against_naive(with_normals, symmetric, robust_scale):
+    moved, normals, target, target_normals, index = _random_pairs(with_normals)
     centre, scale = np.array([0.1, -0.2, 0.3]), 1.7
-    got = K._plane_system(moved, normals, target, target_normals, index, 2.0, 0.2, centre, scale)
-    want = _naive_plane_system(moved, normals, target, target_normals, index, 2.0, 0.2, centre, scale)
+    args = (moved, normals, target, target_normals, index, 2.0, 0.2, centre, scale, symmetric,
+            robust_scale)
+    got, want = K._plane_system(*args), _naive_plane_system(*args)
     assert 0 < got[2] == want[2] < 150
     for g, w in zip(got, want):
         assert np.allclose(g, w, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_plane_residuals_are_those_the_system_keeps(symmetric):
+    moved, normals, target, target_normals, index = _random_pairs(True)
+    residuals = K._plane_residuals(moved, normals, target, target_normals, index, 2.0, 0.2,
+                                   symmetric)
+    kept = np.isfinite(residuals)
+    _, _, count, plane, _ = K._plane_system(moved, normals, target, target_normals, index, 2.0,
+                                            0.2, np.zeros(3), 1.0, symmetric)
+    assert kept.sum() == count and np.sum(residuals[kept] ** 2) == pytest.approx(plane, rel=1e-12)
+    limit = np.median(np.abs(residuals[kept]))
+    _, _, trimmed, _, _ = K._plane_system(moved, normals, target, target_normals, index, 2.0,
+                                          0.2, np.zeros(3), 1.0, symmetric, limit)
+    assert trimmed == np.count_nonzero(np.abs(residuals[kept]) < limit) < count
+
+
+def test_symmetric_residual_of_two_points_of_one_sphere_is_zero():
+    # Two samples of one sphere, 20 degrees apart: the plane of either puts the other off the
+    # surface by R (1 - cos 20 deg); the bisector of their normals does not.
+    angle = np.radians(20.0)
+    a = np.array([[0.0, 0.0, 10.0]])
+    b = np.array([[10.0 * np.sin(angle), 0.0, 10.0 * np.cos(angle)]])
+    args = (a, a / 10.0, b, b / 10.0, np.zeros(1, dtype=np.int64), 5.0, 0.5)
+    assert abs(K._plane_residuals(*args, False)[0]) == pytest.approx(10.0 * (1 - np.cos(angle)))
+    assert abs(K._plane_residuals(*args, True)[0]) < 1e-12
+
+
+def test_points_pushed_off_the_surface_on_one_side_do_not_pull_the_registration():
+    # A scan puts some points off the surface where the laser grazes it, all on one side of
+    # the object; the steps leave their residuals out, so they do not drag the source along.
+    a_pts, a_nrm, a_true = rest_pose_scan("bunny", 0, n=30_000, seed=1)
+    b_pts, b_nrm, b_true = rest_pose_scan("bunny", 1, n=30_000, seed=2)
+    rng = np.random.default_rng(5)
+    off = (rng.random(len(b_pts)) < 0.05) & (b_pts[:, 0] > np.median(b_pts[:, 0]))
+    b_pts[off] += 0.5 * b_nrm[off]
+    reg = register(b_pts, a_pts, source_normals=b_nrm, target_normals=a_nrm)
+    assert reg.ok, reg.reason
+    angle, shift = transform_errors(reg.transform, a_true @ np.linalg.inv(b_true), b_pts)
+    assert angle <= 0.005 and shift <= 0.005, (angle, shift)      # 0.0057 deg, 0.0196 mm without
 
 
 def test_moved_against_numpy():
