@@ -428,7 +428,7 @@ def _encode_lut(lut, lin):
 
 @nb.njit(**NUMBA_FLAGS)
 def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_light, lut, sd_lut,
-                face_area, pixels, level, sd):
+                face_area, window, width, pixels, level, sd):
     """Noise-free colour of the output pixels that show the object, and its sensor noise σ.
 
     Per-vertex albedo, interpolated perspective-correctly at each pixel's exact undistorted
@@ -439,7 +439,9 @@ def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_ligh
     3) f8 linear RGB; face_light (m,) f8 linear light factor; lut: :func:`_encode_lut`'s table;
     sd_lut (L,) f4 noise σ for a signal of i DN (clamped at L - 1); face_area (m, 2) f8 scratch
     (each face's doubled signed area in the buffer and its inverse, once per face rather than
-    once per pixel).
+    once per pixel); window (4,) i8 ``row0, row1, col0, col1``: the half-open block of output
+    pixels (of an image ``width`` wide) outside which no pixel can show the object (the rest
+    are not looked at).
 
     Writes, for the ``k`` object pixels in increasing order (``k`` is returned): pixels (>= k,)
     i4 their flat output index, level (>= k, 3) f4 code values, sd (>= k, 3) f4 σ. Background
@@ -458,42 +460,43 @@ def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_ligh
         face_area[f, 0] = area
         face_area[f, 1] = 1.0 / area if area != 0.0 else 0.0
     k = 0
-    for p in range(remap.shape[0]):
-        j = remap[p]
-        if j < 0:
-            continue
-        f = fid_flat[j]
-        if f < 0:
-            continue
-        i0 = faces[f, 0]
-        i1 = faces[f, 1]
-        i2 = faces[f, 2]
-        x = bu[p]
-        y = bv[p]
-        x0 = uv[i0, 0]
-        y0 = uv[i0, 1]
-        x1 = uv[i1, 0]
-        y1 = uv[i1, 1]
-        x2 = uv[i2, 0]
-        y2 = uv[i2, 1]
-        w0 = 1.0 / 3.0
-        w1 = 1.0 / 3.0
-        if face_area[f, 0] != 0.0:
-            inv_area = face_area[f, 1]
-            w0 = ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) * inv_area
-            w1 = ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) * inv_area
-        w2 = 1.0 - w0 - w1
-        q0 = max(w0, 0.0) * inv_depth[i0]
-        q1 = max(w1, 0.0) * inv_depth[i1]
-        q2 = max(w2, 0.0) * inv_depth[i2]
-        e = face_light[f] / (q0 + q1 + q2)
-        pixels[k] = p
-        for ch in range(3):
-            a = q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]
-            v = np.float32(_encode_lut(lut, a * e))
-            level[k, ch] = v
-            sd[k, ch] = sd_lut[min(max(int(v), 0), top)]
-        k += 1
+    for r in range(window[0], window[1]):
+        for p in range(r * width + window[2], r * width + window[3]):
+            j = remap[p]
+            if j < 0:
+                continue
+            f = fid_flat[j]
+            if f < 0:
+                continue
+            i0 = faces[f, 0]
+            i1 = faces[f, 1]
+            i2 = faces[f, 2]
+            x = bu[p]
+            y = bv[p]
+            x0 = uv[i0, 0]
+            y0 = uv[i0, 1]
+            x1 = uv[i1, 0]
+            y1 = uv[i1, 1]
+            x2 = uv[i2, 0]
+            y2 = uv[i2, 1]
+            w0 = 1.0 / 3.0
+            w1 = 1.0 / 3.0
+            if face_area[f, 0] != 0.0:
+                inv_area = face_area[f, 1]
+                w0 = ((x1 - x) * (y2 - y) - (y1 - y) * (x2 - x)) * inv_area
+                w1 = ((x2 - x) * (y0 - y) - (y2 - y) * (x0 - x)) * inv_area
+            w2 = 1.0 - w0 - w1
+            q0 = max(w0, 0.0) * inv_depth[i0]
+            q1 = max(w1, 0.0) * inv_depth[i1]
+            q2 = max(w2, 0.0) * inv_depth[i2]
+            e = face_light[f] / (q0 + q1 + q2)
+            pixels[k] = p
+            for ch in range(3):
+                a = q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]
+                v = np.float32(_encode_lut(lut, a * e))
+                level[k, ch] = v
+                sd[k, ch] = sd_lut[min(max(int(v), 0), top)]
+            k += 1
     return k
 
 

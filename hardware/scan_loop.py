@@ -53,6 +53,7 @@ from dataclasses import asdict, dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 import bpa
@@ -60,6 +61,7 @@ from bpa.io import write_points
 from bpa.radii import bridged_gap, bridging_radius, normal_reach
 from triangulation import CameraPoints, RigCalibration, find_laser_line, sample_colors, triangulate
 
+from ._config import NUMBA_FLAGS
 from .errors import ScanExistsError
 from .limits import MAX_STEPS
 from .protocols import Rig
@@ -720,12 +722,23 @@ def _write_clouds(out: Path, clouds: list, normals: list) -> list:
     return paths
 
 
+@nb.njit(**NUMBA_FLAGS)
+def _copy_channel(frame, channel, out):
+    """out (h, w) = frame (h, w, c)[:, :, channel] (a plain loop: some 2-4 times faster than
+    NumPy's copy of the strided view)."""
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            out[r, c] = frame[r, c, channel]
+
+
 def _channel(frame: np.ndarray, channel: int) -> np.ndarray:
     """One channel of an (h, w, c) frame as a contiguous (h, w) image (a copy)."""
-    if frame.flags.c_contiguous:
-        # a 1-D strided copy: about twice as fast as copying the 2-D view frame[:, :, channel]
-        return frame.reshape(-1)[channel::frame.shape[2]].copy().reshape(frame.shape[:2])
-    return np.ascontiguousarray(frame[:, :, channel])
+    out = np.empty(frame.shape[:2], dtype=frame.dtype)
+    if frame.dtype == np.uint8 and frame.flags.c_contiguous:
+        _copy_channel(frame, channel, out)
+    else:
+        np.copyto(out, frame[:, :, channel])
+    return out
 
 
 class _Loop:

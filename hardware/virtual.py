@@ -45,6 +45,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
+import warnings
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -310,7 +311,15 @@ class VirtualScene:
         ok &= (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
         remap = np.full(h * w, -1, dtype=np.int32)
         remap[ok] = (iv[ok] * W + iu[ok]).astype(np.int32)
-        return {"remap": remap, "mx": float(mx), "my": float(my), "W": W, "H": H,
+        # the span of buffer positions each output row and column reaches (to skip those that
+        # cannot meet the object)
+        bu_ok = np.where(ok, up + mx, np.nan).reshape(h, w)
+        bv_ok = np.where(ok, vp + my, np.nan).reshape(h, w)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)     # rows with no pixel inside
+            spans = {"row_bv": (np.nanmin(bv_ok, axis=1), np.nanmax(bv_ok, axis=1)),
+                     "col_bu": (np.nanmin(bu_ok, axis=0), np.nanmax(bu_ok, axis=0))}
+        return {"remap": remap, "mx": float(mx), "my": float(my), "W": W, "H": H, **spans,
                 "bu": np.ascontiguousarray(np.where(ok, up + mx, 0.0)),
                 "bv": np.ascontiguousarray(np.where(ok, vp + my, 0.0))}
 
@@ -412,8 +421,10 @@ class VirtualScene:
         out = {"zbuf": zbuf, "fid": fid, "shade": shade, "face_cos": face_cos, "uv": uv,
                "depth": depth}
         if self.color:
-            out["light"] = srgb_to_linear(np.clip(shade.astype(np.float64) / self.settings.full_scale,
-                                                  0.0, 1.0))
+            if "light" not in state:    # the room light on each face: the same for every camera
+                state["light"] = srgb_to_linear(np.clip(shade.astype(np.float64)
+                                                        / self.settings.full_scale, 0.0, 1.0))
+            out["light"] = state["light"]
             out["ambient"] = self._object_rgb(index, out, 1.0)
         else:
             ambient = np.empty((cam.height, cam.width), dtype=np.float32)
@@ -438,9 +449,32 @@ class VirtualScene:
             inv_depth = 1.0 / cs["depth"]
         k = _object_rgb(rm["remap"], cs["fid"].ravel(), rm["bu"], rm["bv"], cs["uv"], inv_depth,
                         self.faces, self.albedo, np.ascontiguousarray(cs["light"] * gain),
-                        self._srgb_lut, self._sd_lut, np.empty((self.faces.shape[0], 2)), pixels,
-                        level, sd)
+                        self._srgb_lut, self._sd_lut, np.empty((self.faces.shape[0], 2)),
+                        self._object_window(index, cs), cam.width, pixels, level, sd)
         return pixels[:k], level[:k], sd[:k]
+
+    def _object_window(self, index: int, cs: dict) -> np.ndarray:
+        """``(row0, row1, col0, col1)`` int64: the half-open block of camera ``index``'s output
+        pixels outside which none can show the object.
+
+        The z-buffer draws a face only at buffer pixels within its vertices' box, and an output
+        pixel takes the buffer pixel nearest its exact position (within half a pixel), so an
+        output row or column whose positions all lie a pixel or more outside the box of the
+        vertices in front of the camera shows background only.
+        """
+        rm, cam = self._remaps[index], self.cameras[index]
+        front = (cs["depth"] > 1e-3) & np.isfinite(cs["uv"]).all(axis=1)
+        if not front.any():
+            return np.zeros(4, dtype=np.int64)
+        lo, hi = cs["uv"][front].min(axis=0) - 1.0, cs["uv"][front].max(axis=0) + 1.0
+
+        def block(span, a, b):
+            inside = np.flatnonzero((span[1] >= a) & (span[0] <= b))   # NaN spans: False
+            return (int(inside[0]), int(inside[-1]) + 1) if inside.size else (0, 0)
+
+        rows = block(rm["row_bv"], lo[1], hi[1])
+        cols = block(rm["col_bu"], lo[0], hi[0])
+        return np.array(rows + cols, dtype=np.int64)
 
     def stripe_image(self, index: int, angle_rad: float):
         """The noise-free stripe alone, (h, w) float32 DN, and the visible samples' world points."""

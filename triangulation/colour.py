@@ -10,9 +10,39 @@ clamped, wrong one.
 """
 from __future__ import annotations
 
+import math
+
+import numba as nb
 import numpy as np
 
+from ._config import NUMBA_FLAGS
+
 __all__ = ["sample_colors"]
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _bilinear(rgb, r, c, colors, valid):
+    """Bilinear sRGB samples of rgb (h, w, >= 3) u1 at (r[i], c[i]) f8, rounded, into colors
+    (k, 3) u1 where valid (k,) b1 (written: inside ``[0, h-1] x [0, w-1]``, NaN outside)."""
+    h, w = rgb.shape[0], rgb.shape[1]
+    for i in range(r.shape[0]):
+        ri = r[i]
+        ci = c[i]
+        if not (ri >= 0.0 and ri <= h - 1 and ci >= 0.0 and ci <= w - 1):
+            valid[i] = False
+            continue
+        valid[i] = True
+        r0 = min(int(math.floor(ri)), h - 1)
+        c0 = min(int(math.floor(ci)), w - 1)
+        r1 = min(r0 + 1, h - 1)
+        c1 = min(c0 + 1, w - 1)
+        fr = ri - r0
+        fc = ci - c0
+        for ch in range(3):
+            top = rgb[r0, c0, ch] * (1.0 - fc) + rgb[r0, c1, ch] * fc
+            bottom = rgb[r1, c0, ch] * (1.0 - fc) + rgb[r1, c1, ch] * fc
+            value = math.floor(top * (1.0 - fr) + bottom * fr + 0.5)
+            colors[i, ch] = np.uint8(min(max(value, 0.0), 255.0))
 
 
 def _positions(name, values):
@@ -73,21 +103,6 @@ def sample_colors(frame, rows, cols):
     colors = np.zeros((k, 3), dtype=np.uint8)
     if img.ndim == 2 or k == 0 or img.shape[0] == 0 or img.shape[1] == 0:
         return colors, np.zeros(k, dtype=bool)
-    h, w = img.shape[:2]
-    with np.errstate(invalid="ignore"):
-        valid = (r >= 0.0) & (r <= h - 1) & (c >= 0.0) & (c <= w - 1)   # False for NaN
-    if not valid.any():
-        return colors, valid
-    rv, cv = r[valid], c[valid]
-    r0 = np.minimum(np.floor(rv).astype(np.int64), h - 1)
-    c0 = np.minimum(np.floor(cv).astype(np.int64), w - 1)
-    r1 = np.minimum(r0 + 1, h - 1)
-    c1 = np.minimum(c0 + 1, w - 1)
-    fr = (rv - r0)[:, None]
-    fc = (cv - c0)[:, None]
-    rgb = img[:, :, :3]
-    top = rgb[r0, c0] * (1.0 - fc) + rgb[r0, c1] * fc
-    bottom = rgb[r1, c0] * (1.0 - fc) + rgb[r1, c1] * fc
-    value = top * (1.0 - fr) + bottom * fr
-    colors[valid] = np.clip(np.floor(value + 0.5), 0, 255).astype(np.uint8)
+    valid = np.zeros(k, dtype=bool)
+    _bilinear(img, np.ascontiguousarray(r), np.ascontiguousarray(c), colors, valid)
     return colors, valid
