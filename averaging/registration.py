@@ -501,8 +501,8 @@ def _choose(source, target, finals, centroid, scale, start, floor, use_normals, 
 
     Returns (rotation, translation, steps, overlap, runner-up overlap), the overlaps measured
     on one sample of the source at ``floor``. The contenders are refined the plain way, not
-    ``fine``: refined with the bisector and the robust weights (which discount the pairs that
-    contradict an alignment), the scans of
+    ``fine``: refined with the bisector and a cut of the residuals beyond three robust
+    deviations (which discounts the pairs that contradict an alignment), the scans of
     ``tests/test_registration.py::test_pencil_holder_ribs_do_not_fool_the_global_alignment``
     chose the holder turned by three ribs (135°), and passed it as ok."""
     mid = _Aligner(_sample(source, MID_SOURCE_POINTS, rng), target, use_normals, 1)
