@@ -15,6 +15,7 @@ from bpa import reconstruct
 from bpa.app import pipeline as P
 from bpa.app.cli import main
 from bpa.app.commands import reconstruct as reconstruct_command
+from bpa.app.commands.demo import confidence_lines
 from bpa.app.errors import CommandError
 from bpa.app.report import confidence_report, distances_to_truth, empty_ball_check, vertex_report
 from bpa.io import PointData, read_points, write_points
@@ -106,6 +107,15 @@ def test_average_falls_back_to_equal_weights_when_a_cloud_lacks_sigma_somewhere(
     assert P.average(arrays).sigma is None
 
 
+def test_clouds_without_sigma_are_averaged_as_before_whatever_the_weights():
+    cams, _ = _pair()
+    bare = [c._replace(sigma=None) for c in cams]
+    out = P.average(bare)
+    assert out.sigma is None
+    np.testing.assert_array_equal(out.points, P.average(bare, weights="equal").points)
+    np.testing.assert_array_equal(out.points, average_clouds([c.points for c in cams]).points)
+
+
 @pytest.mark.parametrize("kw, match", [
     (dict(weights="inverse"), "weights must be one of 'sigma', 'equal'"),
     (dict(weights=None), "weights must be one of"),
@@ -188,11 +198,16 @@ def test_the_decile_report_is_sorted_by_sigma_and_sees_the_worst_points(runs):
     assert v["used"] == len(np.unique(weighted.mesh.faces)) and 0 <= v["far_fraction"] < 0.5
 
 
-def test_the_demo_report_json_holds_the_table(runs):
-    root, weighted, _ = runs
+def test_the_demo_report_json_and_summary_hold_the_table(runs):
+    root, weighted, equal = runs
     r = json.loads((root / "sigma" / "report.json").read_text())
     assert r["confidence"]["rows"][0] == pytest.approx(weighted.report["confidence"]["rows"][0])
     assert r["vertices"]["far_mm"] == 0.2
+    lines = confidence_lines(r["confidence"])
+    assert len(lines) == 12 and lines[2].split()[0] == "1" and lines[-1].split()[0] == "10"
+    worst = r["confidence"]["rows"][-1]
+    assert f"{1e3 * worst['error_rms']:.1f}" in lines[-1] and f"{1e3 * worst['sigma_rms']:.1f}" in lines[-1]
+    assert confidence_lines(equal.report["confidence"]) == []
 
 
 @pytest.mark.parametrize("kw, match", [

@@ -260,7 +260,7 @@ def _demo(p) -> None:
     _weights(p)
     p.add_argument("--max-sigma", type=_max_sigma, default="auto", metavar="MM",
                    help="leave the averaged points whose merged sigma exceeds MM (in mm) out of the "
-                        "mesh; 'auto' (default): 8 times the median merged sigma, with --weights sigma; "
+                        "mesh; 'auto' (default): 16 times the median merged sigma, with --weights sigma; "
                         "'none': keep every point")
     p.add_argument("--no-preview", action="store_true", help="do not render preview.png")
     p.add_argument("--warn-only", action="store_true",

@@ -89,7 +89,7 @@ WEIGHTS = ("sigma", "equal")
 
 #: ``max_sigma="auto"`` of :func:`scan_to_mesh`: points whose merged sigma exceeds this many
 #: times the averaged cloud's median sigma are left out of the meshing (docs/accuracy.md).
-SIGMA_FACTOR = 8.0
+SIGMA_FACTOR = 16.0
 
 
 # ----------------------------------------------------------------------------------------------
