@@ -13,12 +13,17 @@ alone made the pivot scan 2-3x faster than the plain linear key order on a 1 M p
 from __future__ import annotations
 
 import math
+import threading
 from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 from bpa._config import NUMBA_LEAF_OPTS, NUMBA_OPTS
+
+#: Below this many points a grid is built on one thread: a thread's start costs more than the
+#: half of the passes over the points it would take.
+_MIN_POINTS_PER_THREAD = 100_000
 
 
 class Grid(NamedTuple):
@@ -255,7 +260,6 @@ def _cell_coordinates(points, lo, inv_cell, perm, dims, ijk):
             ijk[p, axis] = min(max(v, 0), dims[axis] - 1)
 
 
-@nb.njit(**NUMBA_OPTS)
 def _sort_keys(ijk, dims, cuts, axis_bits, index_bits):
     """Linear cell key (n,) int64, and the memory-order key (n,) uint64 of each point.
 
@@ -268,9 +272,17 @@ def _sort_keys(ijk, dims, cuts, axis_bits, index_bits):
     n = ijk.shape[0]
     keys = np.empty(n, dtype=np.int64)
     order_key = np.empty(n, dtype=np.uint64)
+    _sort_keys_of(ijk, dims, cuts, axis_bits, index_bits, 0, n, keys, order_key)
+    return keys, order_key
+
+
+@nb.njit(**NUMBA_OPTS)
+def _sort_keys_of(ijk, dims, cuts, axis_bits, index_bits, p0, p1, keys, order_key):
+    """The keys of :func:`_sort_keys` for the points ``p0`` to ``p1``, into ``keys`` and
+    ``order_key`` (n,) (each point's own entries only: ranges can be filled side by side)."""
     morton_bits = np.uint64(3 * axis_bits)
     shift = np.uint64(index_bits)
-    for p in range(n):
+    for p in range(p0, p1):
         i = ijk[p, 0]
         key = (i * dims[1] + ijk[p, 1]) * dims[2] + ijk[p, 2]
         keys[p] = key
@@ -283,7 +295,6 @@ def _sort_keys(ijk, dims, cuts, axis_bits, index_bits):
         else:
             code = np.uint64(slab)
         order_key[p] = (code << shift) | np.uint64(p) if index_bits > 0 else code
-    return keys, order_key
 
 
 def _packed_order(packed: np.ndarray, index_bits: int) -> np.ndarray:
@@ -300,31 +311,73 @@ def _packed_order(packed: np.ndarray, index_bits: int) -> np.ndarray:
     return packed.view(np.int64)
 
 
-@nb.njit(**NUMBA_OPTS)
-def _gather(points, ijk, keys, order):
-    """Everything indexed by sorted position, in one pass over ``order``.
+def _gather(points, ijk, keys, order, threads=1):
+    """Everything indexed by sorted position, in one pass over ``order`` that ``threads``
+    threads share by ranges of positions (the result does not depend on their number).
 
     Returns points in order, cell_start, cell keys, cell ijk, and the cell of each point
     (indexed like ``points``).
     """
     n = order.shape[0]
-    gpoints = np.empty((n, 3), dtype=np.float64)
-    point_cell = np.empty(n, dtype=np.int32)
-    starts = np.empty(n + 1, dtype=np.int64)
+    gpoints, point_cell, starts = _gather_buffers(n, threads)
+    ranges = _ranges(n, threads)
+    counts = side_by_side(lambda w: _gather_range(points, keys, order, *ranges[w], gpoints,
+                                                  point_cell, starts[ranges[w][0] + w:]),
+                          len(ranges))
+    # a cell that straddles two ranges was counted by both: the later range continues it
+    parts, offsets, total = [], [], 0
+    for w, (s0, _) in enumerate(ranges):
+        goes_on = w > 0 and keys[order[s0]] == keys[order[s0 - 1]]
+        offsets.append(total - int(goes_on))
+        parts.append(starts[s0 + w + int(goes_on):s0 + w + counts[w]])
+        total += counts[w] - int(goes_on)
+    cell_start = np.concatenate(parts + [np.array([n], dtype=np.int64)])
+    side_by_side(lambda w: _shift_cells(order, *ranges[w], point_cell, offsets[w]), len(ranges))
+    cell_keys, cell_ijk = _cell_rows(keys, ijk, order, cell_start)
+    return gpoints, cell_start, cell_keys, cell_ijk, point_cell
+
+
+@nb.njit(**NUMBA_OPTS)
+def _gather_buffers(n, parts):
+    """The outputs of :func:`_gather`, allocated by Numba (NumPy's allocations of them, touched
+    first in the kernels, measured slower on the first call of a process): points (n, 3),
+    the cell of each point (n,) int32, and room for every range's cell starts."""
+    return (np.empty((n, 3), dtype=np.float64), np.empty(n, dtype=np.int32),
+            np.empty(n + parts, dtype=np.int64))
+
+
+@nb.njit(**NUMBA_OPTS)
+def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts):
+    """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` into ``gpoints``, the
+    positions where a new key starts into ``starts``, and each point's cell counted from the
+    first cell of the range into ``point_cell``. Returns the number of cells started."""
     ncells = 0
     prev = -1
-    for s in range(n):
+    for s in range(s0, s1):
         p = order[s]
         gpoints[s, 0] = points[p, 0]
         gpoints[s, 1] = points[p, 1]
         gpoints[s, 2] = points[p, 2]
-        if s == 0 or keys[p] != prev:
+        if s == s0 or keys[p] != prev:
             starts[ncells] = s
             ncells += 1
             prev = keys[p]
         point_cell[p] = ncells - 1
-    starts[ncells] = n
-    cell_start = starts[: ncells + 1].copy()
+    return ncells
+
+
+@nb.njit(**NUMBA_OPTS)
+def _shift_cells(order, s0, s1, point_cell, offset):
+    """Add ``offset`` to the cell of the points at positions ``s0`` to ``s1`` (nothing for 0)."""
+    if offset != 0:
+        for s in range(s0, s1):
+            point_cell[order[s]] += offset
+
+
+@nb.njit(**NUMBA_OPTS)
+def _cell_rows(keys, ijk, order, cell_start):
+    """(cell keys (c,) int64, cell ijk (c, 3) int64) read off the first point of each cell."""
+    ncells = cell_start.shape[0] - 1
     cell_keys = np.empty(ncells, dtype=np.int64)
     cell_ijk = np.empty((ncells, 3), dtype=np.int64)
     for c in range(ncells):
@@ -333,7 +386,38 @@ def _gather(points, ijk, keys, order):
         cell_ijk[c, 0] = ijk[p, 0]
         cell_ijk[c, 1] = ijk[p, 1]
         cell_ijk[c, 2] = ijk[p, 2]
-    return gpoints, cell_start, cell_keys, cell_ijk, point_cell
+    return cell_keys, cell_ijk
+
+
+def _ranges(n, parts):
+    """[(first, end)] of ``parts`` about equal ranges of 0 .. n (fewer for small n)."""
+    parts = max(1, min(int(parts), n // _MIN_POINTS_PER_THREAD))
+    cuts = [n * w // parts for w in range(parts + 1)]
+    return list(zip(cuts[:-1], cuts[1:]))
+
+
+def side_by_side(work, count):
+    """[work(0), ..., work(count - 1)], each in its own thread (one call: in this thread); the
+    first error is re-raised in the caller's thread."""
+    if count == 1:
+        return [work(0)]
+    results = [None] * count
+    errors = []
+
+    def call(w):
+        try:
+            results[w] = work(w)
+        except BaseException as exc:  # re-raised in the caller's thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=call, args=(w,), daemon=True) for w in range(count)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    return results
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -464,11 +548,13 @@ def grid_dims(lo, hi, cell: float) -> np.ndarray:
     return np.maximum(np.floor(span).astype(np.int64) + 1, 1)
 
 
-def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
+def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threads: int = 1):
     """Bucket-sort ``points`` (n, 3) float64 into cubic cells of side ``cell``.
 
     ``perm`` fixes the key order of the axes (default: longest extent first). ``slabs`` cuts
     the cells into that many slabs along ``perm[0]`` with about equal numbers of points.
+    ``threads`` share the passes over the points by ranges (clouds of at least 100,000 points
+    a thread); the grid is the same for any number.
 
     Returns
     -------
@@ -485,7 +571,10 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
     dims = grid_dims(lo, hi, cell)[perm]
     wide = int(dims.max()) > _INT32_MAX
     ijk = np.empty((len(points), 3), dtype=np.int64 if wide else np.int32)
-    _cell_coordinates(points, lo, 1.0 / cell, perm, dims, ijk)
+    ranges = _ranges(len(points), threads)
+    side_by_side(lambda w: _cell_coordinates(points[ranges[w][0]:ranges[w][1]], lo, 1.0 / cell,
+                                             perm, dims, ijk[ranges[w][0]:ranges[w][1]]),
+                 len(ranges))
     cuts = _slab_cuts(ijk[:, 0], int(dims[0]), slabs)
     # Memory order: slab, then Morton code, then input index (a stable sort). The index rides
     # in the low bits of the key when everything fits in 64 bits, so one sort of the keys
@@ -499,7 +588,10 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
         axis_bits = 0
     code_bits = 3 * axis_bits + slab_bits
     packed = morton and code_bits + index_bits <= 64
-    keys, order_key = _sort_keys(ijk, dims, cuts, axis_bits, index_bits if packed else 0)
+    keys = np.empty(n, dtype=np.int64)
+    order_key = np.empty(n, dtype=np.uint64)
+    side_by_side(lambda w: _sort_keys_of(ijk, dims, cuts, axis_bits, index_bits if packed else 0,
+                                         *ranges[w], keys, order_key), len(ranges))
     if packed:
         order = _packed_order(order_key, index_bits)
     elif morton:
@@ -507,7 +599,8 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
     else:  # plain key order within slabs
         order = np.lexsort((keys, order_key))
     del order_key
-    gpoints, cell_start, cell_keys, cell_ijk, point_cell = _gather(points, ijk, keys, order)
+    gpoints, cell_start, cell_keys, cell_ijk, point_cell = _gather(points, ijk, keys, order,
+                                                                   threads)
     del ijk, keys
     cell_slab = np.searchsorted(cuts, cell_ijk[:, 0], side="right")
     slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
@@ -535,14 +628,14 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _gather_rows(src, order):
-    out = np.empty((order.shape[0], 3), dtype=np.float64)
+def _gather_rows(src, order, out):
+    """``out[s] = src[order[s]]`` for the rows of ``order`` (a range of positions may be
+    passed as slices of ``order`` and ``out``)."""
     for s in range(order.shape[0]):
         p = order[s]
         out[s, 0] = src[p, 0]
         out[s, 1] = src[p, 1]
         out[s, 2] = src[p, 2]
-    return out
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -555,13 +648,14 @@ def _cells_by_position(cell_start):
     return cells
 
 
-def in_cell_order(grid: Grid, rows: np.ndarray):
+def in_cell_order(grid: Grid, rows: np.ndarray, threads: int = 1):
     """``grid`` for points numbered by their sorted position, and ``rows`` in that order.
 
     The kernels work on the points in cell order (``grid.points``): there, ``ids`` is the
     identity and the cell of position s is found from ``cell_start`` sequentially. ``rows``
     (n, 3) float64 (the normals) are gathered by ``grid.ids`` in one Numba pass (NumPy's fancy
-    indexing took 2.9 s for 20 M rows, against 1.7 s here).
+    indexing took 2.9 s for 20 M rows, against 1.7 s here), ``threads`` of them side by side
+    on ranges of positions.
 
     Returns
     -------
@@ -572,4 +666,9 @@ def in_cell_order(grid: Grid, rows: np.ndarray):
     n = len(grid.ids)
     ordered = grid._replace(ids=np.arange(n, dtype=np.int64),
                             point_cell=_cells_by_position(grid.cell_start))
-    return ordered, _gather_rows(np.ascontiguousarray(rows, dtype=np.float64), grid.ids)
+    src = np.ascontiguousarray(rows, dtype=np.float64)
+    out = np.empty((n, 3), dtype=np.float64)
+    ranges = _ranges(n, threads)
+    side_by_side(lambda w: _gather_rows(src, grid.ids[ranges[w][0]:ranges[w][1]],
+                                        out[ranges[w][0]:ranges[w][1]]), len(ranges))
+    return ordered, out

@@ -22,7 +22,7 @@ from bpa import _kernels as K
 from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import (bounds, build_grid, distinct_rows, extent_warning, grid_dims,
-                       in_cell_order, local_origin, translated)
+                       in_cell_order, local_origin, side_by_side, translated)
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
 from bpa._validate import as_normals, as_positive_number, as_radii, as_sigma, checked_cloud
@@ -158,7 +158,7 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
         return run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
 
     tick = _locked(progress)
-    fronts = _in_threads(front, len(slabs))
+    fronts = side_by_side(front, len(slabs))
     clock.lap("pivot_and_seed")
     f = _merge(fronts, slab_points, (faces_all, he_all, face_off))
     del faces_all, he_all
@@ -180,27 +180,6 @@ def _locked(progress):
             progress(new_faces)
 
     return tick
-
-
-def _in_threads(work, count):
-    """[work(0), ..., work(count - 1)], each in its own thread; the first error is re-raised."""
-    results = [None] * count
-    errors = []
-
-    def call(w):
-        try:
-            results[w] = work(w)
-        except BaseException as exc:  # re-raised in the caller's thread
-            errors.append(exc)
-
-    threads = [threading.Thread(target=call, args=(w,), daemon=True) for w in range(count)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    if errors:
-        raise errors[0]
-    return results
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -279,7 +258,7 @@ def _later_pass(f, pts, nrm, rho, grid, owner, slab_points, progress):
         return fw
 
     tick = _locked(progress)
-    fronts = _in_threads(front, len(slab_points))
+    fronts = side_by_side(front, len(slab_points))
     he_end, face_end = n_he, n_faces
     for w, fw in enumerate(fronts):
         count, fcount = int(fw.sc[K.SC_NHE] - he_off[w]), int(fw.sc[K.SC_NFACES] - face_off[w])
@@ -678,18 +657,18 @@ def _in_memory(pts, origin, nrm, radii, workers, update, clock):
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
     n = len(pts)
-    grid0, slab_cells = build_grid(work, 2.0 * radii[0], slabs=workers)
+    grid0, slab_cells = build_grid(work, 2.0 * radii[0], slabs=workers, threads=workers)
     del work
     order = grid0.ids
     P = grid0.points
-    grid, N = in_cell_order(grid0, nrm)
+    grid, N = in_cell_order(grid0, nrm, threads=workers)
     clock.lap("grid")
 
     faces_after_pass = []
     f, owner, slab_points = _first_pass(P, N, radii[0], grid, slab_cells, update, clock)
     faces_after_pass.append(int(f.sc[K.SC_NFACES]))
     for rho in radii[1:]:
-        grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm)
+        grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm, threads=workers)
         clock.lap("grid")
         if len(slab_points) > 1:
             f = _later_pass(f, P, N, rho, grid, owner, slab_points, update)

@@ -97,3 +97,54 @@ def test_within_reach_keeps_exactly_the_points_within_reach_in_order(seed, n, re
     d = points[s0:s0 + n] - m
     naive = s0 + np.flatnonzero(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= reach * reach)
     np.testing.assert_array_equal(out[:kept], naive)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), threads=st.integers(2, 4),
+       slabs=st.integers(1, 3))
+def test_a_grid_built_by_several_threads_is_the_grid_of_one(seed, n, threads, slabs):
+    import bpa._grid
+
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(n, 3)) * rng.uniform(0.1, 3.0, size=3)
+    rows = rng.normal(size=(n, 3))
+    cell = float(rng.uniform(0.1, 1.0))
+    one, slabs_one = build_grid(points, cell, slabs=slabs)
+    saved = bpa._grid._MIN_POINTS_PER_THREAD
+    bpa._grid._MIN_POINTS_PER_THREAD = 1   # threads for any size (100,000 points each by default)
+    try:
+        several, slabs_several = build_grid(points, cell, slabs=slabs, threads=threads)
+        g2, r2 = bpa._grid.in_cell_order(one, rows, threads=threads)
+    finally:
+        bpa._grid._MIN_POINTS_PER_THREAD = saved
+    np.testing.assert_array_equal(slabs_one, slabs_several)
+    for name in one._fields:
+        a, b = getattr(one, name), getattr(several, name)
+        assert a.dtype == b.dtype, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    g1, r1 = bpa._grid.in_cell_order(one, rows)
+    np.testing.assert_array_equal(r1, rows[one.ids])
+    np.testing.assert_array_equal(r2, r1)
+    np.testing.assert_array_equal(g2.point_cell, g1.point_cell)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 300), cell=st.floats(0.05, 2.0))
+def test_box_distance_is_a_lower_bound_of_the_distance_to_every_point_of_the_cell(seed, n, cell):
+    from bpa._kernels import _box_distance2
+
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(n, 3)) * rng.uniform(0.1, 3.0, size=3)
+    g, _ = build_grid(points, cell)
+    lo = g.geometry[:3]
+    for c in range(0, len(g.cell_start) - 1, 7):
+        members = g.points[g.cell_start[c]:g.cell_start[c + 1]]
+        box_lo = np.empty(3)
+        box_lo[g.perm] = lo[g.perm] + g.cell_ijk[c] * cell
+        for q in rng.normal(size=(5, 3)) * 3.0:
+            got = _box_distance2(q[0], q[1], q[2], c, g)
+            nearest = np.clip(q, box_lo, box_lo + cell)   # the naive distance to the box
+            assert got <= float(((q - nearest) ** 2).sum()) + 1e-12
+            assert got <= float(((members - q) ** 2).sum(axis=1).min())
+            # the margin (1e-6 of the side on each face) is all it gives away
+            assert np.sqrt(got) >= np.sqrt(float(((q - nearest) ** 2).sum())) - 2e-6 * cell
