@@ -33,7 +33,9 @@ recorded linear value is ``albedo * E``, where ``E = srgb_to_linear(shade / 255)
 is the grey model's flat face shading in DN, so that a white face renders exactly the grey
 model's level in every channel; it is sRGB-encoded, then the grey model's sensor noise is
 added per channel. The laser adds its stripe to the red channel only, as in step 4, so the
-profiler (red channel) sees what it saw in the grey frames. With the rig's light on (the lit
+profiler (red channel) sees what it saw in the grey frames; with the laser on a camera delivers
+that red channel alone, ``(h, w)``, unless ``RenderSettings.laser_frame_channels`` is 3 (the
+same red values either way). With the rig's light on (the lit
 colour pass, ``scan(..., color_pass=True)``), ``E`` is multiplied by the gain that takes a white
 face from ``RenderSettings.ambient`` to ``RenderSettings.color_pass_level`` DN.
 :meth:`VirtualScene.true_colors` gives the noise-free truth of what the camera records at a
@@ -516,7 +518,8 @@ class VirtualScene:
         return img, pts, pix
 
     def render(self, index: int, angle_rad: float, laser_on: bool, *, lit: bool = False) -> np.ndarray:
-        """One camera frame: (h, w) uint8 grey, or (h, w, 3) uint8 sRGB for a coloured scene.
+        """One camera frame: (h, w) uint8 grey, or (h, w, 3) uint8 sRGB for a coloured scene
+        (with the laser on, its (h, w) red channel unless ``settings.laser_frame_channels`` is 3).
 
         ``lit``: the rig's light is on (the lit colour pass; a grey scene ignores it).
         """
