@@ -27,7 +27,8 @@ def demo(tmp_path_factory):
     """Two poses of the bunny scanned, fused with hole closing, measured against the truth."""
     out = tmp_path_factory.mktemp("bunny-poses")
     return P.demo_poses("bunny", poses=2, steps=60, out=out, width=320, height=240,
-                        close_holes_max_edges=200, samples=4000, preview=False)
+                        close_holes_max_edges=200, samples=4000, preview=False,
+                        choose="probable")        # the coverage choice: test_fuse_cli.py
 
 
 def _box():
@@ -290,3 +291,47 @@ def test_colour_does_not_change_the_geometry(demo):
     assert model.averaged.colors is None and model.mesh.colors is None
     assert np.array_equal(model.mesh.faces, demo.model.pivoted.faces)
     assert np.array_equal(model.averaged.points, demo.model.averaged.points)
+
+
+# ---------------------------------------------------------------- predicted coverage of a pose
+
+def _box_samples(n=600):
+    """Samples of the box's surface and their normals, in its input coordinates."""
+    box = _box()
+    points, face = trimesh.sample.sample_surface(box, n, seed=0)
+    return np.asarray(points), np.asarray(box.face_normals[face])
+
+
+def test_the_rig_never_sees_the_face_an_object_stands_on():
+    points, normals = _box_samples()
+    placement = place_object(_box())
+    seen = P.predicted_seen(placement, points, normals)
+    placed_y = points[:, 1] * placement.scale + placement.offset[1]
+    bottom, top = normals[:, 1] < -0.99, normals[:, 1] > 0.99
+    sides = ~bottom & ~top
+    assert not seen[bottom].any()                       # on the platform
+    assert seen[top].mean() > 0.9 and seen[sides & (placed_y > 1.0)].mean() > 0.9
+    assert np.array_equal(seen, P.predicted_seen(placement, points.copy(), normals.copy()))
+
+
+def test_a_point_hidden_behind_the_object_is_not_seen():
+    # a point inside the box, facing up: every ray to it crosses the box's top face
+    placement = place_object(_box())
+    inside = np.array([[0.0, 0.0, 0.0]])
+    assert not P.predicted_seen(placement, inside, np.array([[0.0, 1.0, 0.0]]))[0]
+
+
+def test_the_coverage_choice_adds_the_face_the_upright_pose_stood_on():
+    points, normals = _box_samples()
+    rotations = P.rest_rotations(_box(), 2, choose="coverage")
+    assert np.array_equal(rotations[0], np.eye(3))
+    upright = P.predicted_seen(place_object(_box()), points, normals)
+    other = P.predicted_seen(place_object(_box(), rotation=rotations[1]), points, normals)
+    bottom = normals[:, 1] < -0.99
+    assert not upright[bottom].any() and other[bottom].mean() > 0.9
+    assert (upright | other).mean() > 0.97
+
+
+def test_rest_rotations_refuse_an_unknown_choice():
+    with pytest.raises(ValueError, match="choose must be 'coverage' or 'probable'"):
+        P.rest_rotations(_box(), 2, choose="best")

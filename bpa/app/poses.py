@@ -5,6 +5,7 @@ A turntable never sees the face an object stands on; a second scan with the obje
 sees it. The flow, each step a function::
 
     rest_rotations(mesh, n)          -> (3, 3) rotations    upright, then other stable poses
+    predicted_seen(placement, ...)   -> (n,) bool            what the rig would see of a pose
     scan_poses(mesh, n, out=...)     -> list of PoseScan     one virtual scan per pose
     read_pose_scans(folders)         -> list of PoseScan     finished scans (bpa scan --pose)
     fuse_poses(poses)                -> FusedModel           registration, averaging, BPA, holes
@@ -37,6 +38,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+import trimesh
 
 from averaging import (AveragedCloud, PoseRegistration, RegistrationError, average_clouds,
                        ball_radius, register_poses)
@@ -51,9 +53,11 @@ from bpa.audit import edge_report
 from bpa.io import json_safe
 from bpa.spacing import mean_spacing
 from hardware import Placement, load_scan, place_object, rest_poses, scan, virtual_rig
+from hardware.virtual import RigGeometry
 from hardware.scan_loop import POSES_DIR
 
-__all__ = ["PoseScan", "FusedModel", "PosesResult", "rest_rotations", "rest_pose_placement",
+__all__ = ["PoseScan", "FusedModel", "PosesResult", "rest_rotations", "predicted_seen",
+           "rest_pose_placement",
            "true_transform", "pose_folder", "scan_poses", "find_pose_folders", "read_pose_scans",
            "fuse_poses", "truth_report", "write_model", "demo_poses", "summary", "COVER_TOL_MM",
            "POSES_FOLDER", "DEMO_POSES_FILES", "RegistrationError"]
@@ -79,6 +83,18 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 #: Resting poses of :func:`hardware.rest_poses` searched for distinct faces down.
 _REST_POSES_SEARCHED = 64
+
+#: ``rest_rotations(choose="coverage")``: the most probable resting poses it chooses among, and
+#: the samples of the surface whose predicted visibility decides.
+COVERAGE_CANDIDATES = 12
+COVERAGE_SAMPLES = 2000
+
+#: The platform hides what lies below this height (mm); a ray must meet a face this much more
+#: than the cosine of its angle to count (a grazing ray gives no stripe); rays start this far
+#: off the surface, so that they do not hit the face they start on.
+_PLATFORM_HIDDEN_MM = 0.5
+_GRAZING_COS = 0.05
+_RAY_OFFSET_MM = 1e-3
 
 
 # ----------------------------------------------------------------------------------------------
@@ -176,9 +192,9 @@ class PosesResult:
 # ----------------------------------------------------------------------------------------------
 # poses of the virtual object
 
-def rest_rotations(mesh=None, count: int = 2) -> list:
-    """Rotations that lay an object in its resting poses: upright first, then the stable poses
-    (:func:`hardware.rest_poses`) in which another face is down, most probable first.
+def rest_rotations(mesh=None, count: int = 2, *, choose: str = "probable") -> list:
+    """Rotations that lay an object in its resting poses: upright first, then stable poses
+    (:func:`hardware.rest_poses`) in which another face is down.
 
     Parameters
     ----------
@@ -186,35 +202,147 @@ def rest_rotations(mesh=None, count: int = 2) -> list:
         What :func:`hardware.place_object` takes (None: the pencil holder), +y up.
     count : int
         How many rotations (>= 1).
+    choose : {"probable", "coverage"}
+        ``"probable"`` (the default): the most probable poses, in order. ``"coverage"``: each
+        next pose is, among the :data:`COVERAGE_CANDIDATES` most probable resting poses, the
+        one that the virtual rig is predicted to see the most of what the poses before it did
+        not (:func:`predicted_seen`; the most probable one on a tie). The prediction casts
+        rays on the mesh: about 20 s for spot, 2–3 minutes for the bunny on a loaded 2-core
+        machine.
 
     Returns
     -------
     list of (3, 3) float64
         Proper rotations, the first the identity; give one to :func:`hardware.place_object` as
-        ``rotation``. Two poses whose faces down are less than :data:`SAME_POSE_DEGREES` apart
-        count once (a spin about the vertical changes nothing the turntable sees).
+        ``rotation``. A pose whose face down is less than :data:`SAME_POSE_DEGREES` from that of
+        a pose already chosen is not chosen again (a spin about the vertical changes nothing
+        the turntable sees). The first k of ``count`` rotations do not depend on ``count``.
 
     Raises
     ------
     ValueError
-        ``count`` < 1, or the object has fewer distinct resting poses than ``count``.
+        ``count`` < 1, ``choose`` unknown, or the object has fewer distinct resting poses than
+        ``count`` (among the candidates searched).
     """
     count = positive_int("count", count)
+    if choose not in ("coverage", "probable"):
+        raise ValueError(f"choose must be 'coverage' or 'probable', got {choose!r}")
     rotations = [np.eye(3)]
     if count == 1:
         return rotations
     down = np.array([0.0, -1.0, 0.0])
+    searched = _REST_POSES_SEARCHED if choose == "probable" else COVERAGE_CANDIDATES
+    candidates = [(r, r.T @ down) for r in rest_poses(mesh, n=searched)]
     faces_down = [down]
-    for rotation in rest_poses(mesh, n=_REST_POSES_SEARCHED):
-        turned_down = rotation.T @ down       # the object's direction that this pose turns down
-        if min(_degrees_between(turned_down, d) for d in faces_down) < SAME_POSE_DEGREES:
-            continue
+
+    def distinct(turned_down):
+        return min(_degrees_between(turned_down, d) for d in faces_down) >= SAME_POSE_DEGREES
+
+    if choose == "coverage":
+        points, normals = _surface_samples(mesh)
+        upright, geometry = place_object(mesh), RigGeometry()
+        caster = _input_caster(upright)
+        seen = _seen(upright, points, normals, geometry, caster)
+        scores = {}
+    while len(rotations) < count:
+        left = [(k, r, d) for k, (r, d) in enumerate(candidates) if distinct(d)]
+        if not left:
+            raise ValueError(f"the object has {len(rotations)} distinct resting poses, fewer "
+                             f"than the {count} asked for")
+        if choose == "probable":
+            _, rotation, turned_down = left[0]
+        else:
+            for k, r, _ in left:
+                if k not in scores:
+                    scores[k] = _seen(place_object(mesh, rotation=r), points, normals,
+                                      geometry, caster)
+            gains = [np.count_nonzero(scores[k] & ~seen) for k, _, _ in left]
+            best = int(np.argmax(gains))            # the first, most probable, on a tie
+            k, rotation, turned_down = left[best]
+            seen = seen | scores[k]
         rotations.append(rotation)
         faces_down.append(turned_down)
-        if len(rotations) == count:
-            return rotations
-    raise ValueError(f"the object has {len(rotations)} distinct resting poses, fewer than the "
-                     f"{count} asked for")
+    return rotations
+
+
+def _surface_samples(mesh) -> tuple:
+    """:data:`COVERAGE_SAMPLES` seeded samples of the object's surface and their normals, in
+    the coordinates of its input (what :attr:`hardware.Placement.rotation` turns)."""
+    upright = place_object(mesh)
+    points, face = trimesh.sample.sample_surface(upright.mesh, COVERAGE_SAMPLES, seed=0)
+    rotation = np.asarray(upright.rotation, dtype=np.float64)
+    inputs = ((np.asarray(points) - np.asarray(upright.offset)) / upright.scale) @ rotation
+    normals = np.asarray(upright.mesh.face_normals[face]) @ rotation
+    return inputs, normals
+
+
+def predicted_seen(placement: Placement, points, normals, *, geometry=None) -> np.ndarray:
+    """Which points of an object the virtual rig would measure with it placed as
+    ``placement``: a cheap prediction of a scan's coverage, without rendering.
+
+    A point on the turntable crosses the laser plane, on the laser's side, at one angle of the
+    turn; it is measured when it lies above the platform (0.5 mm) and, at that angle, both the
+    laser and at least one camera (:class:`hardware.virtual.RigGeometry`: their positions)
+    face it and reach it without the object in the way (rays cast on ``placement.mesh``).
+    The cameras' field of view and the laser's fan are not modelled.
+
+    Parameters
+    ----------
+    placement : hardware.Placement
+    points, normals : (n, 3) array_like of float
+        Points of the object and their outward normals, in the coordinates of its input
+        (placed at ``scale * rotation @ x + offset``).
+    geometry : hardware.virtual.RigGeometry, optional
+        The rig's geometry (default: the default rig's, what :func:`scan_poses` scans with).
+
+    Returns
+    -------
+    (n,) bool
+    """
+    return _seen(placement, points, normals, geometry or RigGeometry(), _input_caster(placement))
+
+
+def _input_caster(placement: Placement):
+    """A ray caster on the placed mesh moved back into its input's coordinates: one for every
+    placement of the object (building it costs more than its queries)."""
+    rotation = np.asarray(placement.rotation, dtype=np.float64)
+    vertices = ((np.asarray(placement.mesh.vertices) - np.asarray(placement.offset))
+                / placement.scale) @ rotation
+    mesh = trimesh.Trimesh(vertices, np.asarray(placement.mesh.faces), process=False)
+    return trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+
+
+def _seen(placement, points, normals, geometry, caster) -> np.ndarray:
+    """:func:`predicted_seen`, with ``caster`` (:func:`_input_caster`) given."""
+    rotation = np.asarray(placement.rotation, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64)
+    placed = points @ rotation.T * placement.scale + placement.offset
+    turned_normals = np.asarray(normals, dtype=np.float64) @ rotation.T
+    # the turn that brings each point into the laser plane (x = 0) on the laser's side (z > 0)
+    angle = np.arctan2(placed[:, 0], placed[:, 2])
+    cos, sin = np.cos(angle), np.sin(angle)
+    alpha = math.radians(geometry.camera_angle_deg)
+    sources = [(0.0, geometry.laser_height, geometry.laser_distance)] + [
+        (side * geometry.camera_distance * math.sin(alpha), geometry.camera_height,
+         geometry.camera_distance * math.cos(alpha)) for side in (1.0, -1.0)]
+    above = placed[:, 1] > _PLATFORM_HIDDEN_MM
+
+    def reached(source):
+        # the source turned back by the point's angle: where it stands in the object's frame
+        x, y, z = source
+        at = np.stack([cos * x + sin * z, np.full(len(placed), y), cos * z - sin * x], axis=1)
+        ray = at - placed
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        out = above & (np.einsum("ij,ij->i", ray, turned_normals) > _GRAZING_COS)
+        index = np.flatnonzero(out)
+        if len(index):
+            back = ray[index] @ rotation             # the rays in the input's coordinates
+            start = points[index] + (_RAY_OFFSET_MM / placement.scale) * back
+            out[index] = ~caster.intersects_any(start, back)
+        return out
+
+    cameras = reached(sources[1]) | reached(sources[2])
+    return reached(sources[0]) & cameras
 
 
 def _degrees_between(a, b) -> float:
@@ -279,7 +407,7 @@ def pose_folder(out, name: str) -> Path:
 
 def scan_poses(mesh=None, poses: int = 2, *, steps: int = DEFAULT_STEPS, out, width: int = 1280,
                height: int = 960, seed: int = 0, scale=None, progress: bool = False,
-               force: bool = False) -> list:
+               force: bool = False, choose: str = "probable") -> list:
     """Scan an object on the virtual rig in its ``poses`` resting poses (:func:`rest_rotations`).
 
     Pose ``k`` is placed by :func:`hardware.place_object` with its rotation (every pose scaled
@@ -293,6 +421,8 @@ def scan_poses(mesh=None, poses: int = 2, *, steps: int = DEFAULT_STEPS, out, wi
         Number of poses (>= 1).
     steps, width, height, seed, progress, force
         As for :func:`bpa.app.pipeline.virtual_scan`; pose ``k`` uses the noise seed ``seed + k``.
+    choose : {"probable", "coverage"}
+        Which resting poses (:func:`rest_rotations`).
 
     Returns
     -------
@@ -304,7 +434,7 @@ def scan_poses(mesh=None, poses: int = 2, *, steps: int = DEFAULT_STEPS, out, wi
     if out is None:
         raise ValueError("out must be a folder for the scans")
     scans, upright = [], None
-    for k, rotation in enumerate(rest_rotations(mesh, poses)):
+    for k, rotation in enumerate(rest_rotations(mesh, poses, choose=choose)):
         placement = place_object(mesh, scale=scale, rotation=None if k == 0 else rotation)
         if k == 0:
             upright = placement
@@ -837,7 +967,7 @@ def _check_demo_folder(out: Path, force: bool) -> None:
 def demo_poses(mesh=None, *, poses: int = 2, steps: int = DEFAULT_STEPS, out, c: float = 2.5,
                close_holes_max_edges=None, width: int = 1280, height: int = 960, seed: int = 0,
                scale=None, samples: int = 20_000, preview: bool = True, progress: bool = False,
-               force: bool = False) -> PosesResult:
+               force: bool = False, choose: str = "coverage") -> PosesResult:
     """Scan an object on the virtual rig in ``poses`` resting poses, fuse them, and measure the
     model against the truth: what ``bpa demo --poses N`` does.
 
@@ -849,7 +979,12 @@ def demo_poses(mesh=None, *, poses: int = 2, steps: int = DEFAULT_STEPS, out, c:
     mesh, scale, steps, width, height, seed
         As for :func:`scan_poses`.
     poses : int
-        Resting poses to scan (>= 2): upright, then the most probable others.
+        Resting poses to scan (>= 2): upright, then others (``choose``).
+    choose : {"coverage", "probable"}
+        Which others (:func:`rest_rotations`): by default those the rig is predicted to see
+        the most of what the poses before them did not (the bunny at 400 steps: 99.1 % of its
+        surface covered by two poses, against 97.2 % with the most probable other pose;
+        docs/poses.md); ``"probable"``: the most probable ones.
     out : str or Path
         The folder; one that holds an earlier run's files is refused unless ``force``.
     c, close_holes_max_edges
@@ -877,7 +1012,7 @@ def demo_poses(mesh=None, *, poses: int = 2, steps: int = DEFAULT_STEPS, out, c:
     t0 = time.perf_counter()
     say(progress, f"[scan] {poses} poses, {steps} steps each")
     scans = scan_poses(mesh, poses, steps=steps, out=folder, width=width, height=height, seed=seed,
-                       scale=scale, progress=progress, force=force)
+                       scale=scale, progress=progress, force=force, choose=choose)
     t_scan = time.perf_counter() - t0
     model = fuse_poses(scans, c=c, close_holes_max_edges=close_holes_max_edges, seed=seed,
                        progress=progress)
@@ -887,7 +1022,8 @@ def demo_poses(mesh=None, *, poses: int = 2, steps: int = DEFAULT_STEPS, out, c:
     truth_report(model, scans, truth, samples=samples, seed=seed, c=c)
     model.report["timings_s"].update(scan=t_scan, audit=time.perf_counter() - t)
     model.report["object"] = scans[0].placement.as_dict()
-    model.report["scan"] = {"steps": steps, "width": width, "height": height, "seed": seed}
+    model.report["scan"] = {"steps": steps, "width": width, "height": height, "seed": seed,
+                            "choose": choose}
     tr = model.report["truth"]
     title = [f"{scans[0].placement.source}: {poses} poses fused, {model.mesh.n_faces} faces",
              f"{100 * tr['covered_fraction']:.1f} % of the truth covered, truth->mesh Hausdorff "
