@@ -102,6 +102,7 @@ def test_fuse_with_a_distance_too_small_to_find_the_overlap_writes_nothing(scans
     (["demo", "--out", "{t}/d", "--close-holes", "100"], "--close-holes applies to --poses 2 or more"),
     (["demo", "--out", "{t}/d", "--poses", "2", "--radius", "2"], "--radius is not available with --poses"),
     (["demo", "--out", "{t}/d", "--poses", "0"], "--poses must be >= 1"),
+    (["demo", "--out", "{t}/d", "--poses", "2", "--choose", "best"], "invalid choice: 'best'"),
     (["scan", "--out", "{t}/s", "--pose", "../up"], "pose name must be a plain folder name"),
     (["scan", "--out", "{t}/s", "--rest-pose", "-1"], "--rest-pose must be >= 0"),
     (["scan", "--out", "{t}/s", "--rest-pose", "1", "--port", "/dev/null"], "--rest-pose lays the virtual object"),
@@ -119,8 +120,10 @@ def test_bad_options_are_refused_before_any_work(tmp_path, capsys, argv, message
 
 def test_demo_poses_end_to_end(tmp_path, capsys):
     out = tmp_path / "demo"
+    # "probable" keeps the test fast: predicting what each candidate pose shows of the bunny
+    # ("coverage", the default) casts rays for minutes; tests/test_poses_pipeline.py covers it
     code = main(["demo", "--mesh", "bunny", "--poses", "2", "--close-holes", "200", "--out", str(out),
-                 "--no-preview"] + SMALL)
+                 "--no-preview", "--choose", "probable"] + SMALL)
     captured = capsys.readouterr()
     assert code == 3                              # 60 steps miss the 99 % target, and it says so
     assert "the fused mesh misses the target" in captured.err
@@ -129,6 +132,7 @@ def test_demo_poses_end_to_end(tmp_path, capsys):
     truth = report["truth"]
     assert truth["covered_fraction"] > max(p["covered_fraction"] for p in truth["poses"])
     assert truth["poses"][1]["rotation_error_deg"] < 1.5
+    assert report["scan"]["choose"] == "probable"
     assert sorted(p.name for p in out.iterdir()) == ["averaged.ply", "mesh.ply", "poses", "report.json"]
     assert main(["demo", "--mesh", "bunny", "--poses", "2", "--out", str(out), "-q"] + SMALL) == 2
     assert "holds files of an earlier run" in capsys.readouterr().err

@@ -268,12 +268,16 @@ def _demo(p) -> None:
                         "its laser lines are too far apart (the message is still printed)")
     g = p.add_argument_group("several poses")
     g.add_argument("--poses", type=int, default=1, metavar="N",
-                   help="scan the object in N resting poses (upright, then the most probable "
-                        "stable poses with another face down), register them with no hint and "
+                   help="scan the object in N resting poses (upright, then stable poses with "
+                        "another face down, see --choose), register them with no hint and "
                         "fuse them into one mesh (default 1: upright only). Writes DIR/poses/NAME/ "
                         "per pose, averaged.ply, mesh.ply, report.json and preview.png; the "
                         "target is >= 99 %% of the true surface within 0.5 mm of the mesh and "
                         "truth->mesh Hausdorff <= 1 %% of the object size (else status 3)")
+    g.add_argument("--choose", choices=("coverage", "probable"), default="coverage",
+                   help="which resting poses follow the upright one with --poses 2 or more: "
+                        "'coverage' (default) the poses predicted to show the most surface the "
+                        "earlier poses leave unseen, 'probable' the most probable stable poses")
     _close_holes(g)
 
 

@@ -122,7 +122,8 @@ def _run_poses(args) -> int:
     res = demo_poses(args.mesh, poses=args.poses, steps=args.steps, out=args.out,
                      c=args.radius_factor, close_holes_max_edges=args.close_holes,
                      width=args.width, height=args.height, seed=args.seed, scale=args.mesh_scale,
-                     preview=not args.no_preview, progress=not args.quiet, force=args.force)
+                     preview=not args.no_preview, progress=not args.quiet, force=args.force,
+                     choose=args.choose)
     report, truth = res.report, res.report["truth"]
     if args.json:
         paths = {k: str(v) for k, v in res.paths.items()}
