@@ -18,7 +18,7 @@ processes longest first (:func:`_plan`), this process taking one share itself:
 
 ``scan``        the virtual rig and the scan loop: rendering, the laser-line profiler, the
                 camera model, triangulation, the scan's normals
-``average``     the averaging routine (with and without colours) and d(P)
+``average``     the averaging routine (with and without colours and sigma) and d(P)
 ``mesh``        Ball-Pivoting with given normals, the mesh audit, the preview renderer
 ``reconstruct`` Ball-Pivoting with given and with estimated normals (``bpa reconstruct``)
 
@@ -175,12 +175,14 @@ def _warm_average(folder: Path) -> None:
     clouds, normals = _two_cameras()
     average_clouds(clouds, normals=normals)
     # a scan with colour averages the colours too (sRGB uint8, a validity mask, and each
-    # camera's view directions to weight them)
+    # camera's view directions to weight them), and its points by their sigma (inverse-variance
+    # means), as the demo does
     rng = np.random.default_rng(1)
     colors = [rng.integers(0, 256, size=(len(c), 3), dtype=np.uint8) for c in clouds]
     average_clouds(clouds, normals=normals, colors=colors,
                    color_valid=[np.ones(len(c), dtype=bool) for c in clouds],
-                   view_dirs=[-nrm for nrm in normals])
+                   view_dirs=[-nrm for nrm in normals],
+                   sigma=[rng.uniform(0.01, 0.05, size=len(c)) for c in clouds])
     mean_spacing(np.concatenate(clouds))
 
 
