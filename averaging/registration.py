@@ -294,8 +294,9 @@ class _Aligner:
         if weighted and self.fine:
             residuals = np.abs(K._plane_residuals(*args, True))
             residuals = residuals[np.isfinite(residuals)]
-            if len(residuals) >= 6:
-                robust_scale = TUKEY_C * MAD_TO_SIGMA * float(np.median(residuals))
+            median = float(np.median(residuals)) if len(residuals) >= 6 else 0.0
+            if median > 0.0:   # exact data (most residuals 0) keeps the plain objective
+                robust_scale = TUKEY_C * MAD_TO_SIGMA * median
         return K._plane_system(*args, self.centre, self.scale, self.fine, robust_scale)
 
     def run(self, rotation, translation, start, floor, steps, tolerance):
@@ -501,8 +502,8 @@ def _choose(source, target, finals, centroid, scale, start, floor, use_normals, 
 
     Returns (rotation, translation, steps, overlap, runner-up overlap), the overlaps measured
     on one sample of the source at ``floor``. The contenders are refined the plain way, not
-    ``fine``: refined with the bisector and a cut of the residuals beyond three robust
-    deviations (which discounts the pairs that contradict an alignment), the scans of
+    ``fine``: refined with the bisector and Tukey's robust weights (which discount the pairs
+    that contradict an alignment), the scans of
     ``tests/test_registration.py::test_pencil_holder_ribs_do_not_fool_the_global_alignment``
     chose the holder turned by three ribs (135°), and passed it as ok."""
     mid = _Aligner(_sample(source, MID_SOURCE_POINTS, rng), target, use_normals, 1)

@@ -146,6 +146,10 @@ def test_exact_copy_under_a_rigid_motion_is_recovered_exactly():
     assert reg.ok and np.abs(reg.apply(source) - pts).max() < 1e-6
     same = register(pts, pts, source_normals=nrm, target_normals=nrm)
     assert same.ok and np.abs(same.transform - np.eye(4)).max() < 1e-9
+    # started at the answer, every residual is exactly 0: the robust weights' scale (a median
+    # residual) is 0 and must not divide
+    at_rest = register(pts, pts, source_normals=nrm, target_normals=nrm, init=np.eye(4))
+    assert at_rest.ok and np.abs(at_rest.transform - np.eye(4)).max() < 1e-9
 
 
 def _sphere(n, seed, radius=40.0):
