@@ -208,9 +208,12 @@ class RenderSettings:
                      "shot_gain"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if isinstance(self.laser_frame_channels, bool) or self.laser_frame_channels not in (1, 3):
+        if (isinstance(self.laser_frame_channels, bool)
+                or not isinstance(self.laser_frame_channels, (int, np.integer))
+                or self.laser_frame_channels not in (1, 3)):
             raise ValueError(f"laser_frame_channels must be 1 (the red channel) or 3 (RGB), got "
                              f"{self.laser_frame_channels!r}")
+        object.__setattr__(self, "laser_frame_channels", int(self.laser_frame_channels))
         if not self.full_scale >= self.color_pass_level > 0:
             raise ValueError(f"color_pass_level must be in (0, full_scale = {self.full_scale}], got "
                              f"{self.color_pass_level}")
@@ -453,7 +456,9 @@ class VirtualScene:
                         self.faces, self.albedo, np.ascontiguousarray(cs["light"] * gain),
                         self._srgb_lut, self._sd_lut, np.empty((self.faces.shape[0], 2)),
                         self._object_window(index, cs), cam.width, pixels, level, sd)
-        return pixels[:k], level[:k], sd[:k]
+        # copies: the scratch is sized for a frame full of object and would stay alive in the
+        # cached state of every camera (about 34 MB at 1280 x 960, against ~6 MB for the object)
+        return pixels[:k].copy(), level[:k].copy(), sd[:k].copy()
 
     def _object_window(self, index: int, cs: dict) -> np.ndarray:
         """``(row0, row1, col0, col1)`` int64: the half-open block of camera ``index``'s output

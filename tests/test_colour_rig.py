@@ -127,7 +127,7 @@ def test_laser_on_frames_are_the_red_channel_of_the_whole_frame(placed, settings
         assert np.array_equal(red_only.render(cam, angle, False), whole.render(cam, angle, False))
 
 
-@pytest.mark.parametrize("bad", [0, 2, 4, True, "red"])
+@pytest.mark.parametrize("bad", [0, 2, 4, True, "red", 3.0, 1.0])
 def test_laser_frame_channels_must_be_1_or_3(bad):
     with pytest.raises(ValueError, match="laser_frame_channels must be 1"):
         RenderSettings(laser_frame_channels=bad)
