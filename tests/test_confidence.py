@@ -185,6 +185,21 @@ def test_confidence_arguments_are_checked():
             call(ragged)
     with pytest.raises(ValueError, match=r"line.rows must be 1-D, got shape \(2, 2\)"):
         stripe_sigma(LaserLine(np.zeros((2, 2)), np.zeros(2), np.ones(2), np.ones(2), np.ones(2)))
+    with pytest.raises(TypeError, match="line.rows must hold integers"):
+        triangulation.edge_sigma(LaserLine(np.array([1.5, np.nan]), np.zeros(2), np.ones(2),
+                                           np.ones(2), np.ones(2)))
+    with pytest.raises(TypeError, match="line.peak must hold real numbers"):
+        stripe_sigma(LaserLine(np.arange(2), np.zeros(2), np.ones(2), np.array(["a", "b"]),
+                               np.ones(2)))
+
+
+def test_a_line_of_lists_gives_the_sigma_of_its_arrays():
+    arrays = LaserLine(np.array([3, 4, 5]), np.array([10.0, 10.5, 11.0]), np.full(3, 1.6),
+                       np.array([1.0, 0.5, 1.0]), np.full(3, 40.0))
+    lists = arrays._replace(**{name: getattr(arrays, name).tolist()
+                               for name in ("rows", "cols", "width", "peak", "quality")})
+    assert np.array_equal(triangulation.edge_sigma(lists), triangulation.edge_sigma(arrays))
+    assert np.array_equal(stripe_sigma(lists), stripe_sigma(arrays))
 
 
 # ------------------------------------------------------------------ inverse-variance averaging
@@ -351,7 +366,7 @@ def test_triangulated_sigma_weights_the_better_camera_end_to_end():
 
 
 def _decile_table(mix=((15, 35, 60), (0.01, 0.03, 0.1), (1.2, 2.5))):
-    """Points of rendered stripes over angles x noise levels x widths (default floor), split
+    """Points of rendered stripes over angles x noise levels x widths (floor 0.01 px), split
     into deciles of sigma: (measured RMS error, RMS sigma, RMS of error / sigma) per decile."""
     err, sig = [], []
     for a in mix[0]:

@@ -104,5 +104,7 @@ def sample_colors(frame, rows, cols):
     if img.ndim == 2 or k == 0 or img.shape[0] == 0 or img.shape[1] == 0:
         return colors, np.zeros(k, dtype=bool)
     valid = np.zeros(k, dtype=bool)
+    # the frame as given (a camera's strided or BGR-flipped view too): the kernel reads a few
+    # pixels per point, and a contiguous copy of the whole frame would cost more than the sampling
     _bilinear(img, np.ascontiguousarray(r), np.ascontiguousarray(c), colors, valid)
     return colors, valid

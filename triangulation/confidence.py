@@ -78,19 +78,30 @@ _MIN_WIDTH = 1.0
 _SQRT_PI = math.sqrt(math.pi)
 
 
+_LINE_ARRAYS = ("rows", "cols", "width", "peak", "quality")
+
+
 def _checked_line(line):
     """``line`` if it is a LaserLine whose five arrays are 1-D of one length (the kernels index
     them together)."""
     if not isinstance(line, LaserLine):
         raise TypeError(f"line must be a LaserLine, got {type(line).__name__}")
-    if np.ndim(line.rows) != 1:
-        raise ValueError(f"line.rows must be 1-D, got shape {np.shape(line.rows)}")
-    k = len(line)
+    rows = np.asarray(line.rows)
+    if rows.ndim != 1:
+        raise ValueError(f"line.rows must be 1-D, got shape {rows.shape}")
+    if rows.dtype.kind not in "iu":
+        raise TypeError(f"line.rows must hold integers (image rows), got dtype {rows.dtype}")
+    k = rows.shape[0]
     for name in ("cols", "width", "peak", "quality"):
-        if np.shape(getattr(line, name)) != (k,):
+        values = np.asarray(getattr(line, name))
+        if values.shape != (k,):
             raise ValueError(f"line.{name} must have shape ({k},) like line.rows, got "
-                             f"{np.shape(getattr(line, name))}")
-    return line
+                             f"{values.shape}")
+        if values.dtype.kind not in "iuf":
+            raise TypeError(f"line.{name} must hold real numbers, got dtype {values.dtype}")
+    if all(isinstance(getattr(line, name), np.ndarray) for name in _LINE_ARRAYS):
+        return line
+    return line._replace(**{name: np.asarray(getattr(line, name)) for name in _LINE_ARRAYS})
 
 
 @nb.njit(**NUMBA_FLAGS)
