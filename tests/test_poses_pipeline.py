@@ -99,7 +99,7 @@ def test_two_poses_register_close_to_the_truth(demo):
     assert truth[0]["turned_deg"] == 0.0 and 30.0 < truth[1]["turned_deg"] <= 180.0
     assert demo.model.registration.ok
     # laser lines ~6 mm apart at 60 steps: 0.10 deg and 0.11 mm (0.55 deg and 0.58 mm with the
-    # plane of the target point alone and no robust rejection); 0.0024 deg at 400 (docs)
+    # plane of the target point alone and no robust rejection); 0.0026 deg at 400 (docs/poses.md)
     assert truth[1]["rotation_error_deg"] < 0.25
     assert truth[1]["max_displacement_mm"] < 0.25
     reg = demo.report["poses"][1]["registration"]
@@ -319,6 +319,30 @@ def test_a_point_hidden_behind_the_object_is_not_seen():
     placement = place_object(_box())
     inside = np.array([[0.0, 0.0, 0.0]])
     assert not P.predicted_seen(placement, inside, np.array([[0.0, 1.0, 0.0]]))[0]
+
+
+def test_predicted_seen_takes_normals_of_any_length():
+    points, normals = _box_samples(200)
+    placement = place_object(_box())
+    assert np.array_equal(P.predicted_seen(placement, points, 3.0 * normals),
+                          P.predicted_seen(placement, points, normals))
+
+
+@pytest.mark.parametrize("change, error, match", [
+    (dict(placement="box"), TypeError, "placement must be a hardware.Placement"),
+    (dict(geometry=1.0), TypeError, "geometry must be a hardware.virtual.RigGeometry"),
+    (dict(points=np.zeros((4, 2))), ValueError, r"points must be an \(n, 3\) array, got shape \(4, 2\)"),
+    (dict(points=[[0.0, np.nan, 0.0]] * 4), ValueError, r"points must be finite \(row 0"),
+    (dict(normals=np.ones((3, 3))), ValueError, r"normals must have one row per point \(4\), got 3"),
+    (dict(normals=np.zeros((4, 3))), ValueError, "normals\\[0\\] has length 0"),
+    (dict(points="abc"), ValueError, "points must be an"),
+])
+def test_predicted_seen_refuses_bad_input(change, error, match):
+    args = dict(placement=place_object(_box()), points=np.zeros((4, 3)), normals=np.ones((4, 3)))
+    args.update(change)
+    geometry = args.pop("geometry", None)
+    with pytest.raises(error, match=match):
+        P.predicted_seen(args["placement"], args["points"], args["normals"], geometry=geometry)
 
 
 def test_the_coverage_choice_adds_the_face_the_upright_pose_stood_on():

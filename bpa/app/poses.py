@@ -52,8 +52,7 @@ from bpa.app.report import surface_distances
 from bpa.audit import edge_report
 from bpa.io import json_safe
 from bpa.spacing import mean_spacing
-from hardware import Placement, load_scan, place_object, rest_poses, scan, virtual_rig
-from hardware.virtual import RigGeometry
+from hardware import Placement, RigGeometry, load_scan, place_object, rest_poses, scan, virtual_rig
 from hardware.scan_loop import POSES_DIR
 
 __all__ = ["PoseScan", "FusedModel", "PosesResult", "rest_rotations", "predicted_seen",
@@ -207,8 +206,8 @@ def rest_rotations(mesh=None, count: int = 2, *, choose: str = "probable") -> li
         next pose is, among the :data:`COVERAGE_CANDIDATES` most probable resting poses, the
         one that the virtual rig is predicted to see the most of what the poses before it did
         not (:func:`predicted_seen`; the most probable one on a tie). The prediction casts
-        rays on the mesh: about 20 s for spot, 2–3 minutes for the bunny on a loaded 2-core
-        machine.
+        rays on the mesh, which takes seconds to minutes for the bundled meshes (docs/poses.md
+        has the figures).
 
     Returns
     -------
@@ -298,8 +297,44 @@ def predicted_seen(placement: Placement, points, normals, *, geometry=None) -> n
     Returns
     -------
     (n,) bool
+
+    Raises
+    ------
+    TypeError
+        ``placement`` is not a :class:`hardware.Placement`, or ``geometry`` not a
+        :class:`hardware.virtual.RigGeometry`.
+    ValueError
+        ``points`` or ``normals`` not (n, 3) of one length, not finite, or a normal of length 0.
     """
-    return _seen(placement, points, normals, geometry or RigGeometry(), _input_caster(placement))
+    if not isinstance(placement, Placement):
+        raise TypeError(f"placement must be a hardware.Placement, got {type(placement).__name__}")
+    if geometry is not None and not isinstance(geometry, RigGeometry):
+        raise TypeError(f"geometry must be a hardware.virtual.RigGeometry, got "
+                        f"{type(geometry).__name__}")
+    points = _finite_rows(points, "points")
+    normals = _finite_rows(normals, "normals")
+    if len(normals) != len(points):
+        raise ValueError(f"normals must have one row per point ({len(points)}), got {len(normals)}")
+    length = np.linalg.norm(normals, axis=1)
+    if len(length) and not length.min() > 0:
+        raise ValueError(f"normals[{int(np.argmin(length))}] has length 0: no outward direction")
+    # unit normals: the grazing test compares a cosine
+    return _seen(placement, points, normals / length[:, None], geometry or RigGeometry(),
+                 _input_caster(placement))
+
+
+def _finite_rows(values, name: str) -> np.ndarray:
+    """``values`` as an (n, 3) float64 array of finite numbers, else ValueError naming ``name``."""
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an (n, 3) array of numbers: {exc}") from None
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must be an (n, 3) array, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite (row {int(np.argwhere(~np.isfinite(arr))[0, 0])} "
+                         f"is not)")
+    return arr
 
 
 def _input_caster(placement: Placement):
