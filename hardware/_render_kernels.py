@@ -581,3 +581,12 @@ def _compose_rgb(background, pixels, level, sd, stripe, stripe_lo, stripe_hi, us
                     lv = 0
                 val += sd_lut[lv] * noise[(offset + 3 * p) & mask]
                 out[channels * p] = _to_code(val, fs)
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _copy_channel(frame, channel, out):
+    """out (h, w) = frame (h, w, c)[:, :, channel]: a plain loop, which beats NumPy's copy of
+    the strided view (``benchmarks/bench_scan.py::test_render_steps`` times the copy)."""
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            out[r, c] = frame[r, c, channel]

@@ -53,7 +53,6 @@ from dataclasses import asdict, dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 
 import bpa
@@ -61,7 +60,7 @@ from bpa.io import write_points
 from bpa.radii import bridged_gap, bridging_radius, normal_reach
 from triangulation import CameraPoints, RigCalibration, find_laser_line, sample_colors, triangulate
 
-from ._config import NUMBA_FLAGS
+from ._render_kernels import _copy_channel
 from .errors import ScanExistsError
 from .limits import MAX_STEPS
 from .protocols import Rig
@@ -720,15 +719,6 @@ def _write_clouds(out: Path, clouds: list, normals: list) -> list:
         write_points(path, cloud.points, nrm, properties, colors=cloud.colors, force=True)
         paths.append(path)
     return paths
-
-
-@nb.njit(**NUMBA_FLAGS)
-def _copy_channel(frame, channel, out):
-    """out (h, w) = frame (h, w, c)[:, :, channel] (a plain loop: some 2-4 times faster than
-    NumPy's copy of the strided view)."""
-    for r in range(out.shape[0]):
-        for c in range(out.shape[1]):
-            out[r, c] = frame[r, c, channel]
 
 
 def _channel(frame: np.ndarray, channel: int) -> np.ndarray:

@@ -346,7 +346,7 @@ def test_laser_channel_frames_give_the_scan_of_whole_colour_frames(tmp_path):
              profiler_options={"channel": [1.0, 0.0, 0.0]})
     for x, y, z in zip(a.clouds, b.clouds, c.clouds):
         assert len(x) > 100
-        for field in ("points", "row", "col", "colors", "color_valid"):
+        for field in ("points", "row", "col", "colors", "color_valid", "sigma"):
             assert np.array_equal(getattr(x, field), getattr(y, field)), field
             assert np.array_equal(getattr(x, field), getattr(z, field)), field
 
