@@ -546,12 +546,13 @@ def _compose_rgb(background, pixels, level, sd, stripe, stripe_lo, stripe_hi, us
         j = (offset + i) & mask
         run = min(n - i, size - j)
         if channels == 3:
-            _noisy_constant(bg, sd_bg, noise[j:j + run], 1, fs, out[i:i + run])
+            # strides typed int64, not literals: one compile of _noisy_constant for both
+            _noisy_constant(bg, sd_bg, noise[j:j + run], np.int64(1), fs, out[i:i + run])
         else:                                 # the red values: every third noise value
             first = (i + 2) // 3              # the first pixel whose red noise lies in this run
             last = (i + run + 2) // 3
             start = j + 3 * first - i
-            _noisy_constant(bg, sd_bg, noise[start:], 3, fs, out[first:last])
+            _noisy_constant(bg, sd_bg, noise[start:], np.int64(3), fs, out[first:last])
         i += run
     for k in range(pixels.shape[0]):
         p = pixels[k]

@@ -593,7 +593,8 @@ def _process_line(p, sat, bmax, work, ewk, n, method, min_peak, noise_k, rel_k, 
                                max(pk, 1e-12), base, hwf, npar, np.bool_(True), retry, wk, ebuf,
                                etry)
                     and retry[4] < fr[4]):
-                fr[:] = retry
+                for slot in range(5):   # a slice assignment would compile a shape check
+                    fr[slot] = retry[slot]
         if ok:
             x = fr[1]
             wid = fr[2]
