@@ -61,31 +61,29 @@ def _length(text: str) -> float:
     return value
 
 
-def _radius(text: str):
-    """A ball radius: a positive, finite length, or ``'auto'``."""
-    if text.strip().lower() == "auto":
-        return "auto"
+def _length_or_word(text: str, words: dict, spelled: str):
+    """A positive, finite length, or one of ``words`` (the word's value); ``spelled`` names the
+    words in the error after "length" (``" or 'auto'"``, ``", 'auto' or 'none'"``)."""
+    word = text.strip().lower()
+    if word in words:
+        return words[word]
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive length or 'auto', got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be a positive length{spelled}, got {text!r}") from None
     if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive, finite length or 'auto', got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive, finite length{spelled}, got {text!r}")
     return value
+
+
+def _radius(text: str):
+    """A ball radius: a positive, finite length, or ``'auto'``."""
+    return _length_or_word(text, {"auto": "auto"}, " or 'auto'")
 
 
 def _max_sigma(text: str):
     """``bpa demo --max-sigma``: a positive, finite length, ``'auto'`` or ``'none'`` (None)."""
-    word = text.strip().lower()
-    if word in ("auto", "none"):
-        return None if word == "none" else "auto"
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive length, 'auto' or 'none', got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive, finite length, 'auto' or 'none', got {text!r}")
-    return value
+    return _length_or_word(text, {"auto": "auto", "none": None}, ", 'auto' or 'none'")
 
 
 def _counts(minimum: int):
