@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from bpa.app.cli import main
+from bpa.app.cli import build_parser, main
 from bpa.io import read_points
 from bpa.radii import ResolutionWarning
 
@@ -105,6 +105,17 @@ def test_demo_bad_arguments(tmp_path, capsys, args, match):
     assert main(["demo", "--out", str(tmp_path / "o"), "-q", *args]) == 2
     assert match in capsys.readouterr().err
     assert not (tmp_path / "o" / "report.json").exists()
+
+
+@pytest.mark.parametrize("word, value", [("paper", "paper"), ("AUTO", "auto"), ("0.7", 0.7)])
+def test_demo_radius_takes_a_length_auto_or_paper(word, value):
+    assert build_parser().parse_args(["demo", "--radius", word]).radius == value
+
+
+def test_demo_radius_refuses_another_word(capsys):
+    with pytest.raises(SystemExit, match="2"):
+        main(["demo", "--radius", "small", "-q"])
+    assert "must be a positive length, 'auto' or 'paper', got 'small'" in capsys.readouterr().err
 
 
 def test_demo_other_mesh_force_and_scale(tmp_path, capsys):

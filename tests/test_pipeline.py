@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import doctest
 import warnings
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import trimesh
 
+from bpa import reconstruct
 from bpa.app import pipeline as P
 from bpa.app import preview, report
 from bpa.app.preview import render, save_preview, tile
@@ -180,6 +182,55 @@ def test_auto_radius_meshes_a_scan_whose_lines_the_papers_ball_cannot_bridge():
     assert auto.report["resolution"]["check"]["normals_k"] > 16
     rep = report.mesh_report(auto.mesh, auto.truth, samples=2000)
     assert rep["non_manifold_edges"] == 0 and rep["misoriented_edges"] == 0
+
+
+def _crease_reference(gap, spacing, d, c):
+    """The crease ball written out: 1.5 d where it is below c d and reaches across 1.5 line gaps."""
+    r = 1.5 * d
+    reach = 0.5 * np.sqrt((1.5 * gap) ** 2 + spacing ** 2)
+    return r if (r < c * d and r >= reach) else None
+
+
+@pytest.mark.parametrize("gap", [0.3, 0.63, 0.9, 1.26, 2.5])
+@pytest.mark.parametrize("d, c", [(0.4, 2.5), (0.4, 1.5), (0.8, 2.5), (0.4, 4.0)])
+def test_crease_radius_is_the_smaller_ball_where_it_bridges_the_lines(gap, d, c):
+    res = SimpleNamespace(line_gap_mm=gap, line_spacing_mm=0.18)
+    got, want = P.crease_radius(res, d, c), _crease_reference(gap, 0.18, d, c)
+    assert (got is None) == (want is None) and (got is None or got == pytest.approx(want))
+
+
+def test_crease_radius_without_measured_lines_and_bad_input():
+    assert P.crease_radius(None, 0.4) is None
+    assert P.crease_radius(SimpleNamespace(line_gap_mm=0.0, line_spacing_mm=0.18), 0.4) is None
+    assert P.crease_radius(SimpleNamespace(line_gap_mm=0.6, line_spacing_mm=float("nan")), 0.4) is None
+    with pytest.raises(ValueError, match="d must be a positive"):
+        P.crease_radius(None, 0.0)
+    with pytest.raises(ValueError, match="c must be a positive"):
+        P.crease_radius(None, 0.4, c=-1.0)
+    with pytest.raises(ValueError, match="radius must be a positive number, 'auto' or 'paper'"):
+        P.scan_to_mesh(steps=4, radius="small")
+
+
+def test_the_crease_ball_goes_first_where_it_bridges_and_paper_keeps_the_one_ball():
+    # 64 steps at 160x120: lines 3.9 mm apart, points 1.5 mm apart along them, d(P') about 2.9 mm
+    default = P.scan_to_mesh(steps=64, **_COARSE)
+    paper = P.scan_to_mesh(steps=64, radius="paper", **_COARSE)
+    d = default.averaged.d_estimate
+    assert default.radii == pytest.approx((1.5 * d, 2.5 * d)) and default.radius == default.radii[0]
+    assert list(default.mesh.stats.radii) == list(default.radii)
+    assert default.report["ball"]["rule"].startswith("r = 1.5 * d(P') first")
+    assert paper.radii == (paper.radius,) and paper.radius == pytest.approx(2.5 * d)
+    assert paper.report["ball"]["rule"].startswith("r = c * d(P')")
+    # "paper" is the paper's one ball on the same kept points, bit for bit
+    av, limit = paper.averaged, paper.report["averaging"]["max_sigma"]["mm"]
+    alone = reconstruct(av.points, paper.radius, normals=av.normals, sigma=av.sigma, max_sigma=limit)
+    np.testing.assert_array_equal(paper.mesh.faces, alone.faces)
+    assert not np.array_equal(default.mesh.faces, paper.mesh.faces)
+    # every guarantee holds with two balls, and the smaller one loses no coverage
+    r = default.report
+    assert r["mesh"]["non_manifold_edges"] == 0 and r["mesh"]["misoriented_edges"] == 0
+    assert r["mesh"]["empty_ball"]["checked"] > 1000 and r["mesh"]["empty_ball"]["violations"] == 0
+    assert r["distance"]["covered_fraction"] >= paper.report["distance"]["covered_fraction"] - 0.01
 
 
 def test_mesh_from_cloud_takes_auto_radii_measured_on_the_cloud():

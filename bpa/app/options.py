@@ -81,6 +81,11 @@ def _radius(text: str):
     return _length_or_word(text, {"auto": "auto"}, " or 'auto'")
 
 
+def _demo_radius(text: str):
+    """``bpa demo --radius``: a positive, finite length, ``'auto'`` or ``'paper'``."""
+    return _length_or_word(text, {"auto": "auto", "paper": "paper"}, ", 'auto' or 'paper'")
+
+
 def _max_sigma(text: str):
     """``bpa demo --max-sigma``: a positive, finite length, ``'auto'`` or ``'none'`` (None)."""
     return _length_or_word(text, {"auto": "auto", "none": None}, ", 'auto' or 'none'")
@@ -249,9 +254,11 @@ def _demo(p) -> None:
                    help=f"platform steps per turn (default {DEFAULT_STEPS}: about a minute of scanning)")
     p.add_argument("--out", "-o", default="demo", metavar="DIR", help="output folder (default ./demo)")
     p.add_argument("--force", action="store_true", help="overwrite a demo already in DIR (never --mesh)")
-    p.add_argument("--radius", "-r", type=_radius, default=None, metavar="R",
-                   help="ball radius in mm, or 'auto': the paper's r = c*d(P') first, then the larger "
-                        "radii the gaps between laser lines need (default: r = c*d(P') alone)")
+    p.add_argument("--radius", "-r", type=_demo_radius, default=None, metavar="R",
+                   help="ball radius in mm; 'paper': the paper's r = c*d(P') alone; 'auto': the "
+                        "default's radii, then the larger radii the gaps between laser lines need "
+                        "(default: r = 1.5*d(P') first where it bridges the laser lines, for sharp "
+                        "creases, then r = c*d(P'))")
     _radius_factor(p)
     p.add_argument("--measured-d", action="store_true",
                    help="take d(P') measured on the averaged cloud instead of the paper's 2*min d(P_i)")

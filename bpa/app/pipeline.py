@@ -6,6 +6,7 @@ Data flows one way, each step a function whose output is the next one's input::
     virtual_scan(placement, ...)  -> VirtualScan          frames -> stripe -> points per camera
     average(scan.clouds, ...)     -> AveragedCloud        the paper's reduced cloud P'
     paper_radius(averaged, c)     -> float                r = c * d(P'), d(P') = 2 min d(P_i)
+    crease_radius(res, d, c)      -> float or None        the smaller ball first, for sharp creases
     resolution_check(scan, r)     -> dict                 does the ball bridge the laser lines?
     mesh_from_cloud(points, ...)  -> bpa.Mesh             Ball-Pivoting
     report.mesh_report(mesh, truth) -> dict               edges, holes, distances to the truth
@@ -45,7 +46,8 @@ from bpa.app.report import (COLOR_TARGET, color_report, confidence_report, dista
                             vertex_report)
 from bpa.colour import linear_to_srgb, srgb_to_linear
 from bpa.io import PointData, json_safe, read_points, write_points
-from bpa.radii import ResolutionWarning, auto_radii, bridged_gap, normal_neighbours
+from bpa.radii import (OBLIQUE_GAP_FACTOR, ResolutionWarning, auto_radii, bridged_gap, bridging_radius,
+                       normal_neighbours)
 from bpa.spacing import mean_spacing
 from hardware import Placement, load_scan, place_object, scan, virtual_rig
 from hardware.scan_loop import ScanResolution
@@ -58,11 +60,21 @@ __all__ = [
     "read_scan_colors", "point_colors", "average", "paper_radius", "resolution_check", "mesh_from_cloud",
     "scan_to_mesh", "say", "DEMO_FILES", "DEFAULT_STEPS", "PREVIEW_VIEWS", "AUTO", "NO_COLOR",
     "mesh_colors", "write_averaged", "color_audit", "read_scan_sigma", "sigma_property", "WEIGHTS",
-    "SIGMA_PROPERTY", "SIGMA_FACTOR",
+    "SIGMA_PROPERTY", "SIGMA_FACTOR", "PAPER", "CREASE_FACTOR", "crease_radius",
 ]
 
 #: The ``radius`` that asks for radii fitted to the scan's resolution (:func:`bpa.radii.auto_radii`).
 AUTO = "auto"
+
+#: The ``radius`` of :func:`scan_to_mesh` that asks for the paper's one ball, r = c · d(P'), alone.
+PAPER = "paper"
+
+#: The demo's first, smaller ball: r = CREASE_FACTOR · d(P'), before the paper's c · d(P'), where
+#: it bridges the scan's laser lines (:func:`crease_radius`). Across a sharp crease a face's chord
+#: cuts below the surface by about its edge length times the crease's turn; the smaller ball makes
+#: shorter edges there, and the paper's ball after it fills what the smaller one left
+#: (Bernardini et al. 1999, section 5). docs/accuracy.md, "Sharp creases", measures the choice.
+CREASE_FACTOR = 1.5
 
 #: Files of a finished demo folder (the scan's own scan.json and frames/ are there too).
 DEMO_FILES = ("camera1.ply", "camera2.ply", "averaged.ply", "mesh.ply", "report.json", "preview.png")
@@ -181,7 +193,7 @@ class DemoResult:
     truth : trimesh.Trimesh
         The true surface, in the same frame (mm).
     radius : float
-        The ball radius used (the first one, with ``radius="auto"``).
+        The ball radius used (the first, the smallest, where several were).
     report : dict
         What ``report.json`` holds.
     paths : dict of str -> Path
@@ -816,15 +828,74 @@ def _auto_normals(vs: VirtualScan) -> tuple[list, int]:
             else nrm for cl, nrm in zip(vs.clouds, vs.normals)], need
 
 
-def _auto_ball(vs: VirtualScan, av: AveragedCloud, c: float, d: str) -> tuple:
+def _measured_lines(res) -> bool:
+    """Whether a scan's resolution records a line gap and the spacing along a line."""
+    return res is not None and math.isfinite(res.line_spacing_mm) and res.line_spacing_mm > 0 \
+        and res.line_gap_mm > 0
+
+
+def _auto_ball(vs: VirtualScan, av: AveragedCloud, c: float, d_value: float) -> tuple:
     """``radius="auto"``: the paper's radius, then the radii the scan's recorded gap needs."""
     res = vs.resolution
-    d_value = av.d_estimate if d == "estimate" else av.d_measured
-    if res is not None and math.isfinite(res.line_spacing_mm) and res.line_spacing_mm > 0 \
-            and res.line_gap_mm > 0:
+    if _measured_lines(res):
         return auto_radii(av.points, c=c, d=d_value, line_gap=res.line_gap_mm,
                           line_spacing=res.line_spacing_mm)
     return auto_radii(av.points, c=c, d=d_value)
+
+
+def crease_radius(resolution, d: float, c: float = 2.5) -> float | None:
+    """The demo's first, smaller ball: r = :data:`CREASE_FACTOR` · d, or None where it is not used.
+
+    It is used where it is smaller than the paper's c · d and bridges
+    :data:`bpa.radii.OBLIQUE_GAP_FACTOR` times the scan's recorded line gap (the margin
+    :func:`bpa.radii.auto_radii` asks of the paper's ball): r >= ½·sqrt((1.5 g)² + s²)
+    (:func:`bpa.radii.bridging_radius`). Where it falls short the smaller ball would only make
+    fragments between the lines, and the paper's ball alone meshes the scan.
+
+    Parameters
+    ----------
+    resolution : hardware.scan_loop.ScanResolution or None
+        The scan's line gap ``g`` and spacing along a line ``s``; None (or a scan with no gap
+        measured): no smaller ball, there is nothing to check it against.
+    d : float
+        d(P') (mm), > 0.
+    c : float
+        The paper's constant, > 0.
+
+    Returns
+    -------
+    float or None
+        The radius (mm).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> lines_400 = SimpleNamespace(line_gap_mm=0.63, line_spacing_mm=0.18)
+    >>> round(crease_radius(lines_400, 0.4), 3)      # 1.5 * 0.4 bridges 1.5 * 0.63 mm
+    0.6
+    >>> crease_radius(SimpleNamespace(line_gap_mm=1.26, line_spacing_mm=0.18), 0.4) is None
+    True
+    """
+    d, c = positive_float("d", d), positive_float("c", c)
+    radius = CREASE_FACTOR * d
+    if radius >= c * d or not _measured_lines(resolution):
+        return None
+    need = bridging_radius(OBLIQUE_GAP_FACTOR * resolution.line_gap_mm, resolution.line_spacing_mm)
+    return radius if radius >= need else None
+
+
+def _demo_radii(vs: VirtualScan, av: AveragedCloud, c: float, d: str, radius) -> tuple:
+    """The ball radii of :func:`scan_to_mesh` for a checked ``radius``, increasing, and whether
+    the first is the smaller crease ball (:func:`crease_radius`)."""
+    if radius is not None and not isinstance(radius, str):
+        return (radius,), False
+    paper = _radius(av, c, d)
+    if radius == PAPER:
+        return (paper,), False
+    d_value = av.d_estimate if d == "estimate" else av.d_measured
+    radii = _auto_ball(vs, av, c, d_value) if radius == AUTO else (paper,)
+    fine = crease_radius(vs.resolution, d_value, c)
+    return (radii, False) if fine is None else ((fine, *radii), True)
 
 
 def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 2.5,
@@ -836,8 +907,9 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
 
     Stages: place the object (:func:`hardware.place_object`), scan it (:func:`virtual_scan`),
     average the two clouds (:func:`average`), Ball-Pivoting with r = c · d(P')
-    (:func:`paper_radius`, :func:`mesh_from_cloud`), measure against the true surface
-    (:func:`bpa.app.report.mesh_report`), and, with ``out``, write ``camera1.ply``,
+    (:func:`paper_radius`) after a smaller ball for sharp creases (:func:`crease_radius`),
+    measure against the true surface (:func:`bpa.app.report.mesh_report`), and, with ``out``,
+    write ``camera1.ply``,
     ``camera2.ply`` (the scan's), ``averaged.ply`` (with per-camera counts ``count_0``,
     ``count_1``), ``mesh.ply``, ``report.json`` and ``preview.png``.
 
@@ -866,8 +938,11 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
     progress : bool
         Print each stage and show progress bars (stderr).
     force : bool
-    radius : float or "auto", optional
-        The ball radius in mm instead of c · d(P'). ``"auto"``: c · d(P') first, then the
+    radius : float, "auto" or "paper", optional
+        Default: a smaller ball r = :data:`CREASE_FACTOR` · d(P') first where it bridges the
+        scan's laser lines (:func:`crease_radius`: sharp creases get shorter edges), then the
+        paper's c · d(P'); else c · d(P') alone. ``"paper"``: c · d(P') alone, the paper's
+        method. A number: that one radius (mm). ``"auto"``: the default's radii, then the
         larger radii that the scan's recorded line gap needs (:func:`bpa.radii.auto_radii`),
         with the camera clouds' normals refitted over enough neighbours to reach the next
         line (:func:`bpa.radii.normal_neighbours`); see ``docs/resolution.md``.
@@ -908,8 +983,10 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
     weights = _weights_choice(weights)
     max_sigma = _sigma_limit(max_sigma, weights)
     c = positive_float("c", c)
-    auto = _auto_check(radius)
-    if radius is not None and not auto:
+    if isinstance(radius, str) and radius not in (AUTO, PAPER):
+        raise ValueError(f"radius must be a positive number, {AUTO!r} or {PAPER!r}, got {radius!r}")
+    auto, paper = isinstance(radius, str) and radius == AUTO, isinstance(radius, str) and radius == PAPER
+    if radius is not None and not (auto or paper):
         radius = positive_float("radius", radius)
     d = d_choice(d)
     samples = positive_int("samples", samples, 100)
@@ -933,19 +1010,19 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         kw.update(_color_options(vs.clouds, None, None, None))
         av = st.timed("average", average_clouds, [cl.points for cl in vs.clouds], normals=normals, **kw)
         d_union = st.timed("d_union", mean_spacing, np.concatenate([cl.points for cl in vs.clouds]))
-        radii = st.timed("radii", _auto_ball, vs, av, c, d) if auto else (radius or _radius(av, c, d),)
+        radii, crease = st.timed("radii", _demo_radii, vs, av, c, d, radius)
         st.say(f"      P' = {len(av.points)} points, s = {av.region_size:.4g}, d(P') = "
                f"{av.d_estimate:.4g} (2 min d(P_i)), measured {av.d_measured:.4g}; "
-               + (f"radii {', '.join(f'{r:.4g}' for r in radii)} mm (auto)" if auto else
-                  f"r = {radius:.4g} mm (given)" if radius is not None else
-                  f"r = {c:g} * {d} = {radii[0]:.4g} mm"))
+               + (f"r = {radius:.4g} mm (given)" if radius is not None and not (auto or paper) else
+                  f"r = {c:g} * {d} = {radii[0]:.4g} mm" if len(radii) == 1 else
+                  f"radii {', '.join(f'{r:.4g}' for r in radii)} mm" + (" (auto)" if auto else "")))
         check = _check_resolution(vs, radii[-1], auto, normals_k)
 
         st.say("[3/5] Ball-Pivoting")
         cloud = _cloud(av.points, av.colors, av.color_valid)
         limit = _sigma_threshold(av, max_sigma)
         sigma_kw = {} if limit is None else {"sigma": av.sigma, "max_sigma": limit}
-        m = st.timed("reconstruct", reconstruct, cloud, radii if auto else radii[0],
+        m = st.timed("reconstruct", reconstruct, cloud, radii if len(radii) > 1 else radii[0],
                      normals=av.normals, progress=progress, **sigma_kw)
         st.say(f"      {m.n_faces} faces in {st.timings['reconstruct']:.1f} s"
                + ("" if limit is None else f"; {m.stats.low_confidence} points with sigma above "
@@ -965,12 +1042,10 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
         _say_point_errors(st, report)
         report["resolution"] = check
         report["color"] = _color_stage(st, vs, av, m, normals, method, seed)
-        if auto or radius is not None:
-            report["ball"]["rule"] = ("auto: r = c * d(P') first, then the radii that the scan's line "
-                                      "gap needs (bpa.radii.auto_radii)" if auto else "given")
+        report["ball"]["rule"] = _ball_rule(report["ball"]["rule"], radius, auto, paper, crease)
         paths = {}
         if out is not None:
-            paths = _write_demo(folder, vs, av, m, radii[0], aud, report.get("color"), preview=preview,
+            paths = _write_demo(folder, vs, av, m, radii, aud, report.get("color"), preview=preview,
                                 stages=st)
         st.timings["total"] = time.perf_counter() - t_all
         report["timings_s"] = {k: float(v) for k, v in st.timings.items()}
@@ -978,6 +1053,18 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
             paths["report.json"] = folder / "report.json"
             (folder / "report.json").write_text(json.dumps(json_safe(report), indent=1, allow_nan=False) + "\n")
         return DemoResult(vs.clouds, av, m, placement.mesh, radii[0], report, paths, tuple(radii))
+
+
+def _ball_rule(paper_rule: str, radius, auto: bool, paper: bool, crease: bool) -> str:
+    """``report.json``'s ``ball.rule``: how :func:`scan_to_mesh` chose its radii."""
+    if radius is not None and not (auto or paper):
+        return "given"
+    first = (f"r = {CREASE_FACTOR:g} * d(P') first (sharp creases; it bridges the laser lines), then "
+             if crease else "")
+    if auto:
+        return (f"auto: {first}r = c * d(P'){' first' if not crease else ''}, then the radii that the "
+                f"scan's line gap needs (bpa.radii.auto_radii)")
+    return first + paper_rule
 
 
 def _sigma_limit(max_sigma, weights: str):
@@ -1190,7 +1277,7 @@ def _demo_report(vs: VirtualScan, av: AveragedCloud, d_union: float, m: Mesh, au
     }
 
 
-def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radius: float, aud: dict,
+def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radii: tuple, aud: dict,
                 color: dict | None, *, preview: bool, stages: _Stages) -> dict:
     """Write averaged.ply, mesh.ply and preview.png; the paths of every demo file but report.json."""
     t = time.perf_counter()
@@ -1201,7 +1288,8 @@ def _write_demo(folder: Path, vs: VirtualScan, av: AveragedCloud, m: Mesh, radiu
     if preview:
         stages.say("[5/5] preview.png")
         dist = aud["distance"]
-        title = [f"{vs.placement.source}: {m.n_faces} faces, r = {radius:.3g} mm",
+        balls = ", ".join(f"{r:.3g}" for r in radii)
+        title = [f"{vs.placement.source}: {m.n_faces} faces, r = {balls} mm",
                  f"mesh->truth Hausdorff {dist['mesh_to_truth']['hausdorff']:.3g} mm, "
                  f"RMS {dist['mesh_to_truth']['rms']:.3g} mm" if dist["mesh_to_truth"] else "empty mesh",
                  *_color_title(color),

@@ -74,7 +74,7 @@ def _summary(res) -> None:
     if av["max_sigma"]["mm"] is not None:
         print(f"          {av['max_sigma']['left_out']} points with sigma above {av['max_sigma']['mm']:.3g} mm "
               f"left out of the mesh ({av['max_sigma']['rule']})")
-    radii = res.radii or (res.radius,)  # several with radius="auto"
+    radii = res.radii or (res.radius,)  # several with the crease ball or radius="auto"
     print(f"radius  : r = {', '.join(f'{x:.4g}' for x in radii)} mm ({r['ball']['rule']}, "
           f"c = {r['ball']['c']:g})")
     print(f"mesh    : {m['faces']} faces, {m['boundary_edges']} boundary edges, {m['holes']} holes, "
