@@ -162,7 +162,8 @@ def test_auto_radius_changes_nothing_where_the_papers_ball_bridges_the_lines():
         warnings.simplefilter("error", ResolutionWarning)   # lines close enough: no warning
         plain = P.scan_to_mesh(steps=32, **_COARSE)
         auto = P.scan_to_mesh(steps=32, radius="auto", **_COARSE)
-    assert plain.radii == auto.radii == (plain.radius,)
+    # the paper's ball last (after the crease ball, which bridges these lines too), nothing larger
+    assert plain.radii == auto.radii and plain.radii[-1] == pytest.approx(2.5 * plain.averaged.d_estimate)
     np.testing.assert_array_equal(auto.mesh.faces, plain.mesh.faces)
     assert plain.report["resolution"]["check"]["warning"] is None
     assert auto.report["ball"]["rule"].startswith("auto")
@@ -185,13 +186,13 @@ def test_auto_radius_meshes_a_scan_whose_lines_the_papers_ball_cannot_bridge():
 
 
 def _crease_reference(gap, spacing, d, c):
-    """The crease ball written out: 1.5 d where it is below c d and reaches across 1.5 line gaps."""
+    """The crease ball written out: 1.5 d where it is below c d and reaches across the line gap."""
     r = 1.5 * d
-    reach = 0.5 * np.sqrt((1.5 * gap) ** 2 + spacing ** 2)
+    reach = 0.5 * np.sqrt(gap ** 2 + spacing ** 2)
     return r if (r < c * d and r >= reach) else None
 
 
-@pytest.mark.parametrize("gap", [0.3, 0.63, 0.9, 1.26, 2.5])
+@pytest.mark.parametrize("gap", [0.3, 0.63, 0.9, 1.2, 1.26, 2.5])
 @pytest.mark.parametrize("d, c", [(0.4, 2.5), (0.4, 1.5), (0.8, 2.5), (0.4, 4.0)])
 def test_crease_radius_is_the_smaller_ball_where_it_bridges_the_lines(gap, d, c):
     res = SimpleNamespace(line_gap_mm=gap, line_spacing_mm=0.18)

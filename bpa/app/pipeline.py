@@ -46,8 +46,7 @@ from bpa.app.report import (COLOR_TARGET, color_report, confidence_report, dista
                             vertex_report)
 from bpa.colour import linear_to_srgb, srgb_to_linear
 from bpa.io import PointData, json_safe, read_points, write_points
-from bpa.radii import (OBLIQUE_GAP_FACTOR, ResolutionWarning, auto_radii, bridged_gap, bridging_radius,
-                       normal_neighbours)
+from bpa.radii import ResolutionWarning, auto_radii, bridged_gap, bridging_radius, normal_neighbours
 from bpa.spacing import mean_spacing
 from hardware import Placement, load_scan, place_object, scan, virtual_rig
 from hardware.scan_loop import ScanResolution
@@ -846,11 +845,11 @@ def _auto_ball(vs: VirtualScan, av: AveragedCloud, c: float, d_value: float) -> 
 def crease_radius(resolution, d: float, c: float = 2.5) -> float | None:
     """The demo's first, smaller ball: r = :data:`CREASE_FACTOR` · d, or None where it is not used.
 
-    It is used where it is smaller than the paper's c · d and bridges
-    :data:`bpa.radii.OBLIQUE_GAP_FACTOR` times the scan's recorded line gap (the margin
-    :func:`bpa.radii.auto_radii` asks of the paper's ball): r >= ½·sqrt((1.5 g)² + s²)
-    (:func:`bpa.radii.bridging_radius`). Where it falls short the smaller ball would only make
-    fragments between the lines, and the paper's ball alone meshes the scan.
+    It is used where it is smaller than the paper's c · d and bridges the scan's recorded line
+    gap, r >= ½·sqrt(g² + s²) (:func:`bpa.radii.bridging_radius`; the test of
+    :func:`resolution_check`, so the demo never pivots a ball it would warn about). Where it
+    falls short it would only make fragments between the lines, and the paper's ball alone
+    meshes the scan.
 
     Parameters
     ----------
@@ -870,17 +869,17 @@ def crease_radius(resolution, d: float, c: float = 2.5) -> float | None:
     Examples
     --------
     >>> from types import SimpleNamespace
-    >>> lines_400 = SimpleNamespace(line_gap_mm=0.63, line_spacing_mm=0.18)
-    >>> round(crease_radius(lines_400, 0.4), 3)      # 1.5 * 0.4 bridges 1.5 * 0.63 mm
+    >>> lines_400 = SimpleNamespace(line_gap_mm=0.81, line_spacing_mm=0.2)
+    >>> round(crease_radius(lines_400, 0.4), 3)      # 1.5 * 0.4 bridges 0.81 mm
     0.6
-    >>> crease_radius(SimpleNamespace(line_gap_mm=1.26, line_spacing_mm=0.18), 0.4) is None
+    >>> crease_radius(SimpleNamespace(line_gap_mm=1.62, line_spacing_mm=0.2), 0.4) is None
     True
     """
     d, c = positive_float("d", d), positive_float("c", c)
     radius = CREASE_FACTOR * d
     if radius >= c * d or not _measured_lines(resolution):
         return None
-    need = bridging_radius(OBLIQUE_GAP_FACTOR * resolution.line_gap_mm, resolution.line_spacing_mm)
+    need = bridging_radius(resolution.line_gap_mm, resolution.line_spacing_mm)
     return radius if radius >= need else None
 
 
