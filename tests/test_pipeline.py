@@ -208,7 +208,7 @@ def test_crease_radius_without_measured_lines_and_bad_input():
         P.crease_radius(None, 0.0)
     with pytest.raises(ValueError, match="c must be a positive"):
         P.crease_radius(None, 0.4, c=-1.0)
-    with pytest.raises(ValueError, match="radius must be a positive number, 'auto' or 'paper'"):
+    with pytest.raises(ValueError, match="radius must be a positive number or 'auto' or 'paper', got 'small'"):
         P.scan_to_mesh(steps=4, radius="small")
 
 

@@ -983,7 +983,7 @@ def scan_to_mesh(mesh=None, *, steps: int = DEFAULT_STEPS, out=None, c: float = 
     max_sigma = _sigma_limit(max_sigma, weights)
     c = positive_float("c", c)
     if isinstance(radius, str) and radius not in (AUTO, PAPER):
-        raise ValueError(f"radius must be a positive number, {AUTO!r} or {PAPER!r}, got {radius!r}")
+        raise ValueError(f"radius must be a positive number or {AUTO!r} or {PAPER!r}, got {radius!r}")
     auto, paper = isinstance(radius, str) and radius == AUTO, isinstance(radius, str) and radius == PAPER
     if radius is not None and not (auto or paper):
         radius = positive_float("radius", radius)
