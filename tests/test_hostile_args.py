@@ -153,15 +153,15 @@ def test_demo_old_spellings_still_work_with_a_warning(tmp_path, capsys, demo_cal
 
 
 @pytest.mark.parametrize("args, radius", [([], None), (["--radius", "auto"], "auto"),
-                                          (["-r", "1.5"], 1.5)])
+                                          (["--radius", "paper"], "paper"), (["-r", "1.5"], 1.5)])
 def test_demo_passes_its_radius_to_the_pipeline(tmp_path, demo_calls, args, radius):
     assert main(["demo", "--out", str(tmp_path / "d"), "-q", *args]) == 0
     assert demo_calls[0]["radius"] == radius
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--radius", "0"], "argument --radius/-r: must be a positive, finite length or 'auto'"),
-    (["--radius", "wide"], "argument --radius/-r: must be a positive length or 'auto', got 'wide'"),
+    (["--radius", "0"], "argument --radius/-r: must be a positive, finite length, 'auto' or 'paper'"),
+    (["--radius", "wide"], "argument --radius/-r: must be a positive length, 'auto' or 'paper', got 'wide'"),
     (["--c", "x"], "argument --c: invalid float value: 'x'"),
 ])
 def test_demo_refuses_a_bad_radius_in_the_parser(tmp_path, capsys, demo_calls, args, message):
