@@ -198,6 +198,20 @@ def test_the_decile_report_is_sorted_by_sigma_and_sees_the_worst_points(runs):
     assert v["used"] == len(np.unique(weighted.mesh.faces)) and 0 <= v["far_fraction"] < 0.5
 
 
+def test_the_report_says_how_far_the_weighting_moved_the_merged_points(runs):
+    _, weighted, equal = runs
+    shift = weighted.report["averaging"]["weighting_shift"]
+    merged = weighted.averaged.merged
+    # the same members (counts) averaged both ways: the shift is the distance between them
+    moved = np.linalg.norm(weighted.averaged.points - equal.averaged.points, axis=1)[merged]
+    assert shift["merged_points"] == int(merged.sum()) > 0
+    assert shift["max_mm"] == pytest.approx(moved.max(), rel=1e-9, abs=1e-12)
+    assert shift["mean_mm"] == pytest.approx(moved.mean(), rel=1e-9, abs=1e-12)
+    assert 0 < shift["mean_mm"] <= shift["rms_mm"] <= shift["max_mm"]
+    assert equal.report["averaging"]["weighting_shift"] is None
+    assert P.weighting_shift([c.points for c in equal.clouds], equal.averaged) is None
+
+
 def test_the_demo_report_json_and_summary_hold_the_table(runs):
     root, weighted, equal = runs
     r = json.loads((root / "sigma" / "report.json").read_text())

@@ -59,7 +59,7 @@ __all__ = [
     "read_scan_colors", "point_colors", "average", "paper_radius", "resolution_check", "mesh_from_cloud",
     "scan_to_mesh", "say", "DEMO_FILES", "DEFAULT_STEPS", "PREVIEW_VIEWS", "AUTO", "NO_COLOR",
     "mesh_colors", "write_averaged", "color_audit", "read_scan_sigma", "sigma_property", "WEIGHTS",
-    "SIGMA_PROPERTY", "SIGMA_FACTOR", "PAPER", "CREASE_FACTOR", "crease_radius",
+    "SIGMA_PROPERTY", "SIGMA_FACTOR", "PAPER", "CREASE_FACTOR", "crease_radius", "weighting_shift",
 ]
 
 #: The ``radius`` that asks for radii fitted to the scan's resolution (:func:`bpa.radii.auto_radii`).
@@ -1251,6 +1251,37 @@ def _check_resolution(vs: VirtualScan, radius: float, auto: bool, normals_k) -> 
     return {"scan": vs.resolution.as_dict(), "check": check, "auto": auto}
 
 
+def weighting_shift(clouds, averaged: AveragedCloud) -> dict | None:
+    """How far inverse-variance weighting moved the merged points from the equal-weight mean of
+    the same members: what the weighting changed (None for an equal-weight average).
+
+    Parameters
+    ----------
+    clouds : sequence of (n_i, 3) array_like of float
+        The averaged clouds, in the order given to :func:`averaging.average_clouds`.
+    averaged : averaging.AveragedCloud
+        Their average (``averaged.inverse`` maps each input point to its output).
+
+    Returns
+    -------
+    dict or None
+        ``merged_points`` and the distance between the weighted and the equal-weight position
+        of each merged point: ``mean_mm``, ``rms_mm``, ``p95_mm``, ``max_mm``.
+    """
+    if averaged.sigma is None:
+        return None
+    total = np.zeros_like(averaged.points)
+    for points, inverse in zip(clouds, averaged.inverse):
+        np.add.at(total, inverse, np.asarray(points, dtype=np.float64))
+    equal = total / averaged.counts.sum(axis=1)[:, None]
+    moved = np.linalg.norm(averaged.points - equal, axis=1)[averaged.merged]
+    if not len(moved):
+        return {"merged_points": 0, "mean_mm": 0.0, "rms_mm": 0.0, "p95_mm": 0.0, "max_mm": 0.0}
+    return {"merged_points": int(len(moved)), "mean_mm": float(moved.mean()),
+            "rms_mm": float(np.sqrt(np.mean(moved ** 2))), "p95_mm": float(np.percentile(moved, 95)),
+            "max_mm": float(moved.max())}
+
+
 def _demo_report(vs: VirtualScan, av: AveragedCloud, d_union: float, m: Mesh, aud: dict, *,
                  c: float, d: str) -> dict:
     """``report.json`` of a demo, less its timings."""
@@ -1263,6 +1294,7 @@ def _demo_report(vs: VirtualScan, av: AveragedCloud, d_union: float, m: Mesh, au
                      points_total=int(sum(n)), timings_s=vs.timings),
         "averaging": {
             "method": av.method, "weights": "equal" if av.sigma is None else "sigma",
+            "weighting_shift": weighting_shift([cl.points for cl in vs.clouds], av),
             "region_size": float(av.region_size), "max_shift": float(av.max_shift),
             "points": int(len(av.points)), "merged_points": int(np.count_nonzero(av.merged)),
             "d": {**{f"P{i + 1}": float(x) for i, x in enumerate(av.d_clouds)}, "P": float(d_union),

@@ -71,6 +71,11 @@ def _summary(res) -> None:
     av = r["averaging"]
     print(f"points  : {r['scan']['points']['camera1']} + {r['scan']['points']['camera2']} -> "
           f"{av['points']} averaged ({av['weights']} weights)")
+    shift = av.get("weighting_shift")
+    if shift and shift["merged_points"]:
+        print(f"          weighting by sigma moved the {shift['merged_points']} merged points from their "
+              f"equal-weight mean by {1e3 * shift['mean_mm']:.3g} µm on average, "
+              f"{1e3 * shift['max_mm']:.3g} µm at most")
     if av["max_sigma"]["mm"] is not None:
         print(f"          {av['max_sigma']['left_out']} points with sigma above {av['max_sigma']['mm']:.3g} mm "
               f"left out of the mesh ({av['max_sigma']['rule']})")
