@@ -95,16 +95,23 @@ def test_rays_that_miss_the_plane_have_no_sigma():
 
 
 # ------------------------------------------------------------------ prediction against measurement
+def _true_centres(cam):
+    """(HEIGHT,) float64: the exact image column, per row, of the line x = 0, z = 5 + 0.3 y (a
+    line in the laser plane, so interpolating its projection is exact); NaN off the line and
+    within 15 px of the image's sides."""
+    t = np.linspace(-200, 200, 2001)
+    uv = cam.project(np.column_stack([np.zeros_like(t), t, 5 + 0.3 * t]))
+    o = np.argsort(uv[:, 1])
+    u = np.interp(np.arange(HEIGHT, dtype=np.float64), uv[o, 1], uv[o, 0], left=np.nan,
+                  right=np.nan)
+    u[(u < 15) | (u > WIDTH - 15)] = np.nan
+    return u
+
+
 def _stripe_errors(angle_deg, noise, width, pixel_floor, frames, seed):
     """Measured |error| and predicted sigma of the points of rendered stripes on a known line."""
     cam = _camera(angle_deg)
-    t = np.linspace(-200, 200, 2001)
-    lit = np.column_stack([np.zeros_like(t), t, 5 + 0.3 * t])   # a line in the laser plane
-    uv = cam.project(lit)
-    o = np.argsort(uv[:, 1])
-    rows = np.arange(HEIGHT, dtype=np.float64)
-    u = np.interp(rows, uv[o, 1], uv[o, 0], left=np.nan, right=np.nan)  # a line: exact
-    u[(u < 15) | (u > WIDTH - 15)] = np.nan
+    u = _true_centres(cam)
     rng = np.random.default_rng(seed)
     err, sig = [], []
     for _ in range(frames):
@@ -333,12 +340,7 @@ def test_rays_parallel_to_the_plane_have_no_sigma_and_no_error():
 def _rendered_cloud(angle_deg, rng, noise=0.02, width=1.6):
     """The triangulated points of a rendered stripe on the line x = 0, z = 5 + 0.3 y."""
     cam = _camera(angle_deg)
-    t = np.linspace(-200, 200, 2001)
-    uv = cam.project(np.column_stack([np.zeros_like(t), t, 5 + 0.3 * t]))
-    o = np.argsort(uv[:, 1])
-    u = np.interp(np.arange(HEIGHT, dtype=np.float64), uv[o, 1], uv[o, 0], left=np.nan,
-                  right=np.nan)
-    u[(u < 15) | (u > WIDTH - 15)] = np.nan
+    u = _true_centres(cam)
     img = stripe_image(HEIGHT, WIDTH, u, sigma=width, amplitude=1.0, noise=noise, rng=rng)
     return triangulate(find_laser_line(img, baseline="flat"), cam, PLANE, TurntableAxis(), 0.0)
 
@@ -398,12 +400,7 @@ def test_sigma_deciles_predict_the_error():
 def _rendered_frame(angle_deg, noise, width, seed):
     """The line of ``_stripe_errors``, one frame: (true centre per row, profiled LaserLine)."""
     cam = _camera(angle_deg)
-    t = np.linspace(-200, 200, 2001)
-    uv = cam.project(np.column_stack([np.zeros_like(t), t, 5 + 0.3 * t]))
-    o = np.argsort(uv[:, 1])
-    u = np.interp(np.arange(HEIGHT, dtype=np.float64), uv[o, 1], uv[o, 0], left=np.nan,
-                  right=np.nan)
-    u[(u < 15) | (u > WIDTH - 15)] = np.nan
+    u = _true_centres(cam)
     img = stripe_image(HEIGHT, WIDTH, u, sigma=width, amplitude=1.0, noise=noise,
                        rng=np.random.default_rng(seed))
     return u, find_laser_line(img, baseline="flat")
