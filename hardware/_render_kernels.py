@@ -427,8 +427,8 @@ def _encode_lut(lut, lin):
 
 
 @nb.njit(**NUMBA_FLAGS)
-def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_light, lut, sd_lut,
-                face_area, window, width, pixels, level, sd):
+def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_light, lut, code_sd,
+                sd_lut, face_area, window, width, pixels, level, sd):
     """Noise-free colour of the output pixels that show the object, and its sensor noise σ.
 
     Per-vertex albedo, interpolated perspective-correctly at each pixel's exact undistorted
@@ -436,8 +436,13 @@ def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_ligh
     output pixel (-1 outside); fid_flat (H*W,) i4 face drawn per buffer pixel (-1: none); bu, bv
     (h*w,) f8 the exact undistorted buffer position of each output pixel; uv (n, 2) f8 vertex
     projections into the buffer, inv_depth (n,) f8 their 1 / depth; faces (m, 3) i4; albedo (n,
-    3) f8 linear RGB; face_light (m,) f8 linear light factor; lut: :func:`_encode_lut`'s table;
-    sd_lut (L,) f4 noise σ for a signal of i DN (clamped at L - 1); face_area (m, 2) f8 scratch
+    3) f8 linear RGB; face_light (m,) f8 linear light factor; lut: :func:`_encode_lut`'s table,
+    which encodes the red channel (the laser's: the profiler reads it, so it is encoded as
+    finely as the geometry asks); code_sd (N + 1, 2) f4: the green and blue channels' table,
+    the code value and its noise σ of linear ``(i + 0.5) / N`` in row i (within 0.03 code
+    values of the exact curve for N = 65536, one look-up where the red takes an interpolation
+    and a second look-up for σ); sd_lut (L,) f4 noise σ for a signal of i DN (clamped at
+    L - 1); face_area (m, 2) f8 scratch
     (each face's doubled signed area in the buffer and its inverse, once per face rather than
     once per pixel); window (4,) i8 ``row0, row1, col0, col1``: the half-open block of output
     pixels (of an image ``width`` wide) outside which no pixel can show the object (the rest
@@ -451,6 +456,7 @@ def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_ligh
     the laser-off and the laser-on frame of that position both need it.
     """
     top = sd_lut.shape[0] - 1
+    n_codes = np.float64(code_sd.shape[0] - 1)
     for f in range(faces.shape[0]):
         i0 = faces[f, 0]
         i1 = faces[f, 1]
@@ -491,11 +497,15 @@ def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_ligh
             q2 = max(w2, 0.0) * inv_depth[i2]
             e = face_light[f] / (q0 + q1 + q2)
             pixels[k] = p
-            for ch in range(3):
+            a = q0 * albedo[i0, 0] + q1 * albedo[i1, 0] + q2 * albedo[i2, 0]
+            v = np.float32(_encode_lut(lut, a * e))
+            level[k, 0] = v
+            sd[k, 0] = sd_lut[min(max(int(v), 0), top)]
+            for ch in range(1, 3):
                 a = q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]
-                v = np.float32(_encode_lut(lut, a * e))
-                level[k, ch] = v
-                sd[k, ch] = sd_lut[min(max(int(v), 0), top)]
+                row = int(min(max(a * e * n_codes, 0.0), n_codes))
+                level[k, ch] = code_sd[row, 0]
+                sd[k, ch] = code_sd[row, 1]
             k += 1
     return k
 
@@ -508,12 +518,24 @@ def _to_code(val, full_scale):
     return np.uint8(int(v + 0.5))
 
 
+# The two loops below differ in their stride alone, and it is written into each as a literal:
+# with a stride passed as an argument LLVM does not vectorise them, and they took 5 times
+# (stride 1) and 3 times (stride 3) as long (1280 x 960 x 3 values: 9.1 ms against 1.8 ms).
+
 @nb.njit(**NUMBA_FLAGS)
-def _noisy_constant(value, sd, noise, stride, full_scale, out):
-    """out[t] = ``value`` plus ``sd`` times noise[stride t], saturated and rounded (a plain loop
-    over one straight run of the noise table, so that it is vectorised)."""
+def _noisy_constant(value, sd, noise, full_scale, out):
+    """out[t] = ``value`` plus ``sd`` times noise[t], saturated and rounded (a plain loop over
+    one straight run of the noise table, so that it is vectorised)."""
     for t in range(out.shape[0]):
-        out[t] = _to_code(value + sd * noise[stride * t], full_scale)
+        out[t] = _to_code(value + sd * noise[t], full_scale)
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _noisy_constant_every_third(value, sd, noise, full_scale, out):
+    """:func:`_noisy_constant` reading every third noise value, noise[3 t] (the red channel's
+    noise of consecutive pixels)."""
+    for t in range(out.shape[0]):
+        out[t] = _to_code(value + sd * noise[3 * t], full_scale)
 
 
 @nb.njit(**NUMBA_FLAGS)
@@ -546,13 +568,12 @@ def _compose_rgb(background, pixels, level, sd, stripe, stripe_lo, stripe_hi, us
         j = (offset + i) & mask
         run = min(n - i, size - j)
         if channels == 3:
-            # strides typed int64, not literals: one compile of _noisy_constant for both
-            _noisy_constant(bg, sd_bg, noise[j:j + run], np.int64(1), fs, out[i:i + run])
+            _noisy_constant(bg, sd_bg, noise[j:j + run], fs, out[i:i + run])
         else:                                 # the red values: every third noise value
             first = (i + 2) // 3              # the first pixel whose red noise lies in this run
             last = (i + run + 2) // 3
             start = j + 3 * first - i
-            _noisy_constant(bg, sd_bg, noise[start:], np.int64(3), fs, out[first:last])
+            _noisy_constant_every_third(bg, sd_bg, noise[start:], fs, out[first:last])
         i += run
     for k in range(pixels.shape[0]):
         p = pixels[k]

@@ -66,11 +66,16 @@ from .protocols import Rig, RigCalibration
 
 __all__ = ["RigGeometry", "RenderSettings", "VirtualScene", "VirtualCamera", "VirtualLaser",
            "VirtualLight", "VirtualTurntable", "VirtualRig", "virtual_rig", "object_fingerprint",
-           "MAX_IMAGE_SIDE", "SRGB_LUT_SIZE"]
+           "MAX_IMAGE_SIDE", "SRGB_LUT_SIZE", "CODE_TABLE_SIZE"]
 
-#: Entries of the table that sRGB-encodes the colour ambient image (linear interpolation
-#: between them is within 0.01 code values of the exact curve).
+#: Entries of the table that sRGB-encodes the red channel of the colour ambient image (linear
+#: interpolation between them is within 0.01 code values of the exact curve).
 SRGB_LUT_SIZE = 4096
+
+#: Rows of the table that encodes the green and blue channels: the code of the midpoint of
+#: each of this many equal steps of linear light, read without interpolation (within 0.03
+#: code values of the exact curve, whose steepest slope is 12.92 * 255 codes per unit).
+CODE_TABLE_SIZE = 65536
 
 @dataclass(frozen=True)
 class RigGeometry:
@@ -293,6 +298,10 @@ class VirtualScene:
         levels = np.arange(1024, dtype=np.float64) + 0.5
         self._sd_lut = np.sqrt(self.settings.read_noise ** 2 + self.settings.shot_gain * levels).astype(np.float32)
         self._srgb_lut = 255.0 * linear_to_srgb(np.linspace(0.0, 1.0, SRGB_LUT_SIZE + 1))
+        self._code_sd = self._code_table()
+        # per (camera, lit): the object pixels' buffers, reused from one platform position to
+        # the next (a new allocation each time costs more than the kernel's green and blue)
+        self._rgb_buffers = {}
         s = self.settings
         self._lit_gain = float(srgb_to_linear(min(s.color_pass_level / s.full_scale, 1.0))
                                / max(float(srgb_to_linear(min(s.ambient / s.full_scale, 1.0))), 1e-12))
@@ -439,26 +448,42 @@ class VirtualScene:
         self._cam_cache[index] = out
         return out
 
-    def _object_rgb(self, index: int, cs: dict, gain: float):
+    def _code_table(self) -> np.ndarray:
+        """(CODE_TABLE_SIZE + 1, 2) float32: per row i the sRGB code value of linear
+        ``(i + 0.5) / CODE_TABLE_SIZE`` (the last row: of 1, saturation) and its noise σ."""
+        n = CODE_TABLE_SIZE
+        lin = np.append((np.arange(n) + 0.5) / n, 1.0)
+        code = (255.0 * linear_to_srgb(lin)).astype(np.float32)
+        top = self._sd_lut.shape[0] - 1
+        sd = self._sd_lut[np.clip(code.astype(np.int64), 0, top)]
+        return np.ascontiguousarray(np.stack([code, sd], axis=1))
+
+    def _object_rgb(self, index: int, cs: dict, gain: float, lit: bool = False):
         """The noise-free colour of the pixels of camera ``index`` that show the object, under
         the room light times ``gain``: their flat indices (k,) int32 (increasing), (k, 3)
         float32 code values and (k, 3) float32 noise σ (the rest of the frame is the background
-        level)."""
+        level).
+
+        The arrays are views of buffers kept per (camera, ``lit``) and overwritten at the next
+        platform position: only the camera state of the current position holds them.
+        """
         cam, rm = self.cameras[index], self._remaps[index]
-        n_px = cam.height * cam.width
-        # sized for a frame full of object; only the k rows written are ever touched
-        pixels = np.empty(n_px, dtype=np.int32)
-        level = np.empty((n_px, 3), dtype=np.float32)
-        sd = np.empty((n_px, 3), dtype=np.float32)
+        window = self._object_window(index, cs)
+        # no more object pixels than the window has pixels
+        need = max(int((window[1] - window[0]) * (window[3] - window[2])), 1)
+        buffers = self._rgb_buffers.get((index, lit))
+        if buffers is None or buffers[0].shape[0] < need:
+            buffers = (np.empty(need, dtype=np.int32), np.empty((need, 3), dtype=np.float32),
+                       np.empty((need, 3), dtype=np.float32))
+            self._rgb_buffers[(index, lit)] = buffers
+        pixels, level, sd = buffers
         with np.errstate(divide="ignore"):
             inv_depth = 1.0 / cs["depth"]
         k = _object_rgb(rm["remap"], cs["fid"].ravel(), rm["bu"], rm["bv"], cs["uv"], inv_depth,
                         self.faces, self.albedo, np.ascontiguousarray(cs["light"] * gain),
-                        self._srgb_lut, self._sd_lut, np.empty((self.faces.shape[0], 2)),
-                        self._object_window(index, cs), cam.width, pixels, level, sd)
-        # copies: the scratch is sized for a frame full of object and would stay alive in the
-        # cached state of every camera (about 34 MB at 1280 x 960, against ~6 MB for the object)
-        return pixels[:k].copy(), level[:k].copy(), sd[:k].copy()
+                        self._srgb_lut, self._code_sd, self._sd_lut,
+                        np.empty((self.faces.shape[0], 2)), window, cam.width, pixels, level, sd)
+        return pixels[:k], level[:k], sd[:k]
 
     def _object_window(self, index: int, cs: dict) -> np.ndarray:
         """``(row0, row1, col0, col1)`` int64: the half-open block of camera ``index``'s output
@@ -564,7 +589,7 @@ class VirtualScene:
         t0 = time.perf_counter()
         if lit:
             if "ambient_lit" not in cs:
-                cs["ambient_lit"] = self._object_rgb(index, cs, self._lit_gain)
+                cs["ambient_lit"] = self._object_rgb(index, cs, self._lit_gain, lit=True)
                 self.times.ambient += time.perf_counter() - t0
                 t0 = time.perf_counter()
             pixels, level, sd = cs["ambient_lit"]

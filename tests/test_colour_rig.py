@@ -12,7 +12,7 @@ from bpa.colour import delta_e_2000, linear_to_lab, linear_to_srgb, srgb_to_lab
 from hardware import place_object, scan, virtual_rig
 from hardware._render_kernels import _compose_rgb
 from hardware.objects import pencil_holder, procedural_albedo
-from hardware.virtual import RenderSettings, RigGeometry, VirtualScene
+from hardware.virtual import CODE_TABLE_SIZE, RenderSettings, RigGeometry, VirtualScene
 from triangulation import sample_colors
 
 GEOMETRY = RigGeometry(width=480, height=360)
@@ -263,6 +263,10 @@ def _reference_frame(scene, index, angle, laser_on, lit=False, channels=3):
     xs = np.clip(lin, 0.0, 1.0) * n
     k = np.minimum(xs.astype(np.int64), n - 1)
     code = np.where(lin >= 1.0, lut[n], np.where(lin > 0.0, lut[k] + (xs - k) * (lut[k + 1] - lut[k]), lut[0]))
+    # green and blue: the code of the midpoint of the table's step of linear light
+    rows = np.clip(lin[:, 1:] * CODE_TABLE_SIZE, 0.0, CODE_TABLE_SIZE).astype(np.int64)
+    mid = np.where(rows < CODE_TABLE_SIZE, (rows + 0.5) / CODE_TABLE_SIZE, 1.0)
+    code[:, 1:] = (255.0 * linear_to_srgb(mid)).astype(np.float32)
     ambient = np.full((cam.height * cam.width, 3), np.float32(s.background), np.float32)
     ambient[obj] = code.astype(np.float32)
     if laser_on:
@@ -320,3 +324,31 @@ def test_colour_frame_noise_wraps_round_the_table(placed):
         ref = np.floor(np.clip(val.astype(np.float64), 0.0, 255.0) + 0.5).astype(np.uint8)
         assert np.array_equal(frames[3], ref.ravel()), offset
         assert np.array_equal(frames[1], ref[:, 0]), offset
+
+
+def test_green_and_blue_table_is_within_three_hundredths_of_a_code(quiet_scene):
+    """The green and blue channels' code table against the exact sRGB curve, over the whole
+    range and densely where the curve is steepest (near black)."""
+    rng = np.random.default_rng(3)
+    lin = np.concatenate([rng.random(20000), 0.01 * rng.random(20000), [0.0, 1e-9, 0.5, 1.0]])
+    rows = np.clip(lin * CODE_TABLE_SIZE, 0, CODE_TABLE_SIZE).astype(np.int64)
+    table = quiet_scene._code_sd
+    assert table.shape == (CODE_TABLE_SIZE + 1, 2) and table.dtype == np.float32
+    assert np.abs(table[rows, 0] - 255.0 * linear_to_srgb(lin)).max() < 0.03
+    top = len(quiet_scene._sd_lut) - 1
+    assert np.array_equal(table[:, 1], quiet_scene._sd_lut[np.clip(table[:, 0].astype(int), 0, top)])
+
+
+def test_reused_buffers_never_leak_one_position_into_another(placed):
+    """The object pixels' buffers are kept from one platform position to the next: frames
+    rendered after other positions, cameras and the lit pass are those of a fresh scene."""
+    scene = VirtualScene(placed.mesh, GEOMETRY, RenderSettings(), albedo=placed.albedo)
+    first = {(i, lit): scene.render(i, 0.4, False, lit=lit) for i in (0, 1) for lit in (False, True)}
+    for angle in (2.0, 5.1):
+        for i in (1, 0):
+            scene.render(i, angle, True)
+            scene.render(i, angle, False, lit=True)
+    for (i, lit), frame in first.items():
+        assert np.array_equal(scene.render(i, 0.4, False, lit=lit), frame), (i, lit)
+        fresh = VirtualScene(placed.mesh, GEOMETRY, RenderSettings(), albedo=placed.albedo)
+        assert np.array_equal(fresh.render(i, 0.4, False, lit=lit), frame), (i, lit)
