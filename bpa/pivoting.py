@@ -19,6 +19,7 @@ import numba as nb
 import numpy as np
 
 from bpa import _kernels as K
+from bpa import _seam_kernels as S
 from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import (bounds, build_grid, distinct_rows, extent_warning, grid_dims,
@@ -48,63 +49,118 @@ _LATER_FACES_PER_POINT = 0.25
 _MIN_SLAB_POINTS = 100_000
 
 
-@nb.njit(**NUMBA_OPTS)
-def _move_down(rows, src, dst, count, next_offset):
-    """rows[dst:dst+count] = rows[src:src+count] with dst <= src (a forward copy, no temporary),
-    adding ``next_offset`` to the HE_NEXT column when it is >= 0 (pass -1 for faces)."""
-    for i in range(count):
-        for j in range(rows.shape[1]):
-            rows[dst + i, j] = rows[src + i, j]
-        if next_offset >= 0 and rows[dst + i, K.HE_NEXT] >= 0:
-            rows[dst + i, K.HE_NEXT] += next_offset
+class _Rows:
+    """Where the rows of a front live when slab threads write into regions of its arrays.
 
-
-@nb.njit(**NUMBA_OPTS)
-def _caller_indices(faces, nf, order):
-    """(nf, 3) int64 faces in the caller's vertex numbering. ``order[faces[:nf]]`` in NumPy first
-    widens the int32 indices to an int64 copy: at 20 M points 0.9 GB of fresh memory more."""
-    out = np.empty((nf, 3), dtype=np.int64)
-    for i in range(nf):
-        for k in range(3):
-            out[i, k] = order[faces[i, k]]
-    return out
-
-
-def _merge(fronts, slab_points, regions):
-    """One front from the slab threads' fronts, in place where they still live in their regions.
-
-    Each thread started in its own region of one shared faces and one shared half-edge array;
-    the regions are closed up (each moved down onto the end of the previous one, its half-edge
-    links renumbered) so that no copy of the whole front is made: at 20 M points that copy was
-    2.8 GB of fresh memory. A thread that outgrew its region has a private array, copied in.
+    ``he`` and ``faces``: the live (first, end) row ranges, in the order the passes made them
+    (the order a closed-up front would have them in, so that every pass over the rows takes
+    them in the same order as before the regions stayed in place); the rows between them were
+    never written and are never read. ``room``: per slab, the (first, end) half-edge and face
+    rows its thread appends to in a later pass; the last slab's room reaches the end of the
+    arrays, and the serial stitch appends there too.
     """
-    faces_all, he_all, face_off = regions
+
+    __slots__ = ("he", "faces", "room")
+
+    def __init__(self, he, faces, room):
+        self.he, self.faces, self.room = he, faces, room
+
+    @classmethod
+    def whole(cls, f, slabs=1):
+        """One range: the rows of a front made in one piece; all room at its end, the last
+        slab's."""
+        n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
+        empty = (n_he, n_he, n_faces, n_faces)
+        return cls([(0, n_he)], [(0, n_faces)],
+                   [empty] * (slabs - 1) + [(n_he, f.he.shape[0], n_faces, f.faces.shape[0])])
+
+    def bounds(self, which):
+        """(first rows (r,) int64, end rows (r,) int64) of the ``"he"`` or ``"faces"`` ranges."""
+        ranges = np.asarray(getattr(self, which), dtype=np.int64).reshape(-1, 2)
+        return np.ascontiguousarray(ranges[:, 0]), np.ascontiguousarray(ranges[:, 1])
+
+    def faces_made(self):
+        return sum(hi - lo for lo, hi in self.faces)
+
+    def append(self, w, f):
+        """Take the rows slab ``w``'s thread (or the stitch, the last slab's room) appended to
+        its room up to ``f``'s counts as the next ranges; its room then starts after them."""
+        he_lo, he_hi, face_lo, face_hi = self.room[w]
+        n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
+        _extend(self.he, he_lo, n_he)
+        _extend(self.faces, face_lo, n_faces)
+        if w == len(self.room) - 1:   # the arrays may have grown (the stitch)
+            he_hi, face_hi = f.he.shape[0], f.faces.shape[0]
+        self.room[w] = (n_he, he_hi, n_faces, face_hi)
+
+
+def _extend(ranges, lo, hi):
+    """Add rows ``lo`` to ``hi`` after the last of ``ranges``, into it when they continue it."""
+    if hi <= lo:
+        return
+    if ranges and ranges[-1][1] == lo:
+        ranges[-1] = (ranges[-1][0], hi)
+    else:
+        ranges.append((lo, hi))
+
+
+def _on_ranges(f, ranges, kernel, he=None):
+    """Call ``kernel(sub)`` on the front ``sub`` of each range (first, end) of the half-edge
+    rows ``he`` (default ``f.he``; a slab thread's ``f.he`` ends at its room, the rows of the
+    earlier passes may lie beyond it), in order: ``sub.he`` is that range, with a scratch
+    queue; what it queued then goes to the end of ``f``'s queue, renumbered, as if ``kernel``
+    had gone through the ranges as one array. For :func:`bpa._kernels.reactivate` and
+    :func:`bpa._kernels.thaw`, which visit every row up to ``sc[SC_NHE]``. Returns ``f`` (a
+    grown copy when its queue was full)."""
+    he = f.he if he is None else he
+    for lo, hi in ranges:
+        if hi <= lo:
+            continue
+        sc = np.zeros(K.NSC, np.int64)
+        sc[K.SC_NHE] = hi - lo
+        sub = f._replace(he=he[lo:hi], queue=np.empty(hi - lo + 1, np.int32), sc=sc)
+        kernel(sub)
+        count = int(sc[K.SC_QCOUNT])
+        if count == 0:
+            continue
+        f = grown(f, queue_room=count + 3)
+        q, head, n = f.queue, int(f.sc[K.SC_QHEAD]), int(f.sc[K.SC_QCOUNT])
+        q[(head + n + np.arange(count)) % q.shape[0]] = sub.queue[:count] + lo
+        f.sc[K.SC_QCOUNT] = n + count
+    return f
+
+
+def _front_edges(f, rows):
+    """Half-edges of ``f`` that are not interior (the boundary of the mesh so far)."""
+    return sum(int(K.count_front(f.he[lo:hi], hi - lo)) for lo, hi in rows.he)
+
+
+def _merge(fronts, bases, slab_points):
+    """One front, copied together, from slab threads' fronts of which at least one outgrew
+    its region (the others' rows are still in their regions of the shared arrays).
+
+    Thread w's rows are the first of its ``he`` and ``faces``; its chain links and its
+    vertices' chain heads number them from ``bases[w]`` (0 for a private array, its region's
+    first row in the shared array for a thread whose rows stayed in place).
+    """
     n_he = [int(f.sc[K.SC_NHE]) for f in fronts]
     n_faces = [int(f.sc[K.SC_NFACES]) for f in fronts]
     total_he, total_faces = sum(n_he), sum(n_faces)
-    in_place = all(f.he.base is he_all and f.faces.base is faces_all for f in fronts)
     spare = max(1024, total_faces // 20)
-    if in_place and faces_all.shape[0] - total_faces >= spare:
-        faces, he = faces_all, he_all
-    else:
-        faces = np.empty((total_faces + spare, 3), np.int32)
-        he = np.empty((total_he + 3 * spare, 5), np.int32)
-        in_place = False
+    faces = np.empty((total_faces + spare, 3), np.int32)
+    he = np.empty((total_he + 3 * spare, 5), np.int32)
     v_head = fronts[0].v_head
     pos_he = pos_f = 0
     for w, f in enumerate(fronts):
-        if in_place and w > 0:   # the first region is in place already
-            _move_down(he, 3 * face_off[w], pos_he, n_he[w], pos_he)
-            _move_down(faces, face_off[w], pos_f, n_faces[w], -1)
-        else:
-            part = he[pos_he:pos_he + n_he[w]]
-            part[:] = f.he[: n_he[w]]
-            nxt = part[:, K.HE_NEXT]
-            nxt[nxt >= 0] += pos_he
-            faces[pos_f:pos_f + n_faces[w]] = f.faces[: n_faces[w]]
+        b = bases[w]
+        part = he[pos_he:pos_he + n_he[w]]
+        part[:] = f.he[:n_he[w]]
+        nxt = part[:, K.HE_NEXT]
+        nxt[nxt >= 0] += pos_he - b
+        faces[pos_f:pos_f + n_faces[w]] = f.faces[:n_faces[w]]
         lo, hi = slab_points[w]
         heads = v_head[lo:hi]
-        heads[heads >= 0] += pos_he
+        heads[heads >= 0] += pos_he - b
         pos_he += n_he[w]
         pos_f += n_faces[w]
     frozen = int((he[:total_he, K.HE_STATE] == K.FROZEN).sum())
@@ -112,10 +168,36 @@ def _merge(fronts, slab_points, regions):
     sc[K.SC_NHE] = total_he
     sc[K.SC_NFACES] = total_faces
     first = fronts[0]
-    return K.Front(faces=faces, queue=np.empty(frozen + 4096, np.int32),
-                   v_head=v_head, v_used=first.v_used, sc=sc,
-                   counters=np.sum([f.counters for f in fronts], axis=0),
-                   nb_ids=first.nb_ids, nb_d2=first.nb_d2, he=he)
+    f = K.Front(faces=faces, queue=np.empty(frozen + 4096, np.int32),
+                v_head=v_head, v_used=first.v_used, sc=sc,
+                counters=np.sum([f.counters for f in fronts], axis=0),
+                nb_ids=first.nb_ids, nb_d2=first.nb_d2, he=he)
+    K.thaw(f)
+    return f, _Rows.whole(f, len(fronts))
+
+
+def _in_place(fronts, frozen, regions):
+    """One front over the shared arrays from slab threads whose rows all stayed in their
+    regions (numbered as rows of the whole arrays), nothing moved; their FROZEN rows
+    ``frozen`` (a (k,) int64 array per thread) queued, thread by thread."""
+    faces_all, he_all, face_off = regions
+    he_ranges, face_ranges, room = [], [], []
+    for w, f in enumerate(fronts):
+        a, b = int(face_off[w]), int(face_off[w + 1])
+        n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
+        he_ranges.append((3 * a, 3 * a + n_he))
+        face_ranges.append((a, a + n_faces))
+        room.append((3 * a + n_he, 3 * b, a + n_faces, b))
+    frozen = np.concatenate(frozen)
+    sc = np.zeros(K.NSC, np.int64)
+    sc[K.SC_NHE], sc[K.SC_NFACES] = room[-1][0], room[-1][2]
+    first = fronts[0]
+    f = K.Front(faces=faces_all, he=he_all, queue=np.empty(len(frozen) + 4096, np.int32),
+                v_head=first.v_head, v_used=first.v_used, sc=sc,
+                counters=np.sum([f.counters for f in fronts], axis=0),
+                nb_ids=first.nb_ids, nb_d2=first.nb_d2)
+    S.queue_rows(f, frozen)
+    return f, _Rows(he_ranges, face_ranges, room)
 
 
 def _slab_owners(grid, slabs):
@@ -132,8 +214,9 @@ def _slab_owners(grid, slabs):
 
 def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
     """The first radius: slabs in threads side by side, then the stitch across their seams
-    (laps ``clock`` for ``pivot_and_seed`` and ``seams``). Returns the front, the slab of each
-    point and the [(first, end)] point range of each slab."""
+    (laps ``clock`` for ``pivot_and_seed`` and ``seams``). Returns the front, where its rows
+    lie (:class:`_Rows`), the slab of each point and the [(first, end)] point range of each
+    slab."""
     n = len(pts)
     v_head = np.full(n, -1, np.int32)
     v_used = np.zeros(n, np.bool_)
@@ -143,9 +226,9 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
         f = new_front(v_head, v_used, n)
         f = run(f, pts, nrm, rho, grid, owner, -1, 0, slabs[0][1], progress)
         clock.lap("pivot_and_seed")
-        return f, owner, slab_points
+        return f, _Rows.whole(f), owner, slab_points
     # one faces and one half-edge array, a region per thread (untouched capacity costs no
-    # memory), so that the merge can close the regions up in place instead of copying
+    # memory); the regions stay where they are, so that no row is moved onto fresh memory
     caps = [int(_REGION_FACES_PER_POINT * (p1 - p0)) + 1024 for p0, p1 in slab_points]
     face_off = np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
     faces_all = np.empty((int(face_off[-1]), 3), np.int32)
@@ -155,18 +238,28 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
         f = new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
         a, b = int(face_off[w]), int(face_off[w + 1])
         f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
-        return run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
+        f = run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
+        if f.he.base is not he_all or f.faces.base is not faces_all:
+            return f, 0, None   # it outgrew its region into private arrays
+        # in its thread, not after the join: number the rows as rows of the whole arrays
+        n_he = int(f.sc[K.SC_NHE])
+        S.to_absolute(f.he, n_he, 3 * a, v_head, slab_points[w][0], slab_points[w][1])
+        return f, 3 * a, S.frozen_rows(he_all, 3 * a, 3 * a + n_he)
 
     tick = _locked(progress)
-    fronts = side_by_side(front, len(slabs))
+    done = side_by_side(front, len(slabs))
     clock.lap("pivot_and_seed")
-    f = _merge(fronts, slab_points, (faces_all, he_all, face_off))
+    fronts = [d[0] for d in done]
+    if all(d[2] is not None for d in done):
+        f, rows = _in_place(fronts, [d[2] for d in done], (faces_all, he_all, face_off))
+    else:
+        f, rows = _merge(fronts, [d[1] for d in done], slab_points)
     del faces_all, he_all
-    K.thaw(f)
     ncells = len(grid.cell_start) - 1
     f = run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress)
+    rows.append(len(slabs) - 1, f)
     clock.lap("seams")
-    return f, owner, slab_points
+    return f, rows, owner, slab_points
 
 
 def _locked(progress):
@@ -182,100 +275,80 @@ def _locked(progress):
     return tick
 
 
-@nb.njit(**NUMBA_OPTS)
-def _close_up(he, faces, v_head, he_src, he_dst, he_count, face_src, face_dst, face_count,
-              v_lo, v_hi):
-    """Move one thread's region of half-edges and faces down (``dst <= src``, a forward copy),
-    renumbering the links into it: the chain links of its rows and the chain heads of its
-    vertices ``v_lo`` to ``v_hi`` that point into the region (links to rows below the region,
-    the earlier passes' front, stay as they are)."""
-    shift = he_src - he_dst
-    for i in range(he_count):
-        for j in range(he.shape[1]):
-            he[he_dst + i, j] = he[he_src + i, j]
-        if he[he_dst + i, K.HE_NEXT] >= he_src:
-            he[he_dst + i, K.HE_NEXT] -= shift
-    for i in range(face_count):
-        for j in range(3):
-            faces[face_dst + i, j] = faces[face_src + i, j]
-    for v in range(v_lo, v_hi):
-        if v_head[v] >= he_src:
-            v_head[v] -= shift
-
-
-def _regions_beyond(f, slab_points):
-    """(faces, he, faces room per slab) for the threads of a later pass: the front's own arrays
-    when the room they have left beyond its rows (untouched capacity of the first pass's
-    regions) gives every slab at least :data:`_LATER_FACES_PER_POINT`, split in proportion to
-    the slabs' points; otherwise copies with room for :data:`_REGION_FACES_PER_POINT` a point
-    (fresh memory is slow to touch here, so the copy is the exception)."""
-    n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
+def _with_room(f, rows, slab_points):
+    """A front whose every slab has room for :data:`_LATER_FACES_PER_POINT` faces a point of
+    its own: ``f`` itself (the untouched capacity of the first pass's regions), or, when a
+    slab's room is short, ``f`` with its live rows compacted into new arrays with regions of
+    :data:`_REGION_FACES_PER_POINT` a point beyond them (fresh memory is slow to touch here,
+    so the copy is the exception); ``rows`` is updated to match."""
     points = [p1 - p0 for p0, p1 in slab_points]
-    room = min(f.faces.shape[0] - n_faces, (f.he.shape[0] - n_he) // 3)
-    if room >= _LATER_FACES_PER_POINT * sum(points) + 1024 * len(points):
-        return f.faces, f.he, [room * p // sum(points) for p in points]
+    if all(min(r[3] - r[2], (r[1] - r[0]) // 3) >= _LATER_FACES_PER_POINT * p + 1024
+           for r, p in zip(rows.room, points)):
+        return f
+    n_he = sum(hi - lo for lo, hi in rows.he)
+    n_faces = rows.faces_made()
     caps = [int(_REGION_FACES_PER_POINT * p) + 1024 for p in points]
     faces = np.empty((n_faces + sum(caps), 3), np.int32)
     he = np.empty((n_he + 3 * sum(caps), 5), np.int32)
-    faces[:n_faces] = f.faces[:n_faces]
-    he[:n_he] = f.he[:n_he]
-    return faces, he, caps
+    S.compact(f.he, f.faces, f.v_head, *rows.bounds("he"), *rows.bounds("faces"), he, faces)
+    face_off = n_faces + np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
+    he_off = n_he + 3 * (face_off - n_faces)
+    room = [(int(he_off[w]), int(he_off[w + 1]), int(face_off[w]), int(face_off[w + 1]))
+            for w in range(len(caps))]
+    sc = f.sc.copy()
+    sc[K.SC_NHE], sc[K.SC_NFACES] = n_he, n_faces
+    rows.he, rows.faces, rows.room = [(0, n_he)], [(0, n_faces)], room
+    return f._replace(faces=faces, he=he, sc=sc)
 
 
-def _later_pass(f, pts, nrm, rho, grid, owner, slab_points, progress):
+def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
     """A larger radius ρ in the slab threads side by side, then the serial stitch, as in the
-    first pass.
+    first pass; ``rows`` (:class:`_Rows`) says where ``f``'s rows lie and is updated.
 
     Each thread re-opens the boundary edges with both ends in its slab
     (:func:`bpa._kernels.reactivate`, into its own queue), pivots them and appends its faces
-    and half-edges to its own region beyond the front of the earlier passes; its chain links
-    may point into that front (its own vertices' rows). Edges a thread leaves when its region
-    is full are frozen. The regions are then closed up; the edges between two slabs are
-    re-opened, and the stitch continues them and every frozen edge, and looks for seeds
-    anywhere. Deterministic for a given number of slabs.
+    and half-edges to its slab's room; its chain links may point into the rows of the earlier
+    passes (its own vertices' rows). Edges a thread leaves when its room is full are frozen.
+    Then the edges between two slabs are re-opened, and the stitch continues them and every
+    frozen edge, and looks for seeds anywhere. Deterministic for a given number of slabs.
     """
-    n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
-    front_edges = int(K.count_front(f.he, n_he)) + 4096
-    faces, he, caps = _regions_beyond(f, slab_points)
-    face_off = n_faces + np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
-    he_off = n_he + 3 * (face_off - n_faces)
+    f = _with_room(f, rows, slab_points)
+    earlier = list(rows.he)
+    front_edges = _front_edges(f, rows) + 4096
     ncells = len(grid.cell_start) - 1
 
     def front(w):
+        he_lo, he_hi, face_lo, face_hi = rows.room[w]
         queue = np.empty(front_edges + (slab_points[w][1] - slab_points[w][0]) // 8, np.int32)
         sc = np.zeros(K.NSC, np.int64)
-        sc[K.SC_NHE], sc[K.SC_NFACES] = n_he, face_off[w]
-        fw = K.Front(faces=faces[:face_off[w + 1]], he=he[:he_off[w + 1]], queue=queue,
+        sc[K.SC_NHE], sc[K.SC_NFACES] = he_lo, face_lo
+        fw = K.Front(faces=f.faces[:face_hi], he=f.he[:he_hi], queue=queue,
                      v_head=f.v_head, v_used=f.v_used, sc=sc,
                      counters=np.zeros(K.NCOUNTERS, np.int64),
                      nb_ids=np.empty_like(f.nb_ids), nb_d2=np.empty_like(f.nb_d2))
-        K.reactivate(pts, rho, grid, fw, owner, w)   # the edges of rows 0 .. n_he
-        sc[K.SC_NHE] = he_off[w]
+        fw = _on_ranges(fw, earlier, lambda sub: K.reactivate(pts, rho, grid, sub, owner, w),
+                        he=f.he)
         fw = run(fw, pts, nrm, rho, grid, owner, w, 0, ncells, tick, grow=False)
-        left = fw.queue[(int(sc[K.SC_QHEAD]) + np.arange(int(sc[K.SC_QCOUNT]))) % len(queue)]
-        left = left[he[left, K.HE_STATE] == K.ACTIVE]
-        he[left, K.HE_STATE] = K.FROZEN   # a full region: the stitch continues them
+        left = fw.queue[(int(fw.sc[K.SC_QHEAD]) + np.arange(int(fw.sc[K.SC_QCOUNT])))
+                        % len(fw.queue)]
+        left = left[f.he[left, K.HE_STATE] == K.ACTIVE]
+        f.he[left, K.HE_STATE] = K.FROZEN   # a full room: the stitch continues them
         return fw
 
     tick = _locked(progress)
     fronts = side_by_side(front, len(slab_points))
-    he_end, face_end = n_he, n_faces
     for w, fw in enumerate(fronts):
-        count, fcount = int(fw.sc[K.SC_NHE] - he_off[w]), int(fw.sc[K.SC_NFACES] - face_off[w])
-        if he_end < he_off[w] and count:
-            _close_up(he, faces, f.v_head, int(he_off[w]), he_end, count, int(face_off[w]),
-                      face_end, fcount, slab_points[w][0], slab_points[w][1])
-        he_end += count
-        face_end += fcount
+        rows.append(w, fw)
     sc = np.zeros(K.NSC, np.int64)
-    sc[K.SC_NHE], sc[K.SC_NFACES] = he_end, face_end
+    sc[K.SC_NHE], sc[K.SC_NFACES] = fronts[-1].sc[K.SC_NHE], fronts[-1].sc[K.SC_NFACES]
     counters = f.counters + np.sum([fw.counters for fw in fronts], axis=0)
-    frozen = int((he[:he_end, K.HE_STATE] == K.FROZEN).sum())
-    f = f._replace(faces=faces, he=he, queue=np.empty(frozen + front_edges, np.int32), sc=sc,
-                   counters=counters)
-    K.reactivate(pts, rho, grid, f, owner, K.BETWEEN_SLABS)
-    K.thaw(f)
-    return run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress)
+    f = f._replace(queue=np.empty(front_edges, np.int32), sc=sc, counters=counters)
+    f = _on_ranges(f, rows.he, lambda sub: K.reactivate(pts, rho, grid, sub, owner,
+                                                         K.BETWEEN_SLABS))
+    f = _on_ranges(f, rows.he, K.thaw)
+    f = run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress)
+    rows.append(len(slab_points) - 1, f)
+    return f
 
 
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
@@ -539,18 +612,18 @@ def _reconstruct_distinct(pts, nrm, radii, rule, arg, spacing, clock, progress):
 
     bar, update = _progress_bar(progress, n)
     try:
-        f, order, faces_after_pass, used_workers = _in_memory(pts, local_origin(lo, hi), nrm,
+        f, rows, order, faces_after_pass, used_workers = _in_memory(pts, local_origin(lo, hi), nrm,
                                                               radii, arg.workers, update, clock)
     finally:
         if bar is not None:
             bar.close()
 
-    nf = int(f.sc[K.SC_NFACES])
-    faces = _caller_indices(f.faces, nf, order)
+    faces = S.caller_faces(f.faces, *rows.bounds("faces"), order)
+    nf = len(faces)
     per_radius = np.diff(np.concatenate(([0], faces_after_pass)))
     face_radius = np.repeat(np.asarray(radii, dtype=np.float64), per_radius)
     stats = ReconstructionStats(
-        radii=radii, radius_rule=rule, boundary_edge_count=int(K.count_front(f.he, f.sc[K.SC_NHE])),
+        radii=radii, radius_rule=rule, boundary_edge_count=_front_edges(f, rows),
         timings=clock.timings, faces_per_radius=tuple(int(x) for x in per_radius),
         workers=used_workers, seam_pivots=int(f.counters[K.C_FROZEN]),
         **counter_fields(f.counters),
@@ -645,8 +718,8 @@ def _radii(pts, radii, radius_factor):
 
 
 def _in_memory(pts, origin, nrm, radii, workers, update, clock):
-    """All radius passes on the whole cloud: (front, internal order, faces after each pass,
-    threads of the first pass). Laps ``clock`` for the phases ``local_origin``, ``grid``,
+    """All radius passes on the whole cloud: (front, where its rows lie (:class:`_Rows`),
+    internal order, faces after each pass, threads of the first pass). Laps ``clock`` for the phases ``local_origin``, ``grid``,
     ``pivot_and_seed`` (the slab threads of the first radius), ``seams`` (their fronts
     merged and continued across the seams) and ``later_radii``.
     """
@@ -665,20 +738,21 @@ def _in_memory(pts, origin, nrm, radii, workers, update, clock):
     clock.lap("grid")
 
     faces_after_pass = []
-    f, owner, slab_points = _first_pass(P, N, radii[0], grid, slab_cells, update, clock)
-    faces_after_pass.append(int(f.sc[K.SC_NFACES]))
+    f, rows, owner, slab_points = _first_pass(P, N, radii[0], grid, slab_cells, update, clock)
+    faces_after_pass.append(rows.faces_made())
     for rho in radii[1:]:
         grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm, threads=workers)
         clock.lap("grid")
         if len(slab_points) > 1:
-            f = _later_pass(f, P, N, rho, grid, owner, slab_points, update)
+            f = _later_pass(f, rows, P, N, rho, grid, owner, slab_points, update)
         else:
             f = grown(f, queue_room=int(f.sc[K.SC_NHE]) + 3)
             K.reactivate(P, rho, grid, f, owner, -1)
             f = run(f, P, N, rho, grid, owner, -1, 0, len(grid.cell_start) - 1, update)
-        faces_after_pass.append(int(f.sc[K.SC_NFACES]))
+            rows = _Rows.whole(f)
+        faces_after_pass.append(rows.faces_made())
         clock.lap("later_radii")
-    return f, order, faces_after_pass, len(slab_points)
+    return f, rows, order, faces_after_pass, len(slab_points)
 
 
 def _why_empty(pts, radii, spacing):

@@ -1,0 +1,120 @@
+"""Numba kernels for a front whose rows lie in several ranges of its arrays (the slab threads).
+
+The slab threads of :mod:`bpa.pivoting` write their faces and half-edges into their own
+regions of one shared faces and one shared half-edge array, and leave them there: closing the
+regions up moved the second thread's rows (2.1 M half-edges of five merged scans at 1 M points)
+onto the first region's untouched capacity, whose first touches made it the largest serial
+cost of two threads (0.1-0.45 s of CPU against 2.2 s per thread). A front then lives in a list
+of live row ranges, taken in the order the passes made them (the order the closed-up front
+had), with unused, never-touched rows between them that nothing reads. These kernels are the
+passes that need that list: they take the ranges as two (r,) int64 arrays of first and end
+rows.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from bpa import _kernels as K
+from bpa._config import NUMBA_OPTS
+
+__all__ = ["to_absolute", "frozen_rows", "queue_rows", "caller_faces", "compact"]
+
+
+@nb.njit(**NUMBA_OPTS)
+def to_absolute(he, count, offset, v_head, v_lo, v_hi):
+    """Add ``offset`` to the chain links of the first ``count`` rows of ``he`` ((E, 5) int32,
+    a thread's region, which numbered them from its own first row) and to the chain heads of
+    its vertices ``v_lo`` to ``v_hi``, so that they number rows of the whole array."""
+    if offset == 0:
+        return
+    for e in range(count):
+        if he[e, K.HE_NEXT] >= 0:
+            he[e, K.HE_NEXT] += offset
+    for v in range(v_lo, v_hi):
+        if v_head[v] >= 0:
+            v_head[v] += offset
+
+
+@nb.njit(**NUMBA_OPTS)
+def frozen_rows(he, lo, hi):
+    """(k,) int64: the rows ``lo`` to ``hi`` of ``he`` that are FROZEN, ascending."""
+    m = 0
+    for e in range(lo, hi):
+        if he[e, K.HE_STATE] == K.FROZEN:
+            m += 1
+    out = np.empty(m, dtype=np.int64)
+    m = 0
+    for e in range(lo, hi):
+        if he[e, K.HE_STATE] == K.FROZEN:
+            out[m] = e
+            m += 1
+    return out
+
+
+@nb.njit(**NUMBA_OPTS)
+def queue_rows(f, rows):
+    """Turn the half-edges ``rows`` ((k,) int64) of front ``f`` ACTIVE and queue them in that
+    order (the caller gives the queue room for k more)."""
+    for t in range(rows.shape[0]):
+        e = rows[t]
+        f.he[e, K.HE_STATE] = K.ACTIVE
+        K._push(e, f)
+
+
+@nb.njit(**NUMBA_OPTS)
+def caller_faces(faces, lo, hi, order):
+    """(m, 3) int64: the faces of the ranges ``lo[i]`` to ``hi[i]`` of ``faces`` ((F, 3) int32,
+    internal numbering), one range after the other, with each vertex ``v`` as ``order[v]``
+    (the caller's numbering). ``order[faces]`` in NumPy would first widen the int32 indices to
+    an int64 copy: at 20 M points 0.9 GB of fresh memory more."""
+    m = 0
+    for r in range(lo.shape[0]):
+        m += hi[r] - lo[r]
+    out = np.empty((m, 3), dtype=np.int64)
+    t = 0
+    for r in range(lo.shape[0]):
+        for i in range(lo[r], hi[r]):
+            for k in range(3):
+                out[t, k] = order[faces[i, k]]
+            t += 1
+    return out
+
+
+@nb.njit(**NUMBA_OPTS)
+def _renumbered(e, lo, hi, start):
+    """The new row of row ``e``: ``start[r] + e - lo[r]`` for the range r that holds it (the
+    ranges do not overlap; ``lo`` need not be sorted, there are few of them)."""
+    for r in range(lo.shape[0]):
+        if lo[r] <= e and e < hi[r]:
+            return start[r] + e - lo[r]
+    return np.int64(-1)   # not reached: links only point into live rows
+
+
+@nb.njit(**NUMBA_OPTS)
+def compact(he, faces, v_head, he_lo, he_hi, face_lo, face_hi, he_out, faces_out):
+    """Copy the live ranges of ``he`` and ``faces`` one after the other to the start of
+    ``he_out`` and ``faces_out`` (new arrays), renumbering the chain links and the chain heads
+    ``v_head`` (in place) for the new rows."""
+    start = np.empty(he_lo.shape[0], dtype=np.int64)
+    t = 0
+    for r in range(he_lo.shape[0]):
+        start[r] = t
+        t += he_hi[r] - he_lo[r]
+    for r in range(he_lo.shape[0]):
+        for e in range(he_lo[r], he_hi[r]):
+            d = start[r] + e - he_lo[r]
+            for j in range(5):
+                he_out[d, j] = he[e, j]
+            nxt = he[e, K.HE_NEXT]
+            if nxt >= 0:
+                he_out[d, K.HE_NEXT] = _renumbered(nxt, he_lo, he_hi, start)
+    for v in range(v_head.shape[0]):
+        if v_head[v] >= 0:
+            v_head[v] = _renumbered(v_head[v], he_lo, he_hi, start)
+    t = 0
+    for r in range(face_lo.shape[0]):
+        for i in range(face_lo[r], face_hi[r]):
+            for k in range(3):
+                faces_out[t, k] = faces[i, k]
+            t += 1
