@@ -16,9 +16,9 @@ import numba as nb
 import numpy as np
 
 from bpa import _kernels as K
-from bpa._config import NUMBA_OPTS
+from bpa._config import NUMBA_OPTS, SEED_MAX_NEIGHBOURS, SEED_TRIES_PER_CELL
 
-__all__ = ["to_absolute", "frozen_rows", "queue_rows", "caller_faces", "compact"]
+__all__ = ["to_absolute", "frozen_rows", "queue_rows", "caller_faces", "compact", "seed_cells"]
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -118,3 +118,71 @@ def compact(he, faces, v_head, he_lo, he_hi, face_lo, face_hi, he_out, faces_out
             for k in range(3):
                 faces_out[t, k] = faces[i, k]
             t += 1
+
+
+@nb.njit(**NUMBA_OPTS)
+def _seed_candidates(p, rho, g, v_used, cells):
+    """Unused points other than p within 2ρ of point p: the candidates of its seed search."""
+    lim = 4.0 * rho * rho
+    px, py, pz = g.points[p, 0], g.points[p, 1], g.points[p, 2]
+    ncell = K._cells_around(px, py, pz, np.int64(g.point_cell[p]), K.NO_CELL, g, cells)
+    m = 0
+    for t in range(ncell):
+        cell = cells[t]
+        for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
+            q = g.ids[s]
+            if q == p or v_used[q]:
+                continue
+            dx = g.points[s, 0] - px
+            dy = g.points[s, 1] - py
+            dz = g.points[s, 2] - pz
+            if dx * dx + dy * dy + dz * dz < lim:
+                m += 1
+    return m
+
+
+@nb.njit(**NUMBA_OPTS)
+def seed_cells(points, normals, rho, g, owner, v_used, c_lo, c_hi, scratch):
+    """(k,) int64: the cells ``c_lo`` to ``c_hi`` where the stitch's seed search may still
+    find a seed, in order; ``g`` numbers the points by position (``ids`` the identity).
+
+    The stitch searches every cell after the slab threads did (each its own cells) and
+    found nothing more in nearly all of them. A cell is left out when it fails now for
+    a reason that can only last: a point of it is used (points never become unused), or
+    each of the points the search would try (up to :data:`SEED_TRIES_PER_CELL`) has at most
+    :data:`SEED_MAX_NEIGHBOURS` unused neighbours within 2ρ and no seed among them. Later,
+    after more faces, its candidates are a subset of these, every pair of them failed now, and
+    the test of a pair (normals, ball, empty ball) depends on no state, so it fails again.
+    ``scratch``: ``nb_ids`` of the front the stitch will use (its length bounds the
+    candidates kept there).
+    """
+    center = np.empty(3)
+    cells = np.empty(27, dtype=np.int64)
+    nearest = np.empty(SEED_MAX_NEIGHBOURS, dtype=np.int64)
+    nb_ids = np.empty_like(scratch)
+    nb_d2 = np.empty(scratch.shape[0], dtype=np.float64)
+    keep = np.zeros(c_hi - c_lo, dtype=np.bool_)
+    for c in range(c_lo, c_hi):
+        s0, s1 = g.cell_start[c], g.cell_start[c + 1]
+        used = False
+        for s in range(s0, s1):
+            if v_used[g.ids[s]]:
+                used = True
+                break
+        if used:
+            continue
+        tries = 0
+        for s in range(s0, s1):
+            p = g.ids[s]
+            if _seed_candidates(p, rho, g, v_used, cells) > SEED_MAX_NEIGHBOURS:
+                keep[c - c_lo] = True   # the nearest 100 may change as points get used
+                break
+            ok, _, _ = K._try_seed(p, points, normals, rho, g, owner, np.int64(-1), v_used,
+                                   nb_ids, nb_d2, nearest, center, cells)
+            if ok:
+                keep[c - c_lo] = True
+                break
+            tries += 1
+            if tries >= SEED_TRIES_PER_CELL:
+                break
+    return c_lo + np.flatnonzero(keep)

@@ -255,11 +255,28 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
     else:
         f, rows = _merge(fronts, [d[1] for d in done], slab_points)
     del faces_all, he_all
-    ncells = len(grid.cell_start) - 1
-    f = run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress)
+    f = _stitch(f, pts, nrm, rho, grid, owner, len(slabs), progress)
     rows.append(len(slabs) - 1, f)
     clock.lap("seams")
     return f, rows, owner, slab_points
+
+
+def _stitch(f, pts, nrm, rho, grid, owner, threads, progress):
+    """The serial stitch after the slab threads: the queued edges, then a seed search anywhere;
+    the same front as ``run(f, ..., -1, 0, ncells, progress)``, but the cells where a seed can
+    still be found are picked out first by ``threads`` threads side by side
+    (:func:`bpa._seam_kernels.seed_cells`), and only those are searched, in order. (The
+    threads searched every cell of their slabs; on five merged scans at 1 M points the serial
+    search tried again the 780 points whose seeds had failed there: 0.05 s of one core.)"""
+    f = run(f, pts, nrm, rho, grid, owner, -1, 0, 0, progress)   # the queued edges first
+    ncells = len(grid.cell_start) - 1
+    cuts = [ncells * w // threads for w in range(threads + 1)]
+    cells = np.concatenate(side_by_side(
+        lambda w: S.seed_cells(pts, nrm, rho, grid, owner, f.v_used, cuts[w], cuts[w + 1],
+                               f.nb_ids), threads))
+    for c in cells:
+        f = run(f, pts, nrm, rho, grid, owner, -1, int(c), int(c) + 1, progress)
+    return f
 
 
 def _locked(progress):
@@ -346,7 +363,7 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
     f = _on_ranges(f, rows.he, lambda sub: K.reactivate(pts, rho, grid, sub, owner,
                                                          K.BETWEEN_SLABS))
     f = _on_ranges(f, rows.he, K.thaw)
-    f = run(f, pts, nrm, rho, grid, owner, -1, 0, ncells, progress)
+    f = _stitch(f, pts, nrm, rho, grid, owner, len(slab_points), progress)
     rows.append(len(slab_points) - 1, f)
     return f
 

@@ -152,3 +152,41 @@ def test_later_passes_in_place_give_the_mesh_of_compacted_rows(cloud, small_slab
     np.testing.assert_array_equal(got.faces, ref.faces)
     np.testing.assert_array_equal(got.face_radius, ref.face_radius)
     assert got.stats.boundary_edge_count == ref.stats.boundary_edge_count
+
+
+def _plane_with_triangles_across_the_cut():
+    """A 200 x 120 grid plane (spacing 1, normals +z) and, above it, 48 lone triangles (side
+    0.9) at x from 94 to 106 in steps of 0.25: whatever the cut of two slabs, some triangles
+    have vertices on both sides, and only the stitch can seed them."""
+    gx, gy = np.meshgrid(np.arange(200.0), np.arange(120.0), indexing="ij")
+    plane = np.stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)], axis=1)
+    shape = np.array([[0.0, 0.0, 0.0], [0.9, 0.0, 0.0], [0.45, 0.8, 0.0]])
+    lone = [shape + (94.0 + 0.25 * i, 10.0 * (i % 8), 10.0 + 10.0 * (i // 8)) for i in range(48)]
+    points = np.concatenate([plane] + lone)
+    normals = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    return points, normals, (1.0,)
+
+
+def test_the_stitch_searches_only_the_cells_that_can_seed_and_finds_the_same(monkeypatch):
+    points, normals, radii = _plane_with_triangles_across_the_cut()
+    monkeypatch.setattr(bpa.pivoting, "_MIN_POINTS_PER_WORKER", 5_000)
+    searched = []
+    seed_cells = bpa.pivoting.S.seed_cells
+    monkeypatch.setattr(bpa.pivoting.S, "seed_cells",
+                        lambda *a: searched.append(seed_cells(*a)) or searched[-1])
+    got = bpa.reconstruct(points, radii, normals=normals, workers=2)
+
+    def every_cell(f, pts, nrm, rho, grid, owner, threads, progress):   # the search before
+        return bpa.pivoting.run(f, pts, nrm, rho, grid, owner, -1, 0, len(grid.cell_start) - 1,
+                                progress)
+
+    monkeypatch.setattr(bpa.pivoting, "_stitch", every_cell)
+    ref = bpa.reconstruct(points, radii, normals=normals, workers=2)
+    lone = np.arange(24_000, len(points))
+    assert got.stats.workers == 2
+    # every lone triangle is a face: those across the cut were seeded by the stitch, in the
+    # few cells it searched (no thread can seed them)
+    assert np.isin(got.faces, lone).any(axis=1).sum() == 48
+    assert 0 < sum(len(c) for c in searched) < 48
+    np.testing.assert_array_equal(got.faces, ref.faces)
+    assert got.stats.seeds == ref.stats.seeds
