@@ -25,6 +25,9 @@ from bpa._config import NUMBA_LEAF_OPTS, NUMBA_OPTS
 #: half of the passes over the points it would take.
 _MIN_POINTS_PER_THREAD = 100_000
 
+#: Likewise for the sweeps over the cells of the neighbour lists (a cell costs about 0.4 µs).
+_MIN_CELLS_PER_THREAD = 20_000
+
 
 class Grid(NamedTuple):
     """Bucket-sorted points with a hashed cell index (passed to the kernels as one tuple).
@@ -178,58 +181,78 @@ def distinct_rows(points: np.ndarray) -> Distinct | None:
     return Distinct(keep, inverse, np.bincount(inverse, minlength=len(keep)))
 
 
-@nb.njit(**NUMBA_OPTS)
-def _neighbour_lists(cell_keys, lin, cell_ijk, dims):
-    """Non-empty cells among the 27 around each cell, as CSR (start, cells).
+def _neighbour_lists(cell_keys, lin, cell_ijk, dims, threads=1):
+    """Non-empty cells among the 27 around each cell, as CSR (start (c + 1,) int64, cells
+    (total,) int32).
 
     No hashing: in linear-key order, the cells (i + di, j + dj, k - 1 .. k + 1) are one
     contiguous run, and its start only moves forward as the cell's key grows. One sweep through
     the cells in that order keeps nine cursors, one per (di, dj) column, and writes each cell's
     row at once. (27 hash lookups a cell were random memory accesses: 6 s of the grid's 6.6 s
-    at 5 M points; nine separate sweeps revisited every row nine times.)
+    at 5 M points; nine separate sweeps revisited every row nine times.) ``threads`` sweep
+    ranges of the cells side by side, once to count each row and once to write it (the same
+    lists for any number: a range's cursors start by binary search at or before where the
+    sweep from the first cell would have them); 0.085 s of one core for the 193,000 cells of
+    the 1 M-point bunny.
     """
     nc = cell_keys.shape[0]
-    keys = cell_keys[lin]                # ``lin``: the cells in linear-key order
+    keys = np.ascontiguousarray(cell_keys[lin])     # ``lin``: the cells in linear-key order
+    ranges = _ranges(nc, threads, _MIN_CELLS_PER_THREAD)
+    counts = np.empty(nc, dtype=np.int64)
+    start = np.zeros(nc + 1, dtype=np.int64)
+    out = np.empty(0, dtype=np.int32)
+    for write in (False, True):
+        if write:
+            np.cumsum(counts, out=start[1:])
+            out = np.empty(int(start[nc]), dtype=np.int32)
+        side_by_side(lambda w: _neighbour_sweep(keys, lin, cell_ijk, dims, *ranges[w], counts,
+                                                start, out, write), len(ranges))
+    return start, out
+
+
+@nb.njit(**NUMBA_OPTS)
+def _neighbour_sweep(keys, lin, cell_ijk, dims, r0, r1, counts, start, out, write):
+    """The cells ``lin[r0:r1]`` of one sweep of :func:`_neighbour_lists`: each row's length
+    into ``counts`` or, with ``write``, the row into ``out`` from ``start``."""
+    nc = keys.shape[0]
     d12 = dims[1] * dims[2]
     cursor = np.zeros(9, dtype=np.int64)
     row = np.empty(27, dtype=np.int32)
-    counts = np.zeros(nc, dtype=np.int64)
-    out = np.empty(0, dtype=np.int32)
-    start = np.zeros(nc + 1, dtype=np.int64)
-    for pass_ in range(2):
-        if pass_ == 1:
-            for c in range(nc):
-                start[c + 1] = start[c] + counts[c]
-            out = np.empty(start[nc], dtype=np.int32)
-            cursor[:] = 0
-        for r in range(nc):
-            c = lin[r]
-            ci, cj, ck = cell_ijk[c, 0], cell_ijk[c, 1], cell_ijk[c, 2]
-            m = 0
-            col = 0
-            for di in range(-1, 2):
-                for dj in range(-1, 2):
-                    i = ci + di
-                    j = cj + dj
-                    if i >= 0 and i < dims[0] and j >= 0 and j < dims[1]:
-                        lo = i * d12 + j * dims[2] + max(ck - 1, 0)
-                        hi = i * d12 + j * dims[2] + min(ck + 1, dims[2] - 1)
-                        p = cursor[col]
-                        while p < nc and keys[p] < lo:
-                            p += 1
-                        cursor[col] = p
-                        while p < nc and keys[p] <= hi:
-                            row[m] = lin[p]
-                            m += 1
-                            p += 1
-                    col += 1
-            if pass_ == 0:
-                counts[c] = m
-            else:
-                s0 = start[c]
-                for q in range(m):
-                    out[s0 + q] = row[q]
-    return start, out
+    if r0 < r1:
+        first = keys[r0]
+        col = 0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                # no later cell of the range asks column (di, dj) for a smaller key than this
+                cursor[col] = np.searchsorted(keys, first + di * d12 + dj * dims[2] - 1)
+                col += 1
+    for r in range(r0, r1):
+        c = lin[r]
+        ci, cj, ck = cell_ijk[c, 0], cell_ijk[c, 1], cell_ijk[c, 2]
+        m = 0
+        col = 0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                i = ci + di
+                j = cj + dj
+                if i >= 0 and i < dims[0] and j >= 0 and j < dims[1]:
+                    lo = i * d12 + j * dims[2] + max(ck - 1, 0)
+                    hi = i * d12 + j * dims[2] + min(ck + 1, dims[2] - 1)
+                    p = cursor[col]
+                    while p < nc and keys[p] < lo:
+                        p += 1
+                    cursor[col] = p
+                    while p < nc and keys[p] <= hi:
+                        row[m] = lin[p]
+                        m += 1
+                        p += 1
+                col += 1
+        if write:
+            s0 = start[c]
+            for q in range(m):
+                out[s0 + q] = row[q]
+        else:
+            counts[c] = m
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
@@ -389,9 +412,10 @@ def _cell_rows(keys, ijk, order, cell_start):
     return cell_keys, cell_ijk
 
 
-def _ranges(n, parts):
-    """[(first, end)] of ``parts`` about equal ranges of 0 .. n (fewer for small n)."""
-    parts = max(1, min(int(parts), n // _MIN_POINTS_PER_THREAD))
+def _ranges(n, parts, least=_MIN_POINTS_PER_THREAD):
+    """[(first, end)] of ``parts`` about equal ranges of 0 .. n (fewer, of ``least`` items
+    each at least, for small n)."""
+    parts = max(1, min(int(parts), n // least))
     cuts = [n * w // parts for w in range(parts + 1)]
     return list(zip(cuts[:-1], cuts[1:]))
 
@@ -609,7 +633,8 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
     table_keys = np.full(size, -1, dtype=np.int64)
     table_cells = np.full(size, -1, dtype=np.int64)
     _fill_table(cell_keys, table_keys, table_cells)
-    nbr_start, nbr_cells = _neighbour_lists(cell_keys, _linear_order(cell_keys), cell_ijk, dims)
+    nbr_start, nbr_cells = _neighbour_lists(cell_keys, _linear_order(cell_keys), cell_ijk, dims,
+                                            threads)
     grid = Grid(
         points=gpoints,
         ids=order.astype(np.int64, copy=False),
