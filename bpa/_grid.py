@@ -116,17 +116,37 @@ def _row_hash(x, y, z):
     return _mix(h ^ np.float64(z + 0.0).view(np.uint64))
 
 
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _part_of(h, parts):
+    """The part (0 .. parts - 1) of a row of hash h: from its high bits, which the table
+    slots (its low bits) do not use."""
+    return np.int64((h >> np.uint64(40)) % np.uint64(parts))
+
+
 @nb.njit(**NUMBA_OPTS)
-def _first_occurrences(points, table, first):
+def _part_counts(points, s0, s1, parts):
+    """(parts,) int64: how many of the rows ``s0`` to ``s1`` fall in each part."""
+    counts = np.zeros(parts, dtype=np.int64)
+    for p in range(s0, s1):
+        counts[_part_of(_row_hash(points[p, 0], points[p, 1], points[p, 2]), parts)] += 1
+    return counts
+
+
+@nb.njit(**NUMBA_OPTS)
+def _first_occurrences(points, table, first, part, parts):
     """``first[p]``: the lowest index of a row equal to ``points[p]`` (``p`` itself for a row
-    seen for the first time), in one pass over an open-addressing table of row indices
-    (``table``, a power of two > n long, filled with -1). Returns the number of rows that
-    repeat an earlier one."""
+    seen for the first time), for the rows of part ``part`` of ``parts`` (equal rows hash
+    alike, so they fall in one part), in one pass over an open-addressing table of row
+    indices (``table``, a power of two longer than the part's rows, filled with -1).
+    Returns the number of rows of the part that repeat an earlier one."""
     mask = np.uint64(table.shape[0] - 1)
     repeats = 0
     for p in range(points.shape[0]):
         x, y, z = points[p, 0], points[p, 1], points[p, 2]
-        slot = _row_hash(x, y, z) & mask
+        h = _row_hash(x, y, z)
+        if parts > 1 and _part_of(h, parts) != part:
+            continue
+        slot = h & mask
         while True:
             q = table[slot]
             if q < 0:
@@ -139,6 +159,12 @@ def _first_occurrences(points, table, first):
                 break
             slot = (slot + np.uint64(1)) & mask
     return repeats
+
+
+def _table(rows):
+    """An empty open-addressing table (-1) of 2 to 4 slots a row (int64 beyond 2^31 rows)."""
+    size = 1 << max(4, (2 * rows).bit_length())
+    return np.full(size, -1, dtype=np.int32 if rows < 2 ** 31 else np.int64)
 
 
 class Distinct(NamedTuple):
@@ -159,21 +185,30 @@ class Distinct(NamedTuple):
     counts: np.ndarray
 
 
-def distinct_rows(points: np.ndarray) -> Distinct | None:
+def distinct_rows(points: np.ndarray, threads: int = 1) -> Distinct | None:
     """The exact duplicates of ``points`` ((n, 3) float64, finite): None when there are none.
 
     Rows are duplicates when all three coordinates compare equal (0.0 equals -0.0). One pass
     over a hash table of 2n to 4n int32 slots (int64 beyond 2^31 rows), O(n) whatever the
     number of copies of a point, so that the callers can skip everything when the cloud has
-    no duplicate and work on the distinct rows when it has.
+    no duplicate and work on the distinct rows when it has. ``threads`` (clouds of 100,000
+    points a thread at least) split the rows by their hash, each thread with its own table
+    sized for its part's rows: the same result for any number (0.05 s of one core at 1 M
+    points, most of it the table's cache misses).
     """
     n = len(points)
-    size = 1 << max(4, (2 * n).bit_length())
-    table = np.full(size, -1, dtype=np.int32 if n < 2 ** 31 else np.int64)
     first = np.empty(n, dtype=np.int64)
-    if _first_occurrences(points, table, first) == 0:
+    ranges = _ranges(n, threads)
+    parts = len(ranges)
+    if parts == 1:
+        repeats = _first_occurrences(points, _table(n), first, 0, 1)
+    else:
+        counts = np.sum(side_by_side(lambda w: _part_counts(points, *ranges[w], parts), parts),
+                        axis=0)
+        repeats = sum(side_by_side(
+            lambda w: _first_occurrences(points, _table(int(counts[w])), first, w, parts), parts))
+    if repeats == 0:
         return None
-    del table
     is_first = first == np.arange(n)
     keep = np.flatnonzero(is_first)
     position = np.cumsum(is_first) - 1

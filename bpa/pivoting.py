@@ -498,7 +498,7 @@ def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
     clock.lap("validate")
     # the kept points (all of them unless max_sigma leaves some out) are the cloud from here on
     kept = arg.points if arg.keep is None else arg.points[arg.keep]
-    dup = distinct_rows(kept)
+    dup = distinct_rows(kept, threads=arg.workers)
     clock.lap("duplicates")
     estimated = arg.normals is None
     if estimated:

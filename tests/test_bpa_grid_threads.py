@@ -51,3 +51,37 @@ def test_neighbour_rows_come_in_sweep_order(threads, monkeypatch):
     g, _ = build_grid(points, 0.5, threads=threads)
     got = [g.nbr_cells[g.nbr_start[c]:g.nbr_start[c + 1]].tolist() for c in range(len(g.cell_ijk))]
     assert got == _naive_rows(g)
+
+
+def _naive_distinct(points):
+    """(keep, inverse) by sorting: the first index of each distinct row, and each row's."""
+    clean = points + 0.0                       # -0.0 equals 0.0
+    _, first, inverse = np.unique(clean, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)                  # distinct rows by first occurrence
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return np.sort(first), rank[inverse.ravel()]
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 2000), threads=st.integers(1, 4),
+       copies=st.floats(0.0, 0.9))
+def test_distinct_rows_by_several_threads_are_those_of_one(seed, n, threads, copies):
+    rng = np.random.default_rng(seed)
+    points = rng.integers(-3, 4, size=(n, 3)).astype(np.float64) * 0.5
+    points[rng.random(n) < 0.1] *= -1.0        # -0.0 among the zeros
+    take = rng.random(n) < copies
+    points[take] = points[rng.integers(0, n, size=int(take.sum()))]
+    saved = bpa._grid._MIN_POINTS_PER_THREAD
+    bpa._grid._MIN_POINTS_PER_THREAD = 1
+    try:
+        got = bpa._grid.distinct_rows(points, threads=threads)
+    finally:
+        bpa._grid._MIN_POINTS_PER_THREAD = saved
+    keep, inverse = _naive_distinct(points)
+    if len(keep) == n:
+        assert got is None
+        return
+    np.testing.assert_array_equal(got.keep, keep)
+    np.testing.assert_array_equal(got.inverse, inverse)
+    np.testing.assert_array_equal(got.counts, np.bincount(inverse, minlength=len(keep)))
