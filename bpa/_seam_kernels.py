@@ -63,22 +63,18 @@ def queue_rows(f, rows):
 
 
 @nb.njit(**NUMBA_OPTS)
-def caller_faces(faces, lo, hi, order):
-    """(m, 3) int64: the faces of the ranges ``lo[i]`` to ``hi[i]`` of ``faces`` ((F, 3) int32,
-    internal numbering), one range after the other, with each vertex ``v`` as ``order[v]``
-    (the caller's numbering). ``order[faces]`` in NumPy would first widen the int32 indices to
-    an int64 copy: at 20 M points 0.9 GB of fresh memory more."""
-    m = 0
-    for r in range(lo.shape[0]):
-        m += hi[r] - lo[r]
-    out = np.empty((m, 3), dtype=np.int64)
+def caller_faces(faces, lo, hi, order, out):
+    """The faces of the ranges ``lo[i]`` to ``hi[i]`` of ``faces`` ((F, 3) int32, internal
+    numbering), one range after the other, into ``out`` ((m, 3) int64, m their total), each
+    vertex ``v`` as ``order[v]`` (the caller's numbering). ``order[faces]`` in NumPy would
+    first widen the int32 indices to an int64 copy: at 20 M points 0.9 GB of fresh memory
+    more."""
     t = 0
     for r in range(lo.shape[0]):
         for i in range(lo[r], hi[r]):
             for k in range(3):
                 out[t, k] = order[faces[i, k]]
             t += 1
-    return out
 
 
 @nb.njit(**NUMBA_OPTS)

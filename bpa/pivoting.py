@@ -130,9 +130,46 @@ def _on_ranges(f, ranges, kernel, he=None):
     return f
 
 
-def _front_edges(f, rows):
-    """Half-edges of ``f`` that are not interior (the boundary of the mesh so far)."""
-    return sum(int(K.count_front(f.he[lo:hi], hi - lo)) for lo, hi in rows.he)
+def _front_edges(f, rows, threads=1):
+    """Half-edges of ``f`` that are not interior (the boundary of the mesh so far), counted
+    by ``threads`` threads side by side."""
+    parts = _split(rows.he, threads)
+    return sum(side_by_side(lambda w: sum(int(K.count_front(f.he[lo:hi], hi - lo))
+                                          for lo, hi in parts[w]), len(parts)))
+
+
+def _split(ranges, parts):
+    """``ranges`` [(first, end)] cut into at most ``parts`` lists of ranges with about equal
+    rows, in order (a part of 100,000 rows at least)."""
+    total = sum(hi - lo for lo, hi in ranges)
+    parts = max(1, min(parts, total // 100_000))
+    bounds = [total * w // parts for w in range(parts + 1)]
+    out = [[] for _ in range(parts)]
+    w = done = 0
+    for lo, hi in ranges:
+        while lo < hi:
+            while done >= bounds[w + 1]:
+                w += 1
+            take = min(hi, lo + bounds[w + 1] - done)
+            out[w].append((lo, take))
+            done += take - lo
+            lo = take
+    return out
+
+
+def _caller_faces(f, rows, order, threads):
+    """(m, 3) int64: the faces of ``f`` in the caller's numbering ``order``, in pass order,
+    gathered by ``threads`` threads side by side."""
+    parts = _split(rows.faces, threads)
+    offsets = np.cumsum([0] + [sum(hi - lo for lo, hi in p) for p in parts])
+    out = np.empty((int(offsets[-1]), 3), dtype=np.int64)
+
+    def gather(w):
+        lo, hi = (np.array([r[i] for r in parts[w]], dtype=np.int64) for i in (0, 1))
+        S.caller_faces(f.faces, lo, hi, order, out[offsets[w]:offsets[w + 1]])
+
+    side_by_side(gather, len(parts))
+    return out
 
 
 def _merge(fronts, bases, slab_points):
@@ -635,12 +672,12 @@ def _reconstruct_distinct(pts, nrm, radii, rule, arg, spacing, clock, progress):
         if bar is not None:
             bar.close()
 
-    faces = S.caller_faces(f.faces, *rows.bounds("faces"), order)
+    faces = _caller_faces(f, rows, order, used_workers)
     nf = len(faces)
     per_radius = np.diff(np.concatenate(([0], faces_after_pass)))
     face_radius = np.repeat(np.asarray(radii, dtype=np.float64), per_radius)
     stats = ReconstructionStats(
-        radii=radii, radius_rule=rule, boundary_edge_count=_front_edges(f, rows),
+        radii=radii, radius_rule=rule, boundary_edge_count=_front_edges(f, rows, used_workers),
         timings=clock.timings, faces_per_radius=tuple(int(x) for x in per_radius),
         workers=used_workers, seam_pivots=int(f.counters[K.C_FROZEN]),
         **counter_fields(f.counters),

@@ -64,9 +64,10 @@ def test_caller_faces_and_frozen_rows_against_numpy():
     faces = rng.integers(0, 50, size=(40, 3)).astype(np.int32)
     order = rng.permutation(50).astype(np.int64)
     lo, hi = np.array([20, 0, 35], np.int64), np.array([30, 5, 35], np.int64)
-    got = S.caller_faces(faces, lo, hi, order)
-    assert got.dtype == np.int64
-    np.testing.assert_array_equal(got, order[np.concatenate([faces[20:30], faces[0:5]])])
+    got = np.full((16, 3), -1, np.int64)
+    S.caller_faces(faces, lo, hi, order, got[1:])
+    np.testing.assert_array_equal(got[1:], order[np.concatenate([faces[20:30], faces[0:5]])])
+    assert (got[0] == -1).all()
     he, _ = _random_rows(rng, [(0, 60)], 60)
     np.testing.assert_array_equal(S.frozen_rows(he, 10, 50),
                                   10 + np.flatnonzero(he[10:50, K.HE_STATE] == K.FROZEN))
@@ -190,3 +191,41 @@ def test_the_stitch_searches_only_the_cells_that_can_seed_and_finds_the_same(mon
     assert 0 < sum(len(c) for c in searched) < 48
     np.testing.assert_array_equal(got.faces, ref.faces)
     assert got.stats.seeds == ref.stats.seeds
+
+
+@pytest.mark.parametrize("parts", [1, 2, 3, 7])
+def test_split_cuts_ranges_into_parts_of_about_equal_rows_in_order(parts):
+    ranges = [(500_000, 640_000), (0, 300_000), (900_000, 900_000), (700_000, 760_000)]
+    got = bpa.pivoting._split(ranges, parts)
+    assert len(got) == min(parts, 5)               # 500,000 rows: parts of 100,000 at least
+    rows = np.concatenate([np.arange(lo, hi) for part in got for lo, hi in part])
+    np.testing.assert_array_equal(rows, np.concatenate([np.arange(lo, hi) for lo, hi in ranges]))
+    sizes = [sum(hi - lo for lo, hi in part) for part in got]
+    assert max(sizes) - min(sizes) <= 1
+
+
+def test_faces_gathered_by_several_threads_are_those_of_one(cloud, small_slabs, monkeypatch):
+    points, normals, radii = cloud
+    calls = []
+    gather = bpa.pivoting.S.caller_faces
+    monkeypatch.setattr(bpa.pivoting.S, "caller_faces", lambda *a: calls.append(1) or gather(*a))
+    one = bpa.reconstruct(points, radii, normals=normals, workers=3)
+    assert calls == [1]                            # 120,000 faces: one part
+    monkeypatch.setattr(bpa.pivoting, "_split", lambda ranges, parts: _split_small(ranges, parts))
+    several = bpa.reconstruct(points, radii, normals=normals, workers=3)
+    assert len(calls) == 4
+    np.testing.assert_array_equal(several.faces, one.faces)
+    assert several.stats.boundary_edge_count == one.stats.boundary_edge_count
+
+
+def _split_small(ranges, parts):
+    """``bpa.pivoting._split`` without its least part size: rows cut into ``parts`` parts."""
+    total = sum(hi - lo for lo, hi in ranges)
+    bounds = [total * w // parts for w in range(parts + 1)]
+    flat = np.concatenate([np.arange(lo, hi) for lo, hi in ranges])
+    out = []
+    for w in range(parts):
+        rows = flat[bounds[w]:bounds[w + 1]]
+        breaks = np.flatnonzero(np.diff(rows) != 1) + 1
+        out.append([(int(r[0]), int(r[-1]) + 1) for r in np.split(rows, breaks) if len(r)])
+    return out
