@@ -5,9 +5,10 @@
 triangulation of least area (Liepa 2003, "Filling holes in meshes", with area as the weight),
 refines the patch so that its triangles match the size of the edges around it (centroid
 splits and Delaunay edge flips, as Liepa does) and moves the new vertices to the surface of
-least bending that meets the old mesh (a bi-Laplacian with the two rings of old vertices
-around the hole held fixed). Old vertices and old faces are never changed: the new mesh's
-first rows are the old ones, in the old order.
+least bending that meets the old mesh (the bi-Laplacian of the cotangent Laplace-Beltrami
+operator zero at each new vertex, the two rings of old vertices around the hole held fixed).
+Old vertices and old faces are never changed: the new mesh's first rows are the old ones, in
+the old order.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse import coo_matrix, csr_matrix, diags
 from scipy.sparse.linalg import spsolve
 
 from bpa import _holes_kernels as HK
@@ -40,6 +41,10 @@ _REFINE_ROUNDS = 12
 
 #: Sweeps of Delaunay flips after each round of splits.
 _FLIP_SWEEPS = 8
+
+#: Bounds of a cotangent weight (½·cot of the opposite angle): obtuse corners and slivers of
+#: the patch as the refinement leaves it must neither flip nor swamp a vertex's neighbours.
+_MIN_COTANGENT, _MAX_COTANGENT = 1e-3, 1e3
 
 
 @dataclass(frozen=True)
@@ -307,54 +312,93 @@ def _edge_sigma(vertices, faces):
     return total / np.maximum(count, 1)
 
 
-def _carried_colours(colors, n, n_all, faces):
+def _carried_colours(colors, n, vertices, faces, operator):
     """The vertex colours of the closed mesh: ``colors`` (n, 3) float64 sRGB in 0..1 for the old
-    vertices, unchanged, and for the new ones the linear-light colours that :func:`_fair` gives
-    them from the loop (clipped to the gamut: the bi-Laplacian may overshoot); None stays None."""
+    vertices, unchanged, and for the new ones the linear-light colours that make the
+    bi-Laplacian ``operator`` of the positions' fairing zero there (built on ``vertices`` when
+    None), clipped to the gamut (the bi-Laplacian may overshoot); None stays None."""
     if colors is None:
         return None
     old = np.asarray(colors, dtype=np.float64)
+    n_all = len(vertices)
     if n_all == n:
         return old.copy()
+    new = np.arange(n, n_all)
+    if operator is None:
+        operator = _bilaplacian(vertices, faces, new)
     linear = np.concatenate([srgb_to_linear(old, name="mesh.colors"), np.zeros((n_all - n, 3))])
-    linear = _fair(linear, faces, np.arange(n, n_all))
+    linear = _solve_fair(linear, operator, new)
     return np.concatenate([old, linear_to_srgb(np.clip(linear[n:], 0.0, 1.0))])
 
 
-def _fair(vertices, faces, new):
-    """Positions of the vertices ``new`` that make the bi-Laplacian (uniform weights) zero
-    there, every other vertex held fixed; ``vertices`` unchanged where the solve fails."""
-    if len(new) == 0:
-        return vertices
+def _cotangent_weights(vertices, faces):
+    """Cotangent weight of each half-edge of ``faces``: ½·cot of the angle opposite it, clipped
+    to [:data:`_MIN_COTANGENT`, :data:`_MAX_COTANGENT`] (obtuse corners would give negative
+    weights, slivers unbounded ones; either can make the fairing system singular)."""
+    a, b = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    opposite = np.roll(faces, -2, axis=1).ravel()
+    u, v = vertices[a] - vertices[opposite], vertices[b] - vertices[opposite]
+    sine = np.linalg.norm(np.cross(u, v), axis=1)
+    cosine = np.einsum("ij,ij->i", u, v)
+    cot = np.divide(cosine, sine, out=np.full(len(a), _MAX_COTANGENT), where=sine > 0)
+    return a, b, 0.5 * np.clip(cot, _MIN_COTANGENT, _MAX_COTANGENT)
+
+
+def _bilaplacian(vertices, faces, new):
+    """The rows at ``new`` of L·L, L the cotangent Laplace-Beltrami operator on the positions
+    ``vertices``: (L x)_i = Σ_j w_ij (x_j − x_i) / A_i, A_i a third of the area of the faces
+    at i (Meyer, Desbrun, Schröder & Barr 2003; Botsch & Kobbelt 2004 fair holes with it);
+    (k, n) CSC. Only the faces around the new vertices and their neighbours are read."""
     n = len(vertices)
     is_new = np.zeros(n, bool)
     is_new[new] = True
-    near = is_new[faces].any(axis=1)
     ring = np.zeros(n, bool)
-    ring[faces[near].ravel()] = True
-    touching = ring[faces].any(axis=1)                       # every face of ring vertices
-    f = faces[touching]
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    adjacency = csr_matrix(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)))
-    adjacency.data[:] = 1.0                                  # duplicates summed: back to 1
-    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    ring[faces[is_new[faces].any(axis=1)].ravel()] = True   # the new vertices and neighbours
+    f = faces[ring[faces].any(axis=1)]                       # every face of ring vertices
+    a, b, w = _cotangent_weights(vertices, f)
+    weights = csr_matrix(coo_matrix((np.concatenate([w, w]), (np.concatenate([a, b]),
+                                                              np.concatenate([b, a]))),
+                                    shape=(n, n)))          # duplicates summed: both sides
+    third = np.linalg.norm(np.cross(vertices[f[:, 1]] - vertices[f[:, 0]],
+                                    vertices[f[:, 2]] - vertices[f[:, 0]]), axis=1) / 6.0
+    area = np.bincount(f.ravel(), np.repeat(third, 3), n)
     rows = np.flatnonzero(ring)
-    inv = np.zeros(n)
-    inv[rows] = 1.0 / degree[rows]
-    keep = csr_matrix((np.ones(len(rows)), (rows, rows)), shape=(n, n))
-    laplacian = keep @ (csr_matrix((inv, (np.arange(n), np.arange(n))), shape=(n, n)) @ adjacency
-                        - csr_matrix((np.ones(n), (np.arange(n), np.arange(n))), shape=(n, n)))
-    bilaplacian = (laplacian[new] @ laplacian).tocsc()
-    fixed = np.flatnonzero(~is_new)
-    system = bilaplacian[:, new]
-    rhs = -(bilaplacian[:, fixed] @ vertices[fixed])
-    solved = np.asarray(spsolve(system.tocsc(), rhs)).reshape(len(new), 3)
+    inv_area = np.zeros(n)                                   # rows outside the ring: zero
+    inv_area[rows] = 1.0 / np.maximum(area[rows], np.finfo(np.float64).tiny)
+    total = np.asarray(weights.sum(axis=1)).ravel()
+    laplacian = csr_matrix(diags(inv_area) @ (weights - diags(total)))
+    return (laplacian[new] @ laplacian).tocsc()
+
+
+def _solve_fair(values, bilaplacian, new):
+    """``values`` with the rows ``new`` replaced by those that make ``bilaplacian`` (its rows at
+    ``new``) zero, every other row held fixed; ``values`` unchanged where the solve fails."""
+    fixed = np.ones(len(values), bool)
+    fixed[new] = False
+    rhs = -(bilaplacian[:, np.flatnonzero(fixed)] @ values[fixed])
+    solved = np.asarray(spsolve(bilaplacian[:, new].tocsc(), rhs)).reshape(len(new), -1)
     if not np.isfinite(solved).all():
-        return vertices
-    out = vertices.copy()
+        return values
+    out = values.copy()
     out[new] = solved
     return out
+
+
+def _fair(vertices, faces, new):
+    """Positions of the vertices ``new`` on the surface of least bending that meets the rest
+    (the cotangent bi-Laplacian zero there, the two rings of old vertices around them held
+    fixed, and every other vertex), and the operator solved, (k, n) CSC, for the colours;
+    (``vertices``, None) when ``new`` is empty.
+
+    The weights are those of the patch as the refinement left it (flat over the hole). Uniform
+    weights would tie each new vertex to the mean of its neighbours whatever their distances:
+    the refinement's centroid splits leave vertices of very different valence and the
+    triangles of a scan are long along its laser lines, and either bends the patch where the
+    surface does not (docs/poses.md, *Closing holes*, has the figures)."""
+    if len(new) == 0:
+        return vertices, None
+    operator = _bilaplacian(vertices, faces, new)
+    return _solve_fair(vertices, operator, new), operator
 
 
 def _vertex_normals(vertices, faces, n_old):
@@ -454,8 +498,8 @@ def close_holes(mesh, *, max_edges: int = DEFAULT_MAX_EDGES, smooth: bool = True
         missing underside) are left and reported. The triangulation costs O(k³) for a loop of
         k edges.
     smooth : bool
-        Move the new vertices to fit the surroundings (bi-Laplacian fairing); False keeps them
-        at the centroids where the refinement put them.
+        Move the new vertices to fit the surroundings (cotangent bi-Laplacian fairing); False
+        keeps them at the centroids where the refinement put them.
 
     Returns
     -------
@@ -500,8 +544,9 @@ def close_holes(mesh, *, max_edges: int = DEFAULT_MAX_EDGES, smooth: bool = True
     added = np.asarray(new_faces, np.int64).reshape(-1, 3)
     all_faces = np.concatenate([faces, added]) if len(added) else faces.copy()
     all_vertices = np.concatenate([vertices, np.asarray(extra).reshape(-1, 3)]) if extra else vertices.copy()
+    operator = None
     if smooth and extra:
-        all_vertices = _fair(all_vertices, all_faces, np.arange(n, len(all_vertices)))
+        all_vertices, operator = _fair(all_vertices, all_faces, np.arange(n, len(all_vertices)))
     normals = np.asarray(mesh.normals, dtype=np.float64)
     if len(normals) != n:
         normals = np.zeros((n, 3))
@@ -515,7 +560,8 @@ def close_holes(mesh, *, max_edges: int = DEFAULT_MAX_EDGES, smooth: bool = True
     stats = dataclasses.replace(mesh.stats, boundary_edge_count=report["boundary_edges"]) \
         if dataclasses.is_dataclass(mesh.stats) else mesh.stats
     result = Mesh(all_vertices, all_faces, all_normals, stats, all_radius,
-                  colors=_carried_colours(mesh.colors, n, len(all_vertices), all_faces))
+                  colors=_carried_colours(mesh.colors, n, all_vertices, all_faces,
+                                          operator))
     watertight = (len(all_faces) > 0 and report["boundary_edges"] == 0
                   and report["non_manifold_edges"] == 0 and report["misoriented_edges"] == 0)
     return HoleClosing(mesh=result, closed=tuple(closed), left=tuple(left),

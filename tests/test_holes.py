@@ -107,6 +107,37 @@ def test_without_smoothing_new_vertices_stay_inside_the_sphere():
     assert np.abs(r_faired - R).mean() < 0.25 * np.abs(r_flat - R).mean()
 
 
+def _stretched_sphere_without_caps(directions=((1.0, 0.0, 0.0), (-0.6, 0.0, 0.8)), angle=0.6):
+    """A latitude-longitude sphere of 24 rings and 96 segments (triangles about four times as
+    long as they are wide, as a scan's are along its laser lines) with a cap of faces cut away
+    around each direction; the unused vertices dropped."""
+    s = trimesh.creation.uv_sphere(R, count=[24, 96])
+    s.merge_vertices()
+    v, f = np.asarray(s.vertices, np.float64), np.asarray(s.faces, np.int64)
+    centres = v[f].mean(axis=1)
+    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
+    keep = np.ones(len(f), bool)
+    for d in directions:
+        keep &= centres @ (np.asarray(d) / np.linalg.norm(d)) < np.cos(angle)
+    used = np.unique(f[keep])
+    index = np.full(len(v), -1, np.int64)
+    index[used] = np.arange(len(used))
+    return v[used], index[f[keep]]
+
+
+def test_patches_follow_the_sphere_where_the_triangles_are_long():
+    # uniform weights tie each new vertex to the mean of its neighbours whatever their
+    # distances, and dent the patches by up to 4.9 % of the radius here (1.3 % with the
+    # cotangent Laplace-Beltrami operator, which measures the surface, not the tessellation)
+    v, faces = _stretched_sphere_without_caps()
+    result = close_holes(_mesh(v, faces), max_edges=500)
+    assert result.watertight and len(result.closed) == 2
+    radii = np.linalg.norm(result.mesh.vertices[len(v):], axis=1)
+    assert len(radii) > 50
+    assert np.abs(radii - R).max() < 0.025 * R
+    assert np.abs(radii - R).mean() < 0.01 * R
+
+
 def test_three_edge_loop_gets_back_the_face_that_was_removed():
     v, f = _sphere(2)
     removed = f[7]
