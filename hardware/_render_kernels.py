@@ -412,6 +412,51 @@ def _face_shading(verts, faces, normals, light, eye, floor, top, shade, face_cos
 
 
 @nb.njit(**NUMBA_FLAGS)
+def _span_block(span_lo, span_hi, a, b):
+    """First and one past the last index i with ``span_hi[i] >= a`` and ``span_lo[i] <= b``
+    (NaN spans never qualify); (0, 0) when none does."""
+    first = -1
+    last = -1
+    for i in range(span_lo.shape[0]):
+        if span_hi[i] >= a and span_lo[i] <= b:
+            if first < 0:
+                first = i
+            last = i
+    if first < 0:
+        return 0, 0
+    return first, last + 1
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _object_window(uv, depth, near, row_lo, row_hi, col_lo, col_hi, out):
+    """The block of output pixels outside which none can show the object (see
+    ``VirtualScene._object_window``): out (4,) i8 ``row0, row1, col0, col1``, half-open.
+
+    uv (n, 2) f8 vertex projections into the z-buffer, depth (n,) f8; the vertices in front
+    (depth > near, finite uv) span a box, one pixel wider each side; row_lo, row_hi (h,) f8 the
+    span of buffer rows each output row reaches, col_lo, col_hi (w,) f8 that of buffer columns
+    each output column reaches (NaN: none). All zero when no vertex is in front.
+    """
+    u_lo = np.inf
+    u_hi = -np.inf
+    v_lo = np.inf
+    v_hi = -np.inf
+    for i in range(uv.shape[0]):
+        u = uv[i, 0]
+        v = uv[i, 1]
+        if depth[i] > near and math.isfinite(u) and math.isfinite(v):
+            u_lo = min(u_lo, u)
+            u_hi = max(u_hi, u)
+            v_lo = min(v_lo, v)
+            v_hi = max(v_hi, v)
+    if u_lo > u_hi:
+        out[:] = 0
+        return
+    out[0], out[1] = _span_block(row_lo, row_hi, v_lo - 1.0, v_hi + 1.0)
+    out[2], out[3] = _span_block(col_lo, col_hi, u_lo - 1.0, u_hi + 1.0)
+
+
+@nb.njit(**NUMBA_FLAGS)
 def _encode_lut(lut, lin):
     """sRGB code value (0..255, float) of linear ``lin`` from ``lut`` (L + 1 entries over 0..1),
     linearly interpolated; saturates at 1."""

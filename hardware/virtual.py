@@ -57,7 +57,7 @@ from triangulation import CameraModel, LaserPlane, TurntableAxis, rotation_about
 
 from . import _config as cfg
 from ._render_kernels import (
-    _ambient, _compose, _compose_rgb, _face_shading, _laser_lit, _object_rgb,
+    _ambient, _compose, _compose_rgb, _face_shading, _laser_lit, _object_rgb, _object_window,
     _project_pinhole, _rasterize, _slice_plane, _splat, _splat_rows, _visible_from_camera,
 )
 from .objects import Placement, mesh_albedo, nearest_surface, pencil_holder
@@ -494,19 +494,10 @@ class VirtualScene:
         output row or column whose positions all lie a pixel or more outside the box of the
         vertices in front of the camera shows background only.
         """
-        rm, cam = self._remaps[index], self.cameras[index]
-        front = (cs["depth"] > 1e-3) & np.isfinite(cs["uv"]).all(axis=1)
-        if not front.any():
-            return np.zeros(4, dtype=np.int64)
-        lo, hi = cs["uv"][front].min(axis=0) - 1.0, cs["uv"][front].max(axis=0) + 1.0
-
-        def block(span, a, b):
-            inside = np.flatnonzero((span[1] >= a) & (span[0] <= b))   # NaN spans: False
-            return (int(inside[0]), int(inside[-1]) + 1) if inside.size else (0, 0)
-
-        rows = block(rm["row_bv"], lo[1], hi[1])
-        cols = block(rm["col_bu"], lo[0], hi[0])
-        return np.array(rows + cols, dtype=np.int64)
+        rm = self._remaps[index]
+        window = np.empty(4, dtype=np.int64)
+        _object_window(cs["uv"], cs["depth"], 1e-3, *rm["row_bv"], *rm["col_bu"], window)
+        return window
 
     def stripe_image(self, index: int, angle_rad: float):
         """The noise-free stripe alone, (h, w) float32 DN, and the visible samples' world points."""

@@ -352,3 +352,34 @@ def test_reused_buffers_never_leak_one_position_into_another(placed):
         assert np.array_equal(scene.render(i, 0.4, False, lit=lit), frame), (i, lit)
         fresh = VirtualScene(placed.mesh, GEOMETRY, RenderSettings(), albedo=placed.albedo)
         assert np.array_equal(fresh.render(i, 0.4, False, lit=lit), frame), (i, lit)
+
+
+def _reference_window(scene, index, cs):
+    """The object's window by its definition, in NumPy."""
+    rm = scene._remaps[index]
+    front = (cs["depth"] > 1e-3) & np.isfinite(cs["uv"]).all(axis=1)
+    if not front.any():
+        return np.zeros(4, np.int64)
+    lo, hi = cs["uv"][front].min(axis=0) - 1.0, cs["uv"][front].max(axis=0) + 1.0
+
+    def block(span, a, b):
+        with np.errstate(invalid="ignore"):
+            inside = np.flatnonzero((span[1] >= a) & (span[0] <= b))
+        return (int(inside[0]), int(inside[-1]) + 1) if inside.size else (0, 0)
+
+    return np.array(block(rm["row_bv"], lo[1], hi[1]) + block(rm["col_bu"], lo[0], hi[0]))
+
+
+def test_object_window_matches_its_definition(placed):
+    big = place_object(scale=2.2)                 # leaves the frame: the window is the frame
+    for p, geometry in ((placed, GEOMETRY), (big, RigGeometry(width=64, height=48))):
+        scene = VirtualScene(p.mesh, geometry, QUIET, albedo=p.albedo)
+        for angle in (0.4, 2.5):
+            for index in (0, 1):
+                cs = scene._camera_state(index, scene._prepare(angle))
+                window = scene._object_window(index, cs)
+                assert np.array_equal(window, _reference_window(scene, index, cs))
+                assert 0 <= window[0] < window[1] <= geometry.height
+                assert 0 <= window[2] < window[3] <= geometry.width
+        behind = dict(cs, depth=-np.ones_like(cs["depth"]))    # nothing in front of the camera
+        assert np.array_equal(scene._object_window(1, behind), np.zeros(4))
