@@ -55,7 +55,9 @@ class _Rows:
     ``he`` and ``faces``: the live (first, end) row ranges, in the order the passes made them
     (the order a closed-up front would have them in, so that every pass over the rows takes
     them in the same order as before the regions stayed in place); the rows between them were
-    never written and are never read. ``room``: per slab, the (first, end) half-edge and face
+    never written and are never read. Each half-edge range also names its maker, (first, end,
+    maker): the slab whose thread made it (its edges have both ends in that slab), or -1 for
+    the stitch or a front made in one piece. ``room``: per slab, the (first, end) half-edge and face
     rows its thread appends to in a later pass; the last slab's room reaches the end of the
     arrays, and the serial stitch appends there too.
     """
@@ -71,37 +73,44 @@ class _Rows:
         slab's."""
         n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
         empty = (n_he, n_he, n_faces, n_faces)
-        return cls([(0, n_he)], [(0, n_faces)],
+        return cls([(0, n_he, -1)], [(0, n_faces)],
                    [empty] * (slabs - 1) + [(n_he, f.he.shape[0], n_faces, f.faces.shape[0])])
+
+    def he_pairs(self, makers=None):
+        """The (first, end) half-edge ranges, in order; with ``makers``, of those makers only."""
+        return [(lo, hi) for lo, hi, m in self.he if makers is None or m in makers]
 
     def bounds(self, which):
         """(first rows (r,) int64, end rows (r,) int64) of the ``"he"`` or ``"faces"`` ranges."""
-        ranges = np.asarray(getattr(self, which), dtype=np.int64).reshape(-1, 2)
+        pairs = self.he_pairs() if which == "he" else self.faces
+        ranges = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         return np.ascontiguousarray(ranges[:, 0]), np.ascontiguousarray(ranges[:, 1])
 
     def faces_made(self):
         return sum(hi - lo for lo, hi in self.faces)
 
-    def append(self, w, f):
-        """Take the rows slab ``w``'s thread (or the stitch, the last slab's room) appended to
-        its room up to ``f``'s counts as the next ranges; its room then starts after them."""
+    def append(self, w, f, maker):
+        """Take the rows slab ``w``'s thread (``maker`` w) or the stitch (in the last slab's
+        room, ``maker`` -1) appended to the slab's room up to ``f``'s counts as the next
+        ranges; the room then starts after them."""
         he_lo, he_hi, face_lo, face_hi = self.room[w]
         n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
-        _extend(self.he, he_lo, n_he)
+        _extend(self.he, he_lo, n_he, maker)
         _extend(self.faces, face_lo, n_faces)
         if w == len(self.room) - 1:   # the arrays may have grown (the stitch)
             he_hi, face_hi = f.he.shape[0], f.faces.shape[0]
         self.room[w] = (n_he, he_hi, n_faces, face_hi)
 
 
-def _extend(ranges, lo, hi):
-    """Add rows ``lo`` to ``hi`` after the last of ``ranges``, into it when they continue it."""
+def _extend(ranges, lo, hi, *tag):
+    """Add rows ``lo`` to ``hi`` (and ``tag``) after the last of ``ranges``, into it when they
+    continue it (with the same tag)."""
     if hi <= lo:
         return
-    if ranges and ranges[-1][1] == lo:
-        ranges[-1] = (ranges[-1][0], hi)
+    if ranges and ranges[-1][1] == lo and tuple(ranges[-1][2:]) == tag:
+        ranges[-1] = (ranges[-1][0], hi) + tag
     else:
-        ranges.append((lo, hi))
+        ranges.append((lo, hi) + tag)
 
 
 def _on_ranges(f, ranges, kernel, he=None):
@@ -133,7 +142,7 @@ def _on_ranges(f, ranges, kernel, he=None):
 def _front_edges(f, rows, threads=1):
     """Half-edges of ``f`` that are not interior (the boundary of the mesh so far), counted
     by ``threads`` threads side by side."""
-    parts = _split(rows.he, threads)
+    parts = _split(rows.he_pairs(), threads)
     return sum(side_by_side(lambda w: sum(int(K.count_front(f.he[lo:hi], hi - lo))
                                           for lo, hi in parts[w]), len(parts)))
 
@@ -222,7 +231,7 @@ def _in_place(fronts, frozen, regions):
     for w, f in enumerate(fronts):
         a, b = int(face_off[w]), int(face_off[w + 1])
         n_he, n_faces = int(f.sc[K.SC_NHE]), int(f.sc[K.SC_NFACES])
-        he_ranges.append((3 * a, 3 * a + n_he))
+        he_ranges.append((3 * a, 3 * a + n_he, w))
         face_ranges.append((a, a + n_faces))
         room.append((3 * a + n_he, 3 * b, a + n_faces, b))
     frozen = np.concatenate(frozen)
@@ -293,7 +302,7 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
         f, rows = _merge(fronts, [d[1] for d in done], slab_points)
     del faces_all, he_all
     f = _stitch(f, pts, nrm, rho, grid, owner, len(slabs), progress)
-    rows.append(len(slabs) - 1, f)
+    rows.append(len(slabs) - 1, f, -1)
     clock.lap("seams")
     return f, rows, owner, slab_points
 
@@ -339,7 +348,7 @@ def _with_room(f, rows, slab_points):
     if all(min(r[3] - r[2], (r[1] - r[0]) // 3) >= _LATER_FACES_PER_POINT * p + 1024
            for r, p in zip(rows.room, points)):
         return f
-    n_he = sum(hi - lo for lo, hi in rows.he)
+    n_he = sum(hi - lo for lo, hi in rows.he_pairs())
     n_faces = rows.faces_made()
     caps = [int(_REGION_FACES_PER_POINT * p) + 1024 for p in points]
     faces = np.empty((n_faces + sum(caps), 3), np.int32)
@@ -351,7 +360,7 @@ def _with_room(f, rows, slab_points):
             for w in range(len(caps))]
     sc = f.sc.copy()
     sc[K.SC_NHE], sc[K.SC_NFACES] = n_he, n_faces
-    rows.he, rows.faces, rows.room = [(0, n_he)], [(0, n_faces)], room
+    rows.he, rows.faces, rows.room = [(0, n_he, -1)], [(0, n_faces)], room
     return f._replace(faces=faces, he=he, sc=sc)
 
 
@@ -368,7 +377,7 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
     """
     f = _with_room(f, rows, slab_points)
     earlier = list(rows.he)
-    front_edges = _front_edges(f, rows) + 4096
+    front_edges = _front_edges(f, rows, len(slab_points)) + 4096
     ncells = len(grid.cell_start) - 1
 
     def front(w):
@@ -380,7 +389,9 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
                      v_head=f.v_head, v_used=f.v_used, sc=sc,
                      counters=np.zeros(K.NCOUNTERS, np.int64),
                      nb_ids=np.empty_like(f.nb_ids), nb_d2=np.empty_like(f.nb_d2))
-        fw = _on_ranges(fw, earlier, lambda sub: K.reactivate(pts, rho, grid, sub, owner, w),
+        # the rows another thread made hold none of this slab's edges
+        mine = [(lo, hi) for lo, hi, m in earlier if m in (w, -1)]
+        fw = _on_ranges(fw, mine, lambda sub: K.reactivate(pts, rho, grid, sub, owner, w),
                         he=f.he)
         fw = run(fw, pts, nrm, rho, grid, owner, w, 0, ncells, tick, grow=False)
         left = fw.queue[(int(fw.sc[K.SC_QHEAD]) + np.arange(int(fw.sc[K.SC_QCOUNT])))
@@ -392,16 +403,17 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
     tick = _locked(progress)
     fronts = side_by_side(front, len(slab_points))
     for w, fw in enumerate(fronts):
-        rows.append(w, fw)
+        rows.append(w, fw, w)
     sc = np.zeros(K.NSC, np.int64)
     sc[K.SC_NHE], sc[K.SC_NFACES] = fronts[-1].sc[K.SC_NHE], fronts[-1].sc[K.SC_NFACES]
     counters = f.counters + np.sum([fw.counters for fw in fronts], axis=0)
     f = f._replace(queue=np.empty(front_edges, np.int32), sc=sc, counters=counters)
-    f = _on_ranges(f, rows.he, lambda sub: K.reactivate(pts, rho, grid, sub, owner,
-                                                         K.BETWEEN_SLABS))
-    f = _on_ranges(f, rows.he, K.thaw)
+    # edges between two slabs lie only in rows that no slab's thread made
+    f = _on_ranges(f, rows.he_pairs(makers=(-1,)),
+                   lambda sub: K.reactivate(pts, rho, grid, sub, owner, K.BETWEEN_SLABS))
+    f = _on_ranges(f, rows.he_pairs(), K.thaw)
     f = _stitch(f, pts, nrm, rho, grid, owner, len(slab_points), progress)
-    rows.append(len(slab_points) - 1, f)
+    rows.append(len(slab_points) - 1, f, -1)
     return f
 
 
