@@ -154,3 +154,45 @@ def _plane_residuals(moved, moved_normals, target, target_normals, index, max_di
             if ok:
                 out[i] = r
     return out
+
+
+@nb.njit(**NUMBA_FLAGS)
+def _robust_cost(residuals, robust_scale, max_distance):
+    """Mean robust cost of one step's pairs: the objective whose fall accepts a step.
+
+    With a finite ``robust_scale`` c, a kept pair costs Tukey's biweight loss
+    ρ(r) = c²/6 (1 - (1 - (r/c)²)³), which is c²/6 from |r| >= c on; otherwise it costs r².
+    A source point with no pair (NaN) costs as much as the farthest pair can (c²/6, or
+    ``max_distance``²), so that a step is never rewarded for losing pairs.
+
+    Parameters
+    ----------
+    residuals : (k,) float64
+        The residuals of :func:`_plane_residuals`, NaN where a point has no pair.
+    robust_scale, max_distance : float
+
+    Returns
+    -------
+    float
+        The mean cost over all ``k`` source points (0 when ``k`` is 0).
+    """
+    n = residuals.shape[0]
+    if n == 0:
+        return 0.0
+    robust = robust_scale < np.inf
+    ceiling = robust_scale * robust_scale / 6.0 if robust else max_distance * max_distance
+    total = 0.0
+    for i in range(n):
+        r = residuals[i]
+        if not np.isfinite(r):
+            total += ceiling
+        elif robust:
+            u = r / robust_scale
+            if u * u >= 1.0:
+                total += ceiling
+            else:
+                v = 1.0 - u * u
+                total += ceiling * (1.0 - v * v * v)
+        else:
+            total += min(r * r, ceiling)
+    return total / n

@@ -11,17 +11,23 @@ face, and the two clouds must be brought into one frame before they are fused.
    that shrinks step by step, and scored by its trimmed overlap (the fraction of source points
    that land within the final distance of the target, with a compatible normal). The best
    distinct ones are refined further, those close to the best on the whole target, and the
-   one with the largest overlap there is kept.
+   one with the largest overlap there is kept. Where a cloud is nearly round about an axis,
+   the best of them is also spun about that axis and refined the same way (the ribs of a cup
+   tie on the small samples).
 2. **Refinement.** Point-to-plane ICP on a larger sample of the source against the whole
    target, keeping only pairs closer than ``max_distance`` (by default three target spacings)
    whose normals agree, so that only the overlap of the two scans counts. Its residuals are
    measured along the bisector of both normals (the symmetric objective, Rusinkiewicz 2019)
    and weighted by Tukey's biweight, so that neither the curvature between two scans' laser
-   lines nor the points a scan put off the surface bias the result.
+   lines nor the points a scan put off the surface bias the result. Each step is the multiple
+   of the Gauss-Newton step that lowers that robust cost (lengthened where successive steps
+   point the same way, as they do along a weakly held motion); it has converged when the
+   cost and the motion have settled.
 3. **Checks.** The result is flagged, never silently wrong: too little overlap, a second,
-   distinct alignment that fits about as well (a discrete symmetry), or point-to-plane normal
+   distinct alignment that fits about as well (a discrete symmetry), point-to-plane normal
    equations that leave a motion unconstrained (a sphere, a cylinder, a plane: a continuous
-   symmetry) set ``ok=False`` and say why in ``reason``.
+   symmetry), or a motion held mostly by pairs the robust weights reject (scan errors decide
+   it) set ``ok=False`` and say why in ``reason``.
 
 :func:`register_poses` registers several poses: each to the growing model of the poses before
 it, then all of them again, each against all the others (a joint refinement).
@@ -31,6 +37,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -59,6 +66,10 @@ DEGENERATE_GAP = 0.2
 SPIN_DEGREES = 30
 #: Hypotheses kept after the first steps.
 SURVIVORS = 8
+#: Spins of the best contender about a round axis are tried on this many source points, and
+#: refined further where their overlap there comes within ``PROBE_MARGIN`` of the contender's.
+PROBE_POINTS = 1000
+PROBE_MARGIN = 0.03
 #: Largest number of refinement steps, on the smaller sample then on the larger one.
 FINE_STEPS = (60, 8)
 #: The correspondence distance starts at this fraction of the target's RMS radius; each step
@@ -75,12 +86,22 @@ DAMPING = 1e-3
 #: would otherwise pull the source off by a fraction of their error.
 TUKEY_C = 4.685
 MAD_TO_SIGMA = 1.4826
+#: ... but never below this fraction of the correspondence distance: residuals that small are
+#: the scans' own noise, and on exact samples (fandisk's flat faces, a median residual near 0)
+#: a smaller scale rejects pairs that agree with the fit to 1e-4 mm.
+ROBUST_FLOOR = 0.05
 #: Default ``max_distance``: this many mean target spacings.
 DISTANCE_SPACINGS = 3.0
 #: Pairs whose normals differ by more than 60 degrees are not counted.
 NORMAL_MIN_COS = 0.5
 #: Converged when a step moves the source by less than this fraction of the target spacing.
 STEP_TOLERANCE = 1e-3
+#: The refinement's line search: a step may grow to this many times its Gauss-Newton length
+#: when it points within about 25 degrees of the step before (cosine ``ALIGNED_COS``), and is
+#: halved at most ``BACKTRACKS`` times when it raises the robust cost.
+MAX_STEP_SCALE = 16.0
+ALIGNED_COS = 0.9
+BACKTRACKS = 2
 #: Default least overlap of a trusted registration.
 MIN_OVERLAP = 0.3
 #: Two alignments differ when their rotations differ by more than this (degrees) or they put
@@ -100,6 +121,10 @@ AMBIGUITY_MARGIN = 0.01
 #: a motion is unconstrained by the geometry (measured: 1.8e-4 on a sphere, 2.9e-4 on a
 #: cylinder; 0.13 to 0.24 on two poses of each bundled mesh, see docs/poses.md).
 MIN_CONDITIONING = 1e-3
+#: Least robust conditioning (Tukey-weighted) as a fraction of the plain one (measured at the
+#: solution: 0.15 on the 400-step scans of the pencil holder, whose shift along the axis rests
+#: on scan errors; 0.93 and 0.83 on those of the bunny and spot; see docs/poses.md).
+ROBUST_SUPPORT = 0.4
 #: Fewest points a cloud may have.
 MIN_POINTS = 10
 _SPACING_SAMPLE = 2000
@@ -126,7 +151,8 @@ class Registration:
         Fraction of the (sampled) source points within ``max_distance`` of the target with a
         compatible normal: the part of the source the target also saw.
     converged : bool
-        The refinement's last step moved the source by less than ``STEP_TOLERANCE`` spacings.
+        The refinement's robust cost and motion settled: its last step moved the source by
+        less than ``STEP_TOLERANCE`` spacings, or no multiple of it lowered the cost.
     iterations : int
         Refinement steps taken.
     ok : bool
@@ -144,6 +170,12 @@ class Registration:
         the solution; near 0 when the geometry leaves a motion free.
     hypotheses : int
         Orientation hypotheses tried (0 when refined from a given start).
+    robust_conditioning : float
+        ``conditioning`` of the normal equations with the refinement's robust (Tukey) weights.
+        Below ``ROBUST_SUPPORT`` times ``conditioning``, a motion is held mostly by pairs the
+        fit rejects as off the surface, and the result is flagged: on a 400-step scan of the
+        pencil holder only the rim and the notch floors hold the shift along its axis, and the
+        upright scan put them 0.12 to 0.26 mm above the true surface.
     """
 
     transform: np.ndarray
@@ -158,6 +190,7 @@ class Registration:
     runner_up_overlap: float
     conditioning: float
     hypotheses: int
+    robust_conditioning: float
 
     @property
     def rotation(self) -> np.ndarray:
@@ -280,30 +313,95 @@ class _Aligner:
         self.normals = source.normals if use_normals else np.zeros((0, 3))
         self.centre, self.scale = target.centre, target.scale
         self.fine = fine
+        self._queried = {}
+
+    def _pairs(self, rotation, translation, distance):
+        """The kernels' arguments at one pose: moved points and normals, nearest targets.
+
+        A step's line search queries the tree at the pose it accepts; the next step reuses
+        that answer (``_queried``, emptied each step)."""
+        key = (rotation.tobytes(), translation.tobytes(), distance)
+        args = self._queried.get(key)
+        if args is None:
+            moved = K._moved(self.source.points, rotation, translation)
+            normals = (K._moved(self.normals, rotation, np.zeros(3)) if len(self.normals)
+                       else self.normals)
+            _, index = self.target.tree.query(moved, k=1, distance_upper_bound=distance,
+                                              workers=self.workers)
+            args = (moved, normals, self.target.points, self.target.normals,
+                    index.astype(np.int64), distance, NORMAL_MIN_COS)
+            self._queried[key] = args
+        return args
+
+    def _robust_scale(self, args):
+        """Tukey's scale at one pose: ``TUKEY_C`` robust deviations of the residuals, at
+        least ``ROBUST_FLOOR`` times the correspondence distance."""
+        residuals = np.abs(K._plane_residuals(*args, True))
+        residuals = residuals[np.isfinite(residuals)]
+        median = float(np.median(residuals)) if len(residuals) >= 6 else 0.0
+        # exact data (most residuals 0) keeps the plain objective
+        if median == 0.0:
+            return math.inf
+        return max(TUKEY_C * MAD_TO_SIGMA * median, ROBUST_FLOOR * args[5])
 
     def system(self, rotation, translation, distance, weighted=False):
-        moved = K._moved(self.source.points, rotation, translation)
-        normals = (K._moved(self.normals, rotation, np.zeros(3)) if len(self.normals)
-                   else self.normals)
-        _, index = self.target.tree.query(moved, k=1, distance_upper_bound=distance,
-                                          workers=self.workers)
-        index = index.astype(np.int64)
-        args = (moved, normals, self.target.points, self.target.normals, index, distance,
-                NORMAL_MIN_COS)
-        robust_scale = math.inf
-        if weighted and self.fine:
-            residuals = np.abs(K._plane_residuals(*args, True))
-            residuals = residuals[np.isfinite(residuals)]
-            median = float(np.median(residuals)) if len(residuals) >= 6 else 0.0
-            if median > 0.0:   # exact data (most residuals 0) keeps the plain objective
-                robust_scale = TUKEY_C * MAD_TO_SIGMA * median
-        return K._plane_system(*args, self.centre, self.scale, self.fine, robust_scale)
+        """Normal equations at one pose (:func:`K._plane_system`) and the robust scale used."""
+        args = self._pairs(rotation, translation, distance)
+        robust_scale = self._robust_scale(args) if weighted and self.fine else math.inf
+        return K._plane_system(*args, self.centre, self.scale, self.fine, robust_scale), \
+            robust_scale
+
+    def _cost(self, rotation, translation, distance, robust_scale):
+        args = self._pairs(rotation, translation, distance)
+        return K._robust_cost(K._plane_residuals(*args, self.fine), robust_scale, distance)
+
+    def _stepped(self, rotation, translation, x):
+        """The pose after step ``x`` (a rotation about the target's centre, then a shift)."""
+        delta = _rodrigues(x[:3] / self.scale)
+        return delta @ rotation, delta @ (translation - self.centre) + self.centre + x[3:]
+
+    def _line_search(self, rotation, translation, x, distance, robust_scale, aligned):
+        """The multiple of step ``x`` that lowers this step's robust cost most; 0 when none.
+
+        Along a direction the pairs hardly hold (the spin of a ribbed cup about its axis),
+        Tukey-weighted steps fall short: each covers a fixed fraction of what is left, so
+        that successive steps point the same way (``aligned``) and shrink slowly. There the
+        step is doubled while the cost keeps falling (at most ``MAX_STEP_SCALE`` times, never
+        beyond ``distance``); a step that raises the cost is halved (at most
+        ``BACKTRACKS`` times)."""
+        cost = self._cost(rotation, translation, distance, robust_scale)
+        best, best_cost = 0.0, cost
+        length = float(np.linalg.norm(x))
+        alpha = 1.0
+        while alpha == 1.0 or (alpha <= MAX_STEP_SCALE and alpha * length <= distance):
+            trial = self._cost(*self._stepped(rotation, translation, alpha * x), distance,
+                               robust_scale)
+            if trial >= best_cost:
+                break
+            best, best_cost = alpha, trial
+            if not aligned:
+                break
+            alpha *= 2.0
+        for _ in range(BACKTRACKS if best == 0.0 else 0):
+            alpha = 0.5 * (alpha if alpha < 1.0 else 1.0)
+            trial = self._cost(*self._stepped(rotation, translation, alpha * x), distance,
+                               robust_scale)
+            if trial < best_cost:
+                best, best_cost = alpha, trial
+                break
+        return best
 
     def run(self, rotation, translation, start, floor, steps, tolerance):
-        """ICP steps; returns (rotation, translation, distance reached, steps, converged)."""
+        """ICP steps; returns (rotation, translation, distance reached, steps, converged).
+
+        Converged: at ``floor``, a step moved the source by less than ``tolerance``, or
+        (``fine``) no multiple of it lowered the robust cost (:func:`K._robust_cost`): the
+        cost and the motion have settled."""
         distance = max(start, floor)
+        previous = None
         for step in range(1, steps + 1):
-            system, rhs, kept, _, sum_sq = self.system(rotation, translation, distance, weighted=True)
+            (system, rhs, kept, _, sum_sq), robust_scale = self.system(
+                rotation, translation, distance, weighted=True)
             if kept < 6:
                 return rotation, translation, distance, step, False
             # damped (Levenberg-Marquardt): a direction the pairs hardly constrain (the axis of
@@ -316,9 +414,18 @@ class _Aligner:
             length = float(np.linalg.norm(x))
             if length > distance:        # no step beyond what the pairs can vouch for
                 x *= distance / length
-            delta = _rodrigues(x[:3] / self.scale)
-            rotation = delta @ rotation
-            translation = delta @ (translation - self.centre) + self.centre + x[3:]
+            alpha = 1.0
+            if self.fine:
+                aligned = previous is not None and float(x @ previous) > ALIGNED_COS * float(
+                    np.linalg.norm(x) * np.linalg.norm(previous))
+                alpha = self._line_search(rotation, translation, x, distance, robust_scale,
+                                          aligned)
+            x = alpha * x
+            previous = x if alpha > 0.0 else None
+            if alpha > 0.0:
+                rotation, translation = self._stepped(rotation, translation, x)
+            key = (rotation.tobytes(), translation.tobytes(), distance)
+            self._queried = {k: v for k, v in self._queried.items() if k == key}
             moved_by = max(float(np.linalg.norm(x[:3])), float(np.linalg.norm(x[3:])))
             at_floor = distance <= floor
             # shrink toward the pairs' own spread, never below the floor: a fixed schedule
@@ -329,14 +436,34 @@ class _Aligner:
         return rotation, translation, distance, steps, False
 
     def score(self, rotation, translation, distance):
-        """(overlap, rms, plane rms, conditioning) at ``distance``."""
-        system, _, kept, plane, point = self.system(rotation, translation, distance)
+        """The fit at one pose and ``distance`` (:class:`_Score`)."""
+        (system, _, kept, plane, point), _ = self.system(rotation, translation, distance)
         n = len(self.source.points)
         if kept < 6:
-            return kept / n, math.inf, math.inf, 0.0
-        eig = np.linalg.eigvalsh(system / kept)
-        conditioning = float(eig[0] / eig[-1]) if eig[-1] > 0 else 0.0
-        return kept / n, math.sqrt(point / kept), math.sqrt(plane / kept), conditioning
+            return _Score(kept / n, math.inf, math.inf, 0.0, 0.0)
+        conditioning = _conditioning(system)
+        robust = conditioning
+        if self.fine:
+            robust = _conditioning(self.system(rotation, translation, distance, True)[0][0])
+        return _Score(kept / n, math.sqrt(point / kept), math.sqrt(plane / kept), conditioning,
+                      robust)
+
+
+class _Score(NamedTuple):
+    """How well an alignment fits (:meth:`_Aligner.score`): ``robust_conditioning`` is that
+    of the normal equations with Tukey's weights (``fine`` only; else ``conditioning``)."""
+
+    overlap: float
+    rms: float
+    plane_rms: float
+    conditioning: float
+    robust_conditioning: float
+
+
+def _conditioning(system):
+    """Smallest over largest eigenvalue of a (6, 6) normal-equation matrix (0 when empty)."""
+    eig = np.linalg.eigvalsh(system)
+    return float(eig[0] / eig[-1]) if eig[-1] > 0 else 0.0
 
 
 def _frame(points):
@@ -356,6 +483,13 @@ def _spin(axis, degrees):
     return _rodrigues(v)
 
 
+def _round_axes(source_variances, target_variances):
+    """Principal axes (0 or 2) about which either cloud is nearly round: its other two
+    principal variances are closer than ``DEGENERATE_GAP`` of the larger."""
+    return [k for k, (i, j) in ((2, (0, 1)), (0, (1, 2)))
+            if any(v[i] - v[j] < DEGENERATE_GAP * v[i] for v in (source_variances, target_variances))]
+
+
 def _hypotheses(source_variances, target_variances):
     """The rotations, in the principal frames, that the global alignment starts from.
 
@@ -364,10 +498,9 @@ def _hypotheses(source_variances, target_variances):
     plane are arbitrary, so each of the 24 is also spun about the third axis by SPIN_DEGREES
     steps."""
     out = list(_CUBE)
-    for k, (i, j) in ((2, (0, 1)), (0, (1, 2))):
-        if any(v[i] - v[j] < DEGENERATE_GAP * v[i] for v in (source_variances, target_variances)):
-            out += [_spin(k, angle) @ cube for angle in range(SPIN_DEGREES, 90, SPIN_DEGREES)
-                    for cube in _CUBE]
+    for k in _round_axes(source_variances, target_variances):
+        out += [_spin(k, angle) @ cube for angle in range(SPIN_DEGREES, 90, SPIN_DEGREES)
+                for cube in _CUBE]
     return out
 
 
@@ -424,10 +557,11 @@ def _global(source, target, use_normals, rng, workers):
     finals = []
     for _, r, t, d in survivors:
         r, t, _, _, _ = aligner.run(r, t, d, floor, COARSE_STEPS[1], 0.0)
-        overlap, rms, _, _ = aligner.score(r, t, floor)
+        overlap, rms = aligner.score(r, t, floor)[:2]
         finals.append((overlap, -rms, r, t))
     finals.sort(key=lambda run: (-run[0], -run[1]))
-    return finals, aligner.scale, cs, floor, len(hypotheses)
+    spins = [(target_axes[:, k], ct) for k in _round_axes(source_variances, target_variances)]
+    return finals, aligner.scale, cs, floor, len(hypotheses), spins
 
 
 def _distinct(a, b, centroid, scale):
@@ -497,7 +631,14 @@ def _contenders(finals, centroid, scale):
     return out
 
 
-def _choose(source, target, finals, centroid, scale, start, floor, use_normals, rng):
+def _spun(rotation, translation, axis, centre, degrees):
+    """The alignment (rotation, translation) followed by a spin of ``degrees`` about the line
+    through ``centre`` along the unit vector ``axis``."""
+    spin = _rodrigues(math.radians(degrees) * axis)
+    return spin @ rotation, spin @ (translation - centre) + centre
+
+
+def _choose(source, target, finals, spins, centroid, scale, start, floor, use_normals, rng):
     """Refine the contenders on the whole target and keep the best one.
 
     Returns (rotation, translation, steps, overlap, runner-up overlap), the overlaps measured
@@ -505,23 +646,55 @@ def _choose(source, target, finals, centroid, scale, start, floor, use_normals, 
     ``fine``: refined with the bisector and Tukey's robust weights (which discount the pairs
     that contradict an alignment), the scans of
     ``tests/test_registration.py::test_pencil_holder_ribs_do_not_fool_the_global_alignment``
-    chose the holder turned by three ribs (135°), and passed it as ok."""
+    chose the holder turned by three ribs (135°), and passed it as ok.
+
+    Where a cloud is nearly round about an axis (``spins``: the axis and a point on it), the
+    best contender is also spun about it by every ``SPIN_DEGREES`` and refined the same way:
+    the coarse sample cannot tell the eight ribs of the pencil holder apart, and on a scan of
+    it 120 steps round the coarse contenders were all turned by some ribs (the best by 92°)."""
     mid = _Aligner(_sample(source, MID_SOURCE_POINTS, rng), target, use_normals, 1)
-    refined = []
-    for run in _contenders(finals, centroid, scale):
-        r, t, _, steps, _ = mid.run(run[2], run[3], start, floor, FINE_STEPS[0], _tolerance(floor))
-        overlap, rms, _, _ = mid.score(r, t, floor)
-        refined.append((overlap, -rms, r, t, steps))
-    refined.sort(key=lambda run: (-run[0], -run[1]))
-    overlap, _, r, t, steps = refined[0]
-    runner_up = next((run[0] for run in refined[1:]
+
+    def refined(rotation, translation):
+        r, t, _, steps, _ = mid.run(rotation, translation, start, floor, FINE_STEPS[0],
+                                    _tolerance(floor))
+        overlap, rms = mid.score(r, t, floor)[:2]
+        return overlap, -rms, r, t, steps
+
+    runs = sorted((refined(run[2], run[3]) for run in _contenders(finals, centroid, scale)),
+                  key=lambda run: (-run[0], -run[1]))
+    runs += [refined(r, t) for r, t in _probes(source, target, runs[0], spins, start, floor,
+                                                use_normals, rng)]
+    runs.sort(key=lambda run: (-run[0], -run[1]))
+    overlap, _, r, t, steps = runs[0]
+    runner_up = next((run[0] for run in runs[1:]
                       if _distinct((run[2], run[3]), (r, t), centroid, scale)), 0.0)
     return r, t, steps, overlap, runner_up
 
 
+def _probes(source, target, best, spins, start, floor, use_normals, rng):
+    """The spins of the best refined contender about the round axes that fit about as well.
+
+    Each spin (every ``SPIN_DEGREES`` about each axis of ``spins``) takes ``sum(COARSE_STEPS)``
+    steps on a sample of ``PROBE_POINTS`` source points against the whole target; those whose
+    overlap comes within ``PROBE_MARGIN`` of the best contender's, on that sample, are returned
+    (as (rotation, translation) starts) to be refined as the contenders were."""
+    if not spins:
+        return []
+    probe = _Aligner(_sample(source, PROBE_POINTS, rng), target, use_normals, 1)
+    least = probe.score(best[2], best[3], floor)[0] - PROBE_MARGIN
+    out = []
+    for axis, centre in spins:
+        for angle in range(SPIN_DEGREES, 360, SPIN_DEGREES):
+            r, t = _spun(best[2], best[3], axis, centre, angle)
+            r, t = probe.run(r, t, start, floor, sum(COARSE_STEPS), _tolerance(floor))[:2]
+            if probe.score(r, t, floor)[0] >= least:
+                out.append((r, t))
+    return out
+
+
 def _result(rotation, translation, steps, converged, score, floor, runner_up, hypotheses,
             min_overlap, reasons):
-    overlap, rms, plane_rms, conditioning = score
+    overlap, rms, plane_rms, conditioning, robust_conditioning = score
     if not converged:
         reasons.append(f"the refinement did not converge in {sum(FINE_STEPS)} steps")
     if overlap < min_overlap:
@@ -531,13 +704,18 @@ def _result(rotation, translation, steps, converged, score, floor, runner_up, hy
         reasons.append(f"ambiguous: the overlap leaves a motion unconstrained (conditioning "
                        f"{conditioning:.2g} < {MIN_CONDITIONING:g}; a symmetric shape such as "
                        f"a sphere, a cylinder or a plane)")
+    elif robust_conditioning < ROBUST_SUPPORT * conditioning:
+        reasons.append(f"ambiguous: a motion is held mostly by pairs the robust fit rejects "
+                       f"(conditioning {robust_conditioning:.2g} with Tukey's weights against "
+                       f"{conditioning:.2g} without): scan errors where the scans overlap "
+                       f"decide it")
     transform = np.eye(4)
     transform[:3, :3], transform[:3, 3] = rotation, translation
     return Registration(transform=transform, rms=float(rms), plane_rms=float(plane_rms),
                         overlap=float(overlap), converged=bool(converged), iterations=int(steps),
                         ok=not reasons, reason="; ".join(reasons), max_distance=float(floor),
                         runner_up_overlap=float(runner_up), conditioning=float(conditioning),
-                        hypotheses=hypotheses)
+                        hypotheses=hypotheses, robust_conditioning=float(robust_conditioning))
 
 
 def register(source, target, *, source_normals=None, target_normals=None, init=None,
@@ -618,9 +796,9 @@ def register(source, target, *, source_normals=None, target_normals=None, init=N
                                                 floor, use_normals, rng, workers)
         runner_up, hypotheses = 0.0, 0
     else:
-        finals, scale, centroid, coarse_floor, hypotheses = _global(src, tgt, use_normals, rng,
-                                                                    workers)
-        r, t, steps, best, runner_up = _choose(src, tgt, finals, centroid, scale,
+        finals, scale, centroid, coarse_floor, hypotheses, spins = _global(src, tgt, use_normals,
+                                                                           rng, workers)
+        r, t, steps, best, runner_up = _choose(src, tgt, finals, spins, centroid, scale,
                                                max(floor, coarse_floor), floor, use_normals, rng)
         r, t, steps, converged, score = _polish(src, tgt, r, t, floor, use_normals, rng,
                                                 workers, steps)

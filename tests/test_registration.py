@@ -291,6 +291,110 @@ def test_points_pushed_off_the_surface_on_one_side_do_not_pull_the_registration(
     assert angle <= 0.005 and shift <= 0.005, (angle, shift)      # 0.0057 deg, 0.0196 mm without
 
 
+def _upright_and_on_its_rim(n=60_000):
+    """The pencil holder standing (the target) and lying on its notched rim (the source)."""
+    up = next(i for i in range(stable_pose_count("pencil_holder"))
+              if (_scaled_mesh("pencil_holder")[1][i][:3, :3] @ [0, 1, 0])[2] > 0.99)
+    down = next(i for i in range(stable_pose_count("pencil_holder"))
+                if (_scaled_mesh("pencil_holder")[1][i][:3, :3] @ [0, 1, 0])[2] < -0.99)
+    a_pts, a_nrm, a_true = rest_pose_scan("pencil_holder", up, n=n, seed=3)
+    b_pts, b_nrm, b_true = rest_pose_scan("pencil_holder", down, n=n, seed=4)
+    axis = a_true[:3, :3] @ [0.0, 1.0, 0.0]                   # the cup's axis, in a's frame
+    return a_pts, a_nrm, b_pts, b_nrm, a_true @ np.linalg.inv(b_true), axis
+
+
+def test_a_shift_held_only_by_faces_the_fit_rejects_is_flagged():
+    # The upright scan of the pencil holder puts the faces it sees from above (the rim, the
+    # notch floors) 0.12-0.26 mm above the true surface, scattered; only they hold the shift
+    # along the cup's axis. Tukey's weights reject them, the rest says nothing about that
+    # shift, and the result is wherever the plain steps left it: 0.33 mm off, once passed as ok.
+    a_pts, a_nrm, b_pts, b_nrm, truth, _ = _upright_and_on_its_rim()
+    up = a_nrm[:, 2] > 0.9
+    a_pts[up] += np.random.default_rng(0).uniform(0.16, 0.48, (up.sum(), 1)) * a_nrm[up]
+    reg = register(b_pts, a_pts, source_normals=b_nrm, target_normals=a_nrm)
+    assert transform_errors(reg.transform, truth, b_pts)[1] > 0.02
+    assert not reg.ok and "held mostly by pairs the robust fit rejects" in reg.reason
+    assert reg.robust_conditioning < registration.ROBUST_SUPPORT * reg.conditioning
+    with pytest.raises(RegistrationError, match="ambiguous: a motion is held mostly"):
+        reg.check()
+
+
+def test_a_start_turned_about_the_cup_axis_is_not_passed_as_ok():
+    # Refined from a start turned 1 degree about the cup's axis, the robust steps reject the
+    # pairs on the ribs that would turn it back and stay 1 degree off; that was passed as ok.
+    a_pts, a_nrm, b_pts, b_nrm, truth, axis = _upright_and_on_its_rim()
+    nudge = trimesh.transformations.rotation_matrix(np.radians(1.0), axis, a_pts.mean(axis=0))
+    reg = register(b_pts, a_pts, source_normals=b_nrm, target_normals=a_nrm, init=nudge @ truth)
+    angle, _ = transform_errors(reg.transform, truth, b_pts)
+    assert reg.ok is False or angle <= 0.05, (reg.reason, angle)
+    assert angle <= 0.05 or "held mostly by pairs the robust fit rejects" in reg.reason
+
+
+def test_the_ribs_turned_contender_is_spun_back():
+    # The coarse sample cannot tell the holder's eight ribs apart: when every coarse contender
+    # is turned by some ribs, the spins of the best one about the round axis find the right one.
+    a_pts, a_nrm, b_pts, b_nrm, truth, axis = _upright_and_on_its_rim(30_000)
+    source, target = registration._Cloud(b_pts, b_nrm), registration._target(a_pts, a_nrm)
+    rng = np.random.default_rng(0)
+    floor = registration.DISTANCE_SPACINGS * registration._spacing(target, rng, 1)
+    turned = registration._spun(truth[:3, :3], truth[:3, 3], axis, a_pts.mean(axis=0), 90.0)
+    finals = [(0.5, 0.0, *turned)]
+    found = registration._choose(source, target, finals, [], target.centre, target.scale,
+                                 2 * floor, floor, True, np.random.default_rng(1))
+    assert transform_errors(np.block([[found[0], found[1][:, None]], [0, 0, 0, 1]]), truth,
+                            b_pts)[0] > 80                                     # no spins given
+    spun = registration._choose(source, target, finals, [(axis, a_pts.mean(axis=0))],
+                                target.centre, target.scale, 2 * floor, floor, True,
+                                np.random.default_rng(1))
+    transform = np.block([[spun[0], spun[1][:, None]], [0, 0, 0, 1]])
+    assert transform_errors(transform, truth, b_pts)[0] < 1.0
+    assert spun[3] > found[3] + 0.02 and spun[4] <= spun[3]
+
+
+def _naive_robust_cost(residuals, robust_scale, max_distance):
+    total = 0.0
+    for r in residuals:
+        if np.isnan(r):
+            total += robust_scale ** 2 / 6 if np.isfinite(robust_scale) else max_distance ** 2
+        elif np.isfinite(robust_scale):
+            total += robust_scale ** 2 / 6 * (1 - max(0.0, 1 - (r / robust_scale) ** 2) ** 3)
+        else:
+            total += min(r * r, max_distance ** 2)
+    return total / len(residuals)
+
+
+@pytest.mark.parametrize("robust_scale", [np.inf, 0.3, 2.0])
+def test_robust_cost_against_naive(robust_scale):
+    residuals = np.random.default_rng(3).normal(scale=0.5, size=200)
+    residuals[::7] = np.nan
+    got = K._robust_cost(residuals, robust_scale, 1.2)
+    assert got == pytest.approx(_naive_robust_cost(residuals, robust_scale, 1.2), rel=1e-12)
+    assert K._robust_cost(np.zeros(0), robust_scale, 1.2) == 0.0
+
+
+def test_line_search_never_raises_the_robust_cost():
+    # Every step of the refinement is a multiple of the Gauss-Newton step that lowers the
+    # step's robust cost (0 when none does): started off, the costs fall step by step.
+    a_pts, a_nrm, a_true = rest_pose_scan("bunny", 0, n=20_000, seed=1)
+    b_pts, b_nrm, b_true = rest_pose_scan("bunny", 1, n=20_000, seed=2)
+    truth = a_true @ np.linalg.inv(b_true)
+    source, target = registration._Cloud(b_pts, b_nrm), registration._target(a_pts, a_nrm)
+    aligner = registration._Aligner(source, target, True, 1, True)
+    rotation = trimesh.transformations.rotation_matrix(0.02, [1, 0, 0])[:3, :3] @ truth[:3, :3]
+    translation = truth[:3, 3] + [0.3, 0.0, -0.2]
+    distance = 2.0
+    for _ in range(6):
+        (system, rhs, _, _, _), scale = aligner.system(rotation, translation, distance, True)
+        x = np.linalg.solve(system, rhs)
+        before = aligner._cost(rotation, translation, distance, scale)
+        alpha = aligner._line_search(rotation, translation, x, distance, scale, True)
+        assert alpha in (0.0, 0.25, 0.5) or alpha >= 1.0
+        rotation, translation = aligner._stepped(rotation, translation, alpha * x)
+        assert aligner._cost(rotation, translation, distance, scale) <= before
+    assert transform_errors(np.block([[rotation, translation[:, None]], [0, 0, 0, 1]]), truth,
+                            b_pts)[1] < 0.05
+
+
 def test_moved_against_numpy():
     rng = np.random.default_rng(1)
     pts = rng.normal(size=(50, 3))
