@@ -208,32 +208,53 @@ def _find_he(u, w, v_head, he):
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
-def _on_front(v, v_head, he):
-    """True when vertex v has a half-edge that is not interior (it lies on the front)."""
-    e = v_head[v]
+def _landed_chain(k, a, b, v_head, he):
+    """One walk of vertex k's chain for a pivot of a→b that landed on k: (k is on the front:
+    one of its half-edges is not interior; k→b exists; the half-edge k→a or -1), the three
+    questions of the landing checks and of the new face's twins in one walk."""
+    on_front = False
+    to_b = False
+    to_a = -1
+    e = v_head[k]
     while e != -1:
+        w = he[e, HE_TO]
         if he[e, HE_STATE] != INTERIOR:
-            return True
+            on_front = True
+        if w == b:
+            to_b = True
+        elif w == a and to_a == -1:
+            to_a = e
         e = he[e, HE_NEXT]
-    return False
+    return on_front, to_b, to_a
+
+
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _ring(i, cap):
+    """``i % cap`` for i >= 0; the division only when the ring buffer wraps (an integer
+    division per queue access was a measurable part of a pivot)."""
+    return i if i < cap else i % cap
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
 def _push(e, f):
-    cap = f.queue.shape[0]
-    f.queue[(f.sc[SC_QHEAD] + f.sc[SC_QCOUNT]) % cap] = e
+    f.queue[_ring(f.sc[SC_QHEAD] + f.sc[SC_QCOUNT], f.queue.shape[0])] = e
     f.sc[SC_QCOUNT] += 1
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
 def _add_half_edge(u, w, o, f):
+    _add_half_edge_twin(u, w, o, _find_he(w, u, f.v_head, f.he), f)
+
+
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _add_half_edge_twin(u, w, o, twin, f):
+    """Half-edge u→w (opposite vertex o) whose twin w→u is the row ``twin`` (-1: none)."""
     e = f.sc[SC_NHE]
     f.sc[SC_NHE] += 1
     he = f.he
     he[e, HE_FROM] = u
     he[e, HE_TO] = w
     he[e, HE_OPP] = o
-    twin = _find_he(w, u, f.v_head, he)
     he[e, HE_NEXT] = f.v_head[u]
     f.v_head[u] = e
     if twin != -1:
@@ -257,6 +278,24 @@ def _add_face(i, j, k, f):
     _add_half_edge(k, i, j, f)
     f.v_used[i] = True
     f.v_used[j] = True
+    f.v_used[k] = True
+
+
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _add_pivot_face(b, a, k, e, k_to_a, f):
+    """Face (b, a, k) of the pivot of half-edge e = a→b onto k, whose twins are known: e for
+    b→a (a directed edge exists at most once) and ``k_to_a`` for a→k (-1: none); only the
+    twin b→k of k→b is looked up. The same rows, states and queue as :func:`_add_face`."""
+    n = f.sc[SC_NFACES]
+    f.faces[n, 0] = b
+    f.faces[n, 1] = a
+    f.faces[n, 2] = k
+    f.sc[SC_NFACES] += 1
+    _add_half_edge_twin(b, a, k, np.int64(e), f)
+    _add_half_edge_twin(a, k, b, k_to_a, f)
+    _add_half_edge(k, b, a, f)
+    f.v_used[b] = True
+    f.v_used[a] = True
     f.v_used[k] = True
 
 
@@ -604,7 +643,7 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
             # newest edge first (a stack): the next pivot is beside the last one, so the points
             # it scans are still in cache; first-in-first-out sweeps the whole front instead
             sc[SC_QCOUNT] -= 1
-            e = f.queue[(sc[SC_QHEAD] + sc[SC_QCOUNT]) % f.queue.shape[0]]
+            e = f.queue[_ring(sc[SC_QHEAD] + sc[SC_QCOUNT], f.queue.shape[0])]
             he = f.he
             if he[e, HE_STATE] != ACTIVE:
                 continue
@@ -627,18 +666,19 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
                 he[e, HE_STATE] = BOUNDARY
                 f.counters[C_NORMAL] += 1
                 continue
+            # k's chain is walked once, for the checks and for the twin of a→k
+            on_front, k_to_b, k_to_a = _landed_chain(k, a, b, f.v_head, he)
             if f.v_used[k]:
-                if not _on_front(k, f.v_head, he):
+                if not on_front:
                     he[e, HE_STATE] = BOUNDARY
                     f.counters[C_INTERIOR] += 1
                     continue
-                if (_find_he(a, k, f.v_head, he) != -1 or
-                        _find_he(k, b, f.v_head, he) != -1):
+                if k_to_b or _find_he(a, k, f.v_head, he) != -1:
                     he[e, HE_STATE] = BOUNDARY
                     f.counters[C_NONMANIFOLD] += 1
                     continue
             f.counters[C_PIVOTS] += 1
-            _add_face(b, a, k, f)
+            _add_pivot_face(b, a, k, e, k_to_a, f)
             continue
         # the front is exhausted: look for a new seed, resuming where the last search stopped
         found = False
