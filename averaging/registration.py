@@ -612,12 +612,22 @@ def _polish(source, target, rotation, translation, floor, use_normals, rng, work
     return r, t, steps + more, converged, fine.score(r, t, floor)
 
 
-def _refine(source, target, rotation, translation, start, floor, use_normals, rng, workers):
-    """Refinement and scoring at ``floor``; (rotation, translation, steps, converged, score)."""
-    mid = _Aligner(_sample(source, MID_SOURCE_POINTS, rng), target, use_normals, 1, True)
-    r, t, _, steps, _ = mid.run(rotation, translation, start, floor, FINE_STEPS[0],
-                                _tolerance(floor))
-    return _polish(source, target, r, t, floor, use_normals, rng, workers, steps)
+def _refine(source, target, rotation, translation, start, floor, use_normals, rng, workers,
+            plain_first=False):
+    """Refinement and scoring at ``floor``; (rotation, translation, steps, converged, score).
+
+    ``plain_first``: the steps begin without the bisector and Tukey's weights, as the
+    contenders of the global alignment are refined (for a start that may be degrees off)."""
+    sample = _sample(source, MID_SOURCE_POINTS, rng)
+    steps = 0
+    if plain_first:
+        plain = _Aligner(sample, target, use_normals, 1)
+        rotation, translation, _, steps, _ = plain.run(rotation, translation, start, floor,
+                                                       FINE_STEPS[0], _tolerance(floor))
+    mid = _Aligner(sample, target, use_normals, 1, True)
+    r, t, _, more, _ = mid.run(rotation, translation, start, floor, FINE_STEPS[0],
+                               _tolerance(floor))
+    return _polish(source, target, r, t, floor, use_normals, rng, workers, steps + more)
 
 
 def _contenders(finals, centroid, scale):
@@ -793,7 +803,7 @@ def register(source, target, *, source_normals=None, target_normals=None, init=N
     if start_transform is not None:
         rotation, translation = start_transform[:3, :3].copy(), start_transform[:3, 3].copy()
         r, t, steps, converged, score = _refine(src, tgt, rotation, translation, 4.0 * floor,
-                                                floor, use_normals, rng, workers)
+                                                floor, use_normals, rng, workers, True)
         runner_up, hypotheses = 0.0, 0
     else:
         finals, scale, centroid, coarse_floor, hypotheses, spins = _global(src, tgt, use_normals,

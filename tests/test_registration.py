@@ -319,15 +319,20 @@ def test_a_shift_held_only_by_faces_the_fit_rejects_is_flagged():
         reg.check()
 
 
-def test_a_start_turned_about_the_cup_axis_is_not_passed_as_ok():
-    # Refined from a start turned 1 degree about the cup's axis, the robust steps reject the
-    # pairs on the ribs that would turn it back and stay 1 degree off; that was passed as ok.
+def test_a_start_turned_about_the_cup_axis_is_turned_back():
+    # Refined from a start turned 1 degree about the cup's axis, robust steps alone reject
+    # the pairs on the ribs that would turn it back and stayed 1 degree off, passed as ok;
+    # plain steps first bring it into reach of the robust ones.
     a_pts, a_nrm, b_pts, b_nrm, truth, axis = _upright_and_on_its_rim()
-    nudge = trimesh.transformations.rotation_matrix(np.radians(1.0), axis, a_pts.mean(axis=0))
-    reg = register(b_pts, a_pts, source_normals=b_nrm, target_normals=a_nrm, init=nudge @ truth)
-    angle, _ = transform_errors(reg.transform, truth, b_pts)
-    assert reg.ok is False or angle <= 0.05, (reg.reason, angle)
-    assert angle <= 0.05 or "held mostly by pairs the robust fit rejects" in reg.reason
+    for degrees in (1.0, 3.0):
+        nudge = trimesh.transformations.rotation_matrix(np.radians(degrees), axis,
+                                                        a_pts.mean(axis=0))
+        nudge[:3, 3] += 0.3 * axis
+        reg = register(b_pts, a_pts, source_normals=b_nrm, target_normals=a_nrm,
+                       init=nudge @ truth)
+        assert reg.ok, reg.reason
+        angle, shift = transform_errors(reg.transform, truth, b_pts)
+        assert angle <= 0.05 and shift <= 0.02, (degrees, angle, shift)
 
 
 def test_the_ribs_turned_contender_is_spun_back():
