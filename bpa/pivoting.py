@@ -785,9 +785,9 @@ def _radii(pts, radii, radius_factor):
 
 def _in_memory(pts, origin, nrm, radii, workers, update, clock):
     """All radius passes on the whole cloud: (front, where its rows lie (:class:`_Rows`),
-    internal order, faces after each pass, threads of the first pass). Laps ``clock`` for the phases ``local_origin``, ``grid``,
-    ``pivot_and_seed`` (the slab threads of the first radius), ``seams`` (their fronts
-    merged and continued across the seams) and ``later_radii``.
+    internal order, faces after each pass, threads of the first pass). Laps ``clock`` for the
+    phases ``local_origin``, ``grid``, ``pivot_and_seed`` (the slab threads of the first
+    radius), ``seams`` (their fronts continued across the seams) and ``later_radii``.
     """
     # The kernels work in coordinates relative to the cloud's local origin: the same geometry
     # exactly (see local_origin), but a far-off cloud no longer pays its offset in rounding.

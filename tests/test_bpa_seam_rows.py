@@ -55,7 +55,8 @@ def test_compact_copies_the_ranges_in_order_and_renumbers_every_link():
     np.testing.assert_array_equal(he_out[:len(live)], expect_he)
     assert (he_out[len(live):] == -7).all()
     np.testing.assert_array_equal(v_head, expect_heads)
-    np.testing.assert_array_equal(faces_out[:27], np.concatenate([faces[a:b] for a, b in face_ranges]))
+    np.testing.assert_array_equal(faces_out[:27],
+                                  np.concatenate([faces[a:b] for a, b in face_ranges]))
     np.testing.assert_array_equal(he, before)    # the source is left as it was
 
 
