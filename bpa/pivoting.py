@@ -45,6 +45,9 @@ _REGION_FACES_PER_POINT = 2.2
 # at least this many faces per point; a thread whose room runs out leaves its edges to the stitch.
 _LATER_FACES_PER_POINT = 0.25
 
+# Half-edge rows that a pass over the row ranges of a front (_on_ranges) hands a kernel at once.
+_RANGE_PIECE = 1 << 20
+
 # The smallest slab of the out-of-core sweep: below it, the halo and the seams dominate.
 _MIN_SLAB_POINTS = 100_000
 
@@ -116,26 +119,29 @@ def _extend(ranges, lo, hi, *tag):
 def _on_ranges(f, ranges, kernel, he=None):
     """Call ``kernel(sub)`` on the front ``sub`` of each range (first, end) of the half-edge
     rows ``he`` (default ``f.he``; a slab thread's ``f.he`` ends at its room, the rows of the
-    earlier passes may lie beyond it), in order: ``sub.he`` is that range, with a scratch
-    queue; what it queued then goes to the end of ``f``'s queue, renumbered, as if ``kernel``
-    had gone through the ranges as one array. For :func:`bpa._kernels.reactivate` and
+    earlier passes may lie beyond it), in order: ``sub.he`` is that range (in pieces of at most
+    :data:`_RANGE_PIECE` rows, so that its scratch queue stays small), with a scratch queue;
+    what it queued then goes to the end of ``f``'s queue, renumbered, as if ``kernel`` had gone
+    through the ranges as one array. For :func:`bpa._kernels.reactivate` and
     :func:`bpa._kernels.thaw`, which visit every row up to ``sc[SC_NHE]``. Returns ``f`` (a
     grown copy when its queue was full)."""
     he = f.he if he is None else he
-    for lo, hi in ranges:
-        if hi <= lo:
-            continue
-        sc = np.zeros(K.NSC, np.int64)
-        sc[K.SC_NHE] = hi - lo
-        sub = f._replace(he=he[lo:hi], queue=np.empty(hi - lo + 1, np.int32), sc=sc)
-        kernel(sub)
-        count = int(sc[K.SC_QCOUNT])
-        if count == 0:
-            continue
-        f = grown(f, queue_room=count + 3)
-        q, head, n = f.queue, int(f.sc[K.SC_QHEAD]), int(f.sc[K.SC_QCOUNT])
-        q[(head + n + np.arange(count)) % q.shape[0]] = sub.queue[:count] + lo
-        f.sc[K.SC_QCOUNT] = n + count
+    longest = max([hi - lo for lo, hi in ranges], default=0)
+    scratch = np.empty(min(longest, _RANGE_PIECE) + 1, np.int32)
+    for first, end in ranges:
+        for lo in range(first, end, _RANGE_PIECE):
+            hi = min(end, lo + _RANGE_PIECE)
+            sc = np.zeros(K.NSC, np.int64)
+            sc[K.SC_NHE] = hi - lo
+            sub = f._replace(he=he[lo:hi], queue=scratch, sc=sc)
+            kernel(sub)
+            count = int(sc[K.SC_QCOUNT])
+            if count == 0:
+                continue
+            f = grown(f, queue_room=count + 3)
+            q, head, n = f.queue, int(f.sc[K.SC_QHEAD]), int(f.sc[K.SC_QCOUNT])
+            q[(head + n + np.arange(count)) % q.shape[0]] = scratch[:count] + lo
+            f.sc[K.SC_QCOUNT] = n + count
     return f
 
 

@@ -230,3 +230,16 @@ def _split_small(ranges, parts):
         breaks = np.flatnonzero(np.diff(rows) != 1) + 1
         out.append([(int(r[0]), int(r[-1]) + 1) for r in np.split(rows, breaks) if len(r)])
     return out
+
+
+def test_a_pass_over_ranges_in_small_pieces_queues_the_same(monkeypatch):
+    rng = np.random.default_rng(3)
+    ranges = [(50, 80), (0, 20), (100, 140)]
+    he, _ = _random_rows(rng, ranges, 150)
+    whole = bpa.pivoting._on_ranges(_front(he.copy(), queue_len=200), ranges, K.thaw)
+    monkeypatch.setattr(bpa.pivoting, "_RANGE_PIECE", 7)
+    pieces = bpa.pivoting._on_ranges(_front(he.copy(), queue_len=200), ranges, K.thaw)
+    count = int(whole.sc[K.SC_QCOUNT])
+    assert count > 10 and pieces.sc[K.SC_QCOUNT] == count
+    np.testing.assert_array_equal(pieces.queue[:count], whole.queue[:count])
+    np.testing.assert_array_equal(pieces.he, whole.he)
