@@ -11,6 +11,11 @@ turntable sees of each (points above 0.5 mm), and registers the second scan onto
 with no hint. It succeeds when ``ok`` and the rotation is within 0.05° and every point within
 0.02 mm of the truth; it fails *detected* when ``ok`` is False, and *silently* when ``ok`` is
 True but the transform is wrong (which must never happen).
+
+``test_biased_upward_faces_are_never_passed``: the same trials of the pencil holder, with the
+target's faces that look up (normal within 26° of vertical) put 0.16-0.48 mm above the
+surface, as the upright scan of the virtual rig puts its rim and notch floors: where only
+they hold a motion the result must be flagged, never passed.
 """
 from __future__ import annotations
 
@@ -37,7 +42,15 @@ def warm():
     register(pts, pts, source_normals=nrm, target_normals=nrm)
 
 
-def _trials(name, trials, n, seed):
+def _lift_upward_faces(points, normals, seed):
+    """``points`` with those whose normal looks up moved 0.16-0.48 mm along it (seeded)."""
+    up = normals[:, 2] > 0.9
+    out = points.copy()
+    out[up] += np.random.default_rng(seed).uniform(0.16, 0.48, (up.sum(), 1)) * normals[up]
+    return out
+
+
+def _trials(name, trials, n, seed, disturb=None):
     rng = np.random.default_rng(seed)
     poses = stable_pose_count(name)
     out = {"success": 0, "detected": 0, "silent": 0, "worst_degrees": 0.0, "worst_shift": 0.0,
@@ -46,6 +59,8 @@ def _trials(name, trials, n, seed):
         first, second = rng.choice(poses, 2, replace=False)
         a_pts, a_nrm, a_true = rest_pose_scan(name, int(first), n=n, seed=1000 * seed + 2 * k)
         b_pts, b_nrm, b_true = rest_pose_scan(name, int(second), n=n, seed=1000 * seed + 2 * k + 1)
+        if disturb is not None:
+            a_pts = disturb(a_pts, a_nrm, k)
         start = time.perf_counter()
         reg = register(b_pts, a_pts, source_normals=b_nrm, target_normals=a_nrm)
         out["seconds"].append(time.perf_counter() - start)
@@ -71,6 +86,15 @@ def test_rest_pose_success_rate(benchmark, name):
            success_rate=round(out["success"] / TRIALS, 3),
            worst_degrees=round(out["worst_degrees"], 5), worst_shift_mm=round(out["worst_shift"], 5),
            median_s=round(float(np.median(out["seconds"])), 3))
+
+
+def test_biased_upward_faces_are_never_passed(benchmark):
+    out = benchmark.pedantic(_trials, args=("pencil_holder", TRIALS, TRIAL_POINTS, 7),
+                             kwargs={"disturb": _lift_upward_faces}, rounds=1, iterations=1)
+    assert out["silent"] == 0, out
+    report(benchmark, mesh="pencil_holder, upward faces lifted", trials=TRIALS,
+           points=TRIAL_POINTS, success=out["success"], detected_failures=out["detected"],
+           silent_failures=out["silent"], median_s=round(float(np.median(out["seconds"])), 3))
 
 
 def _two_clouds(n):
