@@ -487,7 +487,8 @@ def _round_axes(source_variances, target_variances):
     """Principal axes (0 or 2) about which either cloud is nearly round: its other two
     principal variances are closer than ``DEGENERATE_GAP`` of the larger."""
     return [k for k, (i, j) in ((2, (0, 1)), (0, (1, 2)))
-            if any(v[i] - v[j] < DEGENERATE_GAP * v[i] for v in (source_variances, target_variances))]
+            if any(v[i] - v[j] < DEGENERATE_GAP * v[i]
+                   for v in (source_variances, target_variances))]
 
 
 def _hypotheses(source_variances, target_variances):
