@@ -391,7 +391,7 @@ def _gather(points, ijk, keys, order, threads=1):
         total += counts[w] - int(goes_on)
     cell_start = np.concatenate(parts + [np.array([n], dtype=np.int64)])
     side_by_side(lambda w: _shift_cells(order, *ranges[w], point_cell, offsets[w]), len(ranges))
-    cell_keys, cell_ijk = _cell_rows(keys, ijk, order, cell_start)
+    cell_keys, cell_ijk = _cell_rows(keys, ijk, order, cell_start, threads)
     return gpoints, cell_start, cell_keys, cell_ijk, point_cell
 
 
@@ -432,19 +432,27 @@ def _shift_cells(order, s0, s1, point_cell, offset):
             point_cell[order[s]] += offset
 
 
-@nb.njit(**NUMBA_OPTS)
-def _cell_rows(keys, ijk, order, cell_start):
-    """(cell keys (c,) int64, cell ijk (c, 3) int64) read off the first point of each cell."""
+def _cell_rows(keys, ijk, order, cell_start, threads=1):
+    """(cell keys (c,) int64, cell ijk (c, 3) int64) read off the first point of each cell, by
+    ``threads`` threads side by side on ranges of the cells."""
     ncells = cell_start.shape[0] - 1
     cell_keys = np.empty(ncells, dtype=np.int64)
     cell_ijk = np.empty((ncells, 3), dtype=np.int64)
-    for c in range(ncells):
+    ranges = _ranges(ncells, threads, _MIN_CELLS_PER_THREAD)
+    side_by_side(lambda w: _cell_rows_of(keys, ijk, order, cell_start, *ranges[w], cell_keys,
+                                         cell_ijk), len(ranges))
+    return cell_keys, cell_ijk
+
+
+@nb.njit(**NUMBA_OPTS)
+def _cell_rows_of(keys, ijk, order, cell_start, c0, c1, cell_keys, cell_ijk):
+    """Cells ``c0`` to ``c1`` of :func:`_cell_rows`."""
+    for c in range(c0, c1):
         p = order[cell_start[c]]
         cell_keys[c] = keys[p]
         cell_ijk[c, 0] = ijk[p, 0]
         cell_ijk[c, 1] = ijk[p, 1]
         cell_ijk[c, 2] = ijk[p, 2]
-    return cell_keys, cell_ijk
 
 
 def _ranges(n, parts, least=_MIN_POINTS_PER_THREAD):
@@ -698,14 +706,21 @@ def _gather_rows(src, order, out):
         out[s, 2] = src[p, 2]
 
 
+def _cells_by_position(cell_start, threads=1):
+    """(n,) int32: the cell of each sorted position, by ``threads`` threads on ranges of the
+    cells."""
+    cells = np.empty(int(cell_start[-1]), dtype=np.int32)
+    ranges = _ranges(cell_start.shape[0] - 1, threads, _MIN_CELLS_PER_THREAD)
+    side_by_side(lambda w: _cells_by_position_of(cell_start, *ranges[w], cells), len(ranges))
+    return cells
+
+
 @nb.njit(**NUMBA_OPTS)
-def _cells_by_position(cell_start):
-    n = cell_start[-1]
-    cells = np.empty(n, dtype=np.int32)
-    for c in range(cell_start.shape[0] - 1):
+def _cells_by_position_of(cell_start, c0, c1, cells):
+    """Cells ``c0`` to ``c1`` of :func:`_cells_by_position`."""
+    for c in range(c0, c1):
         for s in range(cell_start[c], cell_start[c + 1]):
             cells[s] = c
-    return cells
 
 
 def in_cell_order(grid: Grid, rows: np.ndarray, threads: int = 1):
@@ -725,7 +740,7 @@ def in_cell_order(grid: Grid, rows: np.ndarray, threads: int = 1):
     """
     n = len(grid.ids)
     ordered = grid._replace(ids=np.arange(n, dtype=np.int64),
-                            point_cell=_cells_by_position(grid.cell_start))
+                            point_cell=_cells_by_position(grid.cell_start, threads))
     src = np.ascontiguousarray(rows, dtype=np.float64)
     out = np.empty((n, 3), dtype=np.float64)
     ranges = _ranges(n, threads)

@@ -12,19 +12,24 @@ from bpa._grid import build_grid
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), threads=st.integers(2, 5),
        cell=st.floats(0.05, 1.0))
-def test_neighbour_lists_of_several_sweeps_are_those_of_one(seed, n, threads, cell):
+def test_a_grid_whose_cells_several_threads_share_is_the_grid_of_one(seed, n, threads, cell):
     rng = np.random.default_rng(seed)
     points = rng.normal(size=(n, 3)) * rng.uniform(0.1, 3.0, size=3)
+    rows = rng.normal(size=(n, 3))
     one, _ = build_grid(points, cell)
+    one_ordered, one_rows = bpa._grid.in_cell_order(one, rows)
     saved = bpa._grid._MIN_CELLS_PER_THREAD
     bpa._grid._MIN_CELLS_PER_THREAD = 1   # threads for any number of cells
     try:
         several, _ = build_grid(points, cell, threads=threads)
+        ordered, moved = bpa._grid.in_cell_order(several, rows, threads=threads)
     finally:
         bpa._grid._MIN_CELLS_PER_THREAD = saved
-    np.testing.assert_array_equal(several.nbr_start, one.nbr_start)
-    np.testing.assert_array_equal(several.nbr_cells, one.nbr_cells)
-    assert several.nbr_cells.dtype == np.int32
+    for name in one._fields:   # the neighbour lists, the cells' rows: every field
+        np.testing.assert_array_equal(getattr(several, name), getattr(one, name), err_msg=name)
+        assert getattr(several, name).dtype == getattr(one, name).dtype
+    np.testing.assert_array_equal(ordered.point_cell, one_ordered.point_cell)
+    np.testing.assert_array_equal(moved, one_rows)
 
 
 def _naive_rows(g):
