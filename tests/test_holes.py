@@ -138,6 +138,36 @@ def test_patches_follow_the_sphere_where_the_triangles_are_long():
     assert np.abs(radii - R).mean() < 0.01 * R
 
 
+def _naive_cotangent_laplacian(vertices, faces):
+    """(n, n) dense: (L x)_i = Σ_j ½(cot α_ij + cot β_ij)(x_j − x_i) / (a third of the area of
+    the faces at i), summed face by face."""
+    n = len(vertices)
+    weights, area = np.zeros((n, n)), np.zeros(n)
+    for face in faces:
+        for k in range(3):
+            i, j, o = face[k], face[(k + 1) % 3], face[(k + 2) % 3]
+            u, w = vertices[i] - vertices[o], vertices[j] - vertices[o]
+            cot = np.dot(u, w) / np.linalg.norm(np.cross(u, w))
+            weights[i, j] += cot / 2
+            weights[j, i] += cot / 2
+        a, b, c = vertices[face]
+        area[face] += np.linalg.norm(np.cross(b - a, c - a)) / 6
+    return (weights - np.diag(weights.sum(axis=1))) / area[:, None]
+
+
+def test_fairing_operator_matches_a_naive_cotangent_bilaplacian():
+    # a jittered icosphere: no obtuse or sliver corner reaches the weights' clipping
+    s = trimesh.creation.icosphere(1, radius=R)
+    rng = np.random.default_rng(3)
+    v = np.asarray(s.vertices) * (1 + 0.05 * rng.standard_normal((len(s.vertices), 1)))
+    f = np.asarray(s.faces, np.int64)
+    new = np.array([0, 5, 17])
+    laplacian = _naive_cotangent_laplacian(v, f)
+    expected = (laplacian @ laplacian)[new]
+    got = holes._bilaplacian(v, f, new).toarray()
+    assert np.allclose(got, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max())
+
+
 def test_three_edge_loop_gets_back_the_face_that_was_removed():
     v, f = _sphere(2)
     removed = f[7]
