@@ -60,9 +60,9 @@ class _Rows:
     them in the same order as before the regions stayed in place); the rows between them were
     never written and are never read. Each half-edge range also names its maker, (first, end,
     maker): the slab whose thread made it (its edges have both ends in that slab), or -1 for
-    the stitch or a front made in one piece. ``room``: per slab, the (first, end) half-edge and face
-    rows its thread appends to in a later pass; the last slab's room reaches the end of the
-    arrays, and the serial stitch appends there too.
+    the stitch or a front made in one piece. ``room``: per slab, the (first, end) half-edge and
+    (first, end) face rows its thread appends to in a later pass; the last slab's room reaches
+    the end of the arrays, and the serial stitch appends there too.
     """
 
     __slots__ = ("he", "faces", "room")
@@ -90,6 +90,7 @@ class _Rows:
         return np.ascontiguousarray(ranges[:, 0]), np.ascontiguousarray(ranges[:, 1])
 
     def faces_made(self):
+        """The number of live faces."""
         return sum(hi - lo for lo, hi in self.faces)
 
     def append(self, w, f, maker):
