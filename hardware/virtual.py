@@ -300,7 +300,8 @@ class VirtualScene:
         self._srgb_lut = 255.0 * linear_to_srgb(np.linspace(0.0, 1.0, SRGB_LUT_SIZE + 1))
         self._code_sd = self._code_table()
         # per (camera, lit): the object pixels' buffers, reused from one platform position to
-        # the next (a new allocation each time costs more than the kernel's green and blue)
+        # the next (allocating them for a frame full of object and copying out the object's
+        # part cost 1.3 ms of 6.9 a camera position at 1280 x 960)
         self._rgb_buffers = {}
         s = self.settings
         self._lit_gain = float(srgb_to_linear(min(s.color_pass_level / s.full_scale, 1.0))
