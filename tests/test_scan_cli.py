@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from bpa.app.cli import main
+from bpa.io import read_points
 
 
 def test_scan_virtual_then_refuse_then_force(tmp_path, capsys):
@@ -104,3 +105,22 @@ def test_scan_refuses_to_overwrite_its_calibration(tmp_path, capsys):
                  "--port", "/dev/ttyDOESNOTEXIST", "--camera", "0", "--camera", "1"]) == 2
     assert "is the input --calibration" in capsys.readouterr().err
     assert (out / "scan.json").read_bytes() == before
+
+
+def test_scan_color_pass_colours_from_the_lit_frame(tmp_path):
+    """``--color-pass`` reaches the scan loop: recorded in scan.json, and the points' colours
+    are those of the lit frame (brighter than the room's light), not of the laser-off frame."""
+    common = ["--steps", "2", "--width", "200", "--height", "150", "-q"]
+    assert main(["scan", "--out", str(tmp_path / "room"), *common]) == 0
+    assert main(["scan", "--out", str(tmp_path / "lit"), "--color-pass", *common]) == 0
+    assert json.loads((tmp_path / "lit" / "scan.json").read_text())["settings"]["color_pass"] is True
+    assert "color_pass" not in json.loads((tmp_path / "room" / "scan.json").read_text())["settings"]
+    room, lit = (read_points(tmp_path / name / "camera1.ply") for name in ("room", "lit"))
+    assert len(lit.points) == len(room.points) > 0
+    assert lit.colors.astype(float).mean() > room.colors.astype(float).mean() + 20
+
+
+def test_demo_refuses_a_color_pass_with_poses(capsys):
+    with pytest.raises(SystemExit, match="^2$"):
+        main(["demo", "--poses", "2", "--color-pass"])
+    assert "--color-pass is not available with --poses" in capsys.readouterr().err

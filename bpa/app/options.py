@@ -268,6 +268,7 @@ def _demo(p) -> None:
                         "mesh; 'auto' (default): 16 times the median merged sigma, with --weights sigma; "
                         "'none': keep every point")
     p.add_argument("--no-preview", action="store_true", help="do not render preview.png")
+    _color_pass(p)
     p.add_argument("--warn-only", action="store_true",
                    help="exit with status 0 even when the mesh misses its acceptance target or "
                         "its laser lines are too far apart (the message is still printed)")
@@ -284,6 +285,13 @@ def _demo(p) -> None:
                         "'coverage' (default) the poses predicted to show the most surface the "
                         "earlier poses leave unseen, 'probable' the most probable stable poses")
     _close_holes(g)
+
+
+def _color_pass(p) -> None:
+    p.add_argument("--color-pass", action="store_true",
+                   help="take each point's colour from an extra frame per step with the rig's "
+                        "light on and the laser off (FabScan's lit colour pass; the virtual rig "
+                        "lights its object), instead of the laser-off frame under the room's light")
 
 
 def _scan(p) -> None:
@@ -305,6 +313,7 @@ def _scan(p) -> None:
                         "at); otherwise the scan's own record is used")
     p.add_argument("--force", action="store_true",
                    help="overwrite a scan already in DIR (never --mesh or --calibration)")
+    _color_pass(p)
     p.add_argument("--pose", metavar="NAME",
                    help="one pose of a scan in several poses: write it to DIR/poses/NAME/ (NAME: "
                         "letters, digits, _ . -); scan each pose with its own NAME, turning the "
@@ -598,6 +607,9 @@ def _demo_conflicts(args) -> str | None:
             if given:
                 return (f"{flag} is not available with --poses: the fused model takes the paper's "
                         f"r = c*d(P'), d(P') = 2*min d(P_i)")
+        if args.color_pass:
+            return ("--color-pass is not available with --poses: the poses are scanned in the "
+                    "room's light")
     return None
 
 

@@ -43,7 +43,8 @@ def run(args) -> int:
                        d="measured" if args.measured_d else "estimate", width=args.width,
                        height=args.height, seed=args.seed, scale=args.mesh_scale,
                        preview=not args.no_preview, progress=not args.quiet, force=args.force,
-                       radius=args.radius, weights=args.weights, max_sigma=args.max_sigma)
+                       radius=args.radius, weights=args.weights, max_sigma=args.max_sigma,
+                       color_pass=args.color_pass)
     if args.json:
         print(json.dumps(json_safe({"radius": res.radius, "report": res.report,
                                     "paths": {k: str(v) for k, v in res.paths.items()}}),

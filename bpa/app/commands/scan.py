@@ -63,7 +63,8 @@ def run(args) -> int:
                           seed=args.seed)
     try:
         result = scan(rig, steps=args.steps, out=args.out, pose=args.pose, resume=args.resume,
-                      force=args.force, progress=not args.quiet, platform_deg=args.platform_deg)
+                      force=args.force, progress=not args.quiet, platform_deg=args.platform_deg,
+                      color_pass=args.color_pass)
     finally:
         if args.port:
             rig.close()
