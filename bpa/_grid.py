@@ -501,13 +501,24 @@ def _bounds(points):
     return lo, hi
 
 
-def bounds(points):
-    """Corners (3,), (3,) of the bounding box of ``points`` (n >= 1, 3) float64, in one pass.
+def bounds(points, threads=1):
+    """Corners (3,), (3,) of the bounding box of ``points`` (n >= 1, 3) float64, in one pass
+    (``threads`` threads on ranges of the rows, 100,000 rows a thread at least).
 
     ``points.min(axis=0)`` and ``max`` reduce an (n, 3) array column by column with a stride:
-    1.0 s for both at 20 M points, against 0.05 s here.
+    1.0 s for both at 20 M points, against 0.05 s here. The ranges' corners are combined in
+    order by the same strict comparisons, so that among equal values (0.0 and -0.0) the first
+    row's is kept, as in one pass.
     """
-    return _bounds(points)
+    ranges = _ranges(len(points), threads)
+    if len(ranges) == 1:
+        return _bounds(points)
+    parts = side_by_side(lambda w: _bounds(points[ranges[w][0]:ranges[w][1]]), len(ranges))
+    lo, hi = parts[0]
+    for part_lo, part_hi in parts[1:]:
+        lo = np.where(part_lo < lo, part_lo, lo)
+        hi = np.where(part_hi > hi, part_hi, hi)
+    return lo, hi
 
 
 def local_origin(lo, hi) -> np.ndarray:
@@ -550,12 +561,17 @@ def extent_warning(lo, hi, radius: float) -> str:
             "that every face's ball is empty; reconstruct far-apart parts separately")
 
 
-def translated(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+def translated(points: np.ndarray, origin: np.ndarray, threads=1) -> np.ndarray:
     """``points`` (n, 3) float64 minus ``origin`` (3,) (exact, see :func:`local_origin`): a new
-    C-contiguous array, or ``points`` itself when the origin is 0 on every axis."""
+    C-contiguous array (``threads`` threads on ranges of the rows), or ``points`` itself when
+    the origin is 0 on every axis."""
     if not np.any(origin):
         return points
-    return np.ascontiguousarray(points - origin)
+    out = np.empty(points.shape, dtype=np.float64)
+    ranges = _ranges(len(points), threads)
+    side_by_side(lambda w: np.subtract(points[ranges[w][0]:ranges[w][1]], origin,
+                                       out=out[ranges[w][0]:ranges[w][1]]), len(ranges))
+    return out
 
 
 def _linear_order(cell_keys):
@@ -630,7 +646,7 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
         Slab ``w`` holds cells ``slab_cells[w]`` to ``slab_cells[w + 1]`` (s <= ``slabs``:
         empty slabs are dropped).
     """
-    lo, hi = bounds(points)
+    lo, hi = bounds(points, threads)
     lo, hi = lo - 0.5 * cell, hi + 0.5 * cell
     if perm is None:
         perm = np.argsort(-(hi - lo), kind="stable")

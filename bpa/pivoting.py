@@ -674,7 +674,7 @@ def _reconstruct_distinct(pts, nrm, radii, rule, arg, spacing, clock, progress):
     """Every radius pass over points without exact duplicates: (faces (m, 3) int64 into
     ``pts``, face radius (m,), stats), in memory or (beyond the memory budget) in slabs."""
     n = len(pts)
-    lo, hi = bounds(pts)
+    lo, hi = bounds(pts, threads=arg.workers)
     message = extent_warning(lo, hi, min(radii))
     if message:
         warnings.warn(message, RuntimeWarning, stacklevel=3)
@@ -748,7 +748,7 @@ def _checked(points, radii, normals, radius_factor, workers, max_memory, sigma=N
         radii = as_radii(radii)
         # the grid of the smallest ball, as build_grid will lay it: refused now, not after
         # the normals and the spacing were paid for
-        lo, hi = bounds(pts)
+        lo, hi = bounds(pts, threads=workers)
         grid_dims(lo - radii[0], hi + radii[0], 2.0 * radii[0])
     if normals is None:
         normals = cloud.normals  # the normals the object carried, if any
@@ -798,7 +798,7 @@ def _in_memory(pts, origin, nrm, radii, workers, update, clock):
     """
     # The kernels work in coordinates relative to the cloud's local origin: the same geometry
     # exactly (see local_origin), but a far-off cloud no longer pays its offset in rounding.
-    work = translated(pts, origin)
+    work = translated(pts, origin, threads=workers)
     clock.lap("local_origin")
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.

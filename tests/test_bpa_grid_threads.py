@@ -90,3 +90,22 @@ def test_distinct_rows_by_several_threads_are_those_of_one(seed, n, threads, cop
     np.testing.assert_array_equal(got.keep, keep)
     np.testing.assert_array_equal(got.inverse, inverse)
     np.testing.assert_array_equal(got.counts, np.bincount(inverse, minlength=len(keep)))
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_bounds_and_translation_by_several_threads_are_those_of_one(threads, monkeypatch):
+    rng = np.random.default_rng(5)
+    points = rng.normal(size=(1000, 3))
+    points[[10, 700], 0] = -7.0          # the minimum twice, -0.0 and 0.0 tied as extremes
+    points[:, 1] = np.abs(points[:, 1])
+    points[[3, 600], 1] = [-0.0, 0.0]
+    monkeypatch.setattr(bpa._grid, "_MIN_POINTS_PER_THREAD", 1)
+    lo1, hi1 = bpa._grid._bounds(points)
+    lo, hi = bpa._grid.bounds(points, threads=threads)
+    np.testing.assert_array_equal(lo, lo1)
+    np.testing.assert_array_equal(hi, hi1)
+    assert np.signbit(lo[1]) == np.signbit(lo1[1]) and np.signbit(lo1[1])   # the first row's
+    origin = np.array([0.5, -2.0, 3.25])
+    moved = bpa._grid.translated(points, origin, threads=threads)
+    np.testing.assert_array_equal(moved, points - origin)
+    assert moved.flags.c_contiguous and moved is not points
