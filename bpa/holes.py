@@ -15,11 +15,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix, diags
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from bpa import _holes_kernels as HK
 from bpa._mesh import Mesh
@@ -45,6 +46,10 @@ _FLIP_SWEEPS = 8
 #: Bounds of a cotangent weight (½·cot of the opposite angle): obtuse corners and slivers of
 #: the patch as the refinement leaves it must neither flip nor swamp a vertex's neighbours.
 _MIN_COTANGENT, _MAX_COTANGENT = 1e-3, 1e3
+
+#: A face is flat (of no area) when twice its area is at most this times its longest edge
+#: squared.
+_FLAT_FACE = 1e-12
 
 
 @dataclass(frozen=True)
@@ -334,14 +339,21 @@ def _carried_colours(colors, n, vertices, faces, operator):
 def _cotangent_weights(vertices, faces):
     """Cotangent weight of each half-edge of ``faces``: ½·cot of the angle opposite it, clipped
     to [:data:`_MIN_COTANGENT`, :data:`_MAX_COTANGENT`] (obtuse corners would give negative
-    weights, slivers unbounded ones; either can make the fairing system singular)."""
+    weights, slivers unbounded ones; either can make the fairing system singular), and 0 in
+    the faces of no area (:data:`_FLAT_FACE`: three corners on a line, which the least-area
+    triangulation of a straight rim makes; they bound no surface, and their cotangents, infinite,
+    fold the patch)."""
     a, b = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
     opposite = np.roll(faces, -2, axis=1).ravel()
     u, v = vertices[a] - vertices[opposite], vertices[b] - vertices[opposite]
     sine = np.linalg.norm(np.cross(u, v), axis=1)
     cosine = np.einsum("ij,ij->i", u, v)
     cot = np.divide(cosine, sine, out=np.full(len(a), _MAX_COTANGENT), where=sine > 0)
-    return a, b, 0.5 * np.clip(cot, _MIN_COTANGENT, _MAX_COTANGENT)
+    p = vertices[faces]
+    longest = np.max([np.einsum("ij,ij->i", d, d) for d in (p[:, 1] - p[:, 0], p[:, 2] - p[:, 1],
+                                                             p[:, 0] - p[:, 2])], axis=0)
+    flat = np.repeat(sine.reshape(-1, 3)[:, 0] <= _FLAT_FACE * longest, 3)
+    return a, b, np.where(flat, 0.0, 0.5 * np.clip(cot, _MIN_COTANGENT, _MAX_COTANGENT))
 
 
 def _bilaplacian(vertices, faces, new):
@@ -376,7 +388,9 @@ def _solve_fair(values, bilaplacian, new):
     fixed = np.ones(len(values), bool)
     fixed[new] = False
     rhs = -(bilaplacian[:, np.flatnonzero(fixed)] @ values[fixed])
-    solved = np.asarray(spsolve(bilaplacian[:, new].tocsc(), rhs)).reshape(len(new), -1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MatrixRankWarning)  # a singular system: NaN, kept as is
+        solved = np.asarray(spsolve(bilaplacian[:, new].tocsc(), rhs)).reshape(len(new), -1)
     if not np.isfinite(solved).all():
         return values
     out = values.copy()
@@ -394,7 +408,7 @@ def _fair(vertices, faces, new):
     weights would tie each new vertex to the mean of its neighbours whatever their distances:
     the refinement's centroid splits leave vertices of very different valence and the
     triangles of a scan are long along its laser lines, and either bends the patch where the
-    surface does not (docs/poses.md, *Closing holes*, has the figures)."""
+    surface does not (docs/poses.md, *The patch over what no pose saw*, has the figures)."""
     if len(new) == 0:
         return vertices, None
     operator = _bilaplacian(vertices, faces, new)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import doctest
 import itertools
+import warnings
 
 import numpy as np
 import pytest
@@ -166,6 +167,35 @@ def test_fairing_operator_matches_a_naive_cotangent_bilaplacian():
     expected = (laplacian @ laplacian)[new]
     got = holes._bilaplacian(v, f, new).toarray()
     assert np.allclose(got, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max())
+
+
+def test_a_straight_rim_makes_flat_faces_that_do_not_fold_the_patch():
+    # a rectangular hole in a flat grid: its rim runs straight, so its least-area triangulation
+    # has a face of zero area (three corners on a line), whose infinite cotangents folded the
+    # patch out to 190 grid steps away
+    n = 21
+    v = np.array([(i, j, 0.0) for i in range(n) for j in range(n)], np.float64)
+    faces = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            if not (7 <= i < 13 and 8 <= j < 12):            # the hole: 6 x 4 cells
+                a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
+                faces += [[a, b, c], [a, c, d]]
+    mesh = bpa.Mesh(v, np.array(faces, np.int64), np.tile([0.0, 0.0, 1.0], (len(v), 1)),
+                    bpa.ReconstructionStats(), np.ones(len(faces)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = close_holes(mesh, max_edges=30)             # the hole, not the grid's rim
+    assert len(result.closed) == 1 and len(result.left) == 1
+    new = result.mesh.vertices[len(v):]
+    assert len(new) > 5 and np.isfinite(new).all()
+    assert np.abs(new[:, 2]).max() < 1e-9                    # a flat rim gives a flat patch
+    assert new[:, 0].min() > 7 and new[:, 0].max() < 13
+    assert new[:, 1].min() > 8 and new[:, 1].max() < 12
+    added = result.mesh.faces[len(faces):]
+    p = result.mesh.vertices
+    turn = np.cross(p[added[:, 1]] - p[added[:, 0]], p[added[:, 2]] - p[added[:, 0]])[:, 2]
+    assert (turn <= 1e-9).all() or (turn >= -1e-9).all()     # no face folded over the others
 
 
 def test_three_edge_loop_gets_back_the_face_that_was_removed():
