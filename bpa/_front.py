@@ -34,9 +34,9 @@ def empty_small_pages(shape, dtype) -> np.ndarray:
     memory), that first touch costs more than the work done in the memory. Measured
     2026-12-16 on the project's 2-core VM (NumPy 2.4.6): ``a = np.empty((7_000_000, 5),
     np.int32); a[:, 0] = 1`` (140 MB) in a fresh process took 0.36-1.68 s with the advice and
-    0.06-0.12 s without it (four alternating pairs); the 1 M-point bunny on one thread
-    spent 1.1-1.2 s of its 3.5 s of CPU in the kernel's page faults, 0.3-0.5 s with the front
-    here (medians of 3, see docs/bpa.md). A private anonymous mapping gets no advice (the
+    0.06-0.12 s without it (four alternating pairs); ``bpa.reconstruct`` of the 1 M-point
+    bunny on one thread, in a fresh process, spent 0.06, 1.08 and 1.20 s of system time (of
+    2.5-3.9 s of CPU), and 0.30-0.48 s with the front allocated here (docs/bpa.md). A private anonymous mapping gets no advice (the
     kernel's "madvise" mode then uses small pages); it is unmapped when the array is freed.
     Other systems and small arrays get ``np.empty``.
 
