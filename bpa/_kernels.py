@@ -230,8 +230,8 @@ def _landed_chain(k, a, b, v_head, he):
 
 @nb.njit(**NUMBA_LEAF_OPTS)
 def _ring(i, cap):
-    """``i % cap`` for i >= 0; the division only when the ring buffer wraps (an integer
-    division per queue access was a measurable part of a pivot)."""
+    """``i % cap`` for i >= 0, with the integer division (tens of cycles, and a pivot takes one
+    edge off the queue and puts up to three on) only when the ring buffer wraps."""
     return i if i < cap else i % cap
 
 
