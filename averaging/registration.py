@@ -70,6 +70,11 @@ SURVIVORS = 8
 #: refined further where their overlap there comes within ``PROBE_MARGIN`` of the contender's.
 PROBE_POINTS = 1000
 PROBE_MARGIN = 0.03
+#: At most this many spins (the best fits on the probe sample) are refined further.
+PROBE_KEEP = 3
+#: A step that no multiple of lowers the robust cost counts as settled while it is shorter
+#: than this many times the convergence tolerance.
+STALL_FACTOR = 10.0
 #: Largest number of refinement steps, on the smaller sample then on the larger one.
 FINE_STEPS = (60, 8)
 #: The correspondence distance starts at this fraction of the target's RMS radius; each step
@@ -122,8 +127,8 @@ AMBIGUITY_MARGIN = 0.01
 #: cylinder; 0.13 to 0.24 on two poses of each bundled mesh, see docs/poses.md).
 MIN_CONDITIONING = 1e-3
 #: Least robust conditioning (Tukey-weighted) as a fraction of the plain one (measured at the
-#: solution: 0.15 on the 400-step scans of the pencil holder, whose shift along the axis rests
-#: on scan errors; 0.93 and 0.83 on those of the bunny and spot; see docs/poses.md).
+#: solution: 0.16 on the 400-step scans of the pencil holder, whose shift along the axis rests
+#: on scan errors; 0.92 and 0.86 on those of the bunny and spot; see docs/poses.md).
 ROBUST_SUPPORT = 0.4
 #: Fewest points a cloud may have.
 MIN_POINTS = 10
@@ -250,6 +255,11 @@ class PoseRegistration:
 def _apply(points, transform):
     return K._moved(points, np.ascontiguousarray(transform[:3, :3]),
                     np.ascontiguousarray(transform[:3, 3]))
+
+
+def _motion(x) -> float:
+    """How far step ``x`` moves the source: the larger of its turn (scaled) and its shift."""
+    return max(float(np.linalg.norm(x[:3])), float(np.linalg.norm(x[3:])))
 
 
 def _rodrigues(omega):
@@ -394,9 +404,10 @@ class _Aligner:
     def run(self, rotation, translation, start, floor, steps, tolerance):
         """ICP steps; returns (rotation, translation, distance reached, steps, converged).
 
-        Converged: at ``floor``, a step moved the source by less than ``tolerance``, or
-        (``fine``) no multiple of it lowered the robust cost (:func:`K._robust_cost`): the
-        cost and the motion have settled."""
+        Converged: at ``floor``, a step moved the source by less than ``tolerance``; or
+        (``fine``) no multiple of a step shorter than ``STALL_FACTOR * tolerance`` lowered the
+        robust cost (:func:`K._robust_cost`): the cost and the motion have settled. A longer
+        step that no multiple of lowers the cost ends the run unconverged."""
         distance = max(start, floor)
         previous = None
         for step in range(1, steps + 1):
@@ -420,19 +431,26 @@ class _Aligner:
                     np.linalg.norm(x) * np.linalg.norm(previous))
                 alpha = self._line_search(rotation, translation, x, distance, robust_scale,
                                           aligned)
+            # a stalled line search (no multiple lowers the cost) has settled only where the
+            # step it refused was short itself: a long refused step means the linearised fit
+            # and the robust cost disagree, which is not convergence (the 400-step spot scan
+            # refuses one of 2 tolerances, 0.65 µm, where the cost has settled)
+            moved_by = _motion(x) / STALL_FACTOR
             x = alpha * x
             previous = x if alpha > 0.0 else None
             if alpha > 0.0:
                 rotation, translation = self._stepped(rotation, translation, x)
+                moved_by = _motion(x)
             key = (rotation.tobytes(), translation.tobytes(), distance)
             self._queried = {k: v for k, v in self._queried.items() if k == key}
-            moved_by = max(float(np.linalg.norm(x[:3])), float(np.linalg.norm(x[3:])))
             at_floor = distance <= floor
             # shrink toward the pairs' own spread, never below the floor: a fixed schedule
             # outruns a start that is still a few degrees off and loses every pair
             distance = max(floor, min(distance * SHRINK_MAX, SPREAD * math.sqrt(sum_sq / kept)))
             if at_floor and moved_by < tolerance:
                 return rotation, translation, distance, step, True
+            if at_floor and alpha == 0.0:     # the same pose and pairs would stall again
+                return rotation, translation, distance, step, False
         return rotation, translation, distance, steps, False
 
     def score(self, rotation, translation, distance):
@@ -698,9 +716,13 @@ def _probes(source, target, best, spins, start, floor, use_normals, rng):
         for angle in range(SPIN_DEGREES, 360, SPIN_DEGREES):
             r, t = _spun(best[2], best[3], axis, centre, angle)
             r, t = probe.run(r, t, start, floor, sum(COARSE_STEPS), _tolerance(floor))[:2]
-            if probe.score(r, t, floor)[0] >= least:
-                out.append((r, t))
-    return out
+            overlap = probe.score(r, t, floor)[0]
+            if overlap >= least:
+                out.append((overlap, len(out), r, t))
+    # a sphere ties at every spin: refining them all (22) tripled its time, and the best few
+    # decide both the pencil holder's rib and the ambiguity flag
+    out.sort(key=lambda probe_fit: (-probe_fit[0], probe_fit[1]))
+    return [(r, t) for _, _, r, t in out[:PROBE_KEEP]]
 
 
 def _result(rotation, translation, steps, converged, score, floor, runner_up, hypotheses,

@@ -81,6 +81,8 @@ def _trials(name, trials, n, seed, disturb=None):
 def test_rest_pose_success_rate(benchmark, name):
     out = benchmark.pedantic(_trials, args=(name, TRIALS, TRIAL_POINTS, 7), rounds=1, iterations=1)
     assert out["silent"] == 0, out
+    if FULL:     # the target; the smoke run's two trials of small clouds only check the code runs
+        assert out["success"] >= 0.95 * TRIALS, out
     report(benchmark, mesh=name, trials=TRIALS, points=TRIAL_POINTS, success=out["success"],
            detected_failures=out["detected"], silent_failures=out["silent"],
            success_rate=round(out["success"] / TRIALS, 3),
@@ -92,6 +94,8 @@ def test_biased_upward_faces_are_never_passed(benchmark):
     out = benchmark.pedantic(_trials, args=("pencil_holder", TRIALS, TRIAL_POINTS, 7),
                              kwargs={"disturb": _lift_upward_faces}, rounds=1, iterations=1)
     assert out["silent"] == 0, out
+    if FULL:     # flagging every trial would pass the line above: most must still register
+        assert out["success"] >= 0.8 * TRIALS, out
     report(benchmark, mesh="pencil_holder, upward faces lifted", trials=TRIALS,
            points=TRIAL_POINTS, success=out["success"], detected_failures=out["detected"],
            silent_failures=out["silent"], median_s=round(float(np.median(out["seconds"])), 3))

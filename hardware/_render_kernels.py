@@ -548,7 +548,9 @@ def _object_rgb(remap, fid_flat, bu, bv, uv, inv_depth, faces, albedo, face_ligh
             sd[k, 0] = sd_lut[min(max(int(v), 0), top)]
             for ch in range(1, 3):
                 a = q0 * albedo[i0, ch] + q1 * albedo[i1, ch] + q2 * albedo[i2, ch]
-                row = int(min(max(a * e * n_codes, 0.0), n_codes))
+                x = a * e * n_codes
+                # `not x > 0` also catches NaN, which int() would turn into a huge negative index
+                row = 0 if not x > 0.0 else int(min(x, n_codes))
                 level[k, ch] = code_sd[row, 0]
                 sd[k, ch] = code_sd[row, 1]
             k += 1
@@ -565,7 +567,8 @@ def _to_code(val, full_scale):
 
 # The two loops below differ in their stride alone, and it is written into each as a literal:
 # with a stride passed as an argument LLVM does not vectorise them, and they took 5 times
-# (stride 1) and 3 times (stride 3) as long (1280 x 960 x 3 values: 9.1 ms against 1.8 ms).
+# (stride 1) and 3 times (stride 3) as long (1280 x 960 x 3 values: 9.1 ms against 1.8 ms,
+# 2026-12-16, commit a7ec836 against fd1f58e, `-k render_steps` of benchmarks/bench_scan.py).
 
 @nb.njit(**NUMBA_FLAGS)
 def _noisy_constant(value, sd, noise, full_scale, out):

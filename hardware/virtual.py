@@ -301,7 +301,7 @@ class VirtualScene:
         self._code_sd = self._code_table()
         # per (camera, lit): the object pixels' buffers, reused from one platform position to
         # the next (allocating them for a frame full of object and copying out the object's
-        # part cost 1.3 ms of 6.9 a camera position at 1280 x 960)
+        # part cost 1.3 ms of 6.9 a camera position at 1280 x 960; 2026-12-16, commit a7ec836)
         self._rgb_buffers = {}
         s = self.settings
         self._lit_gain = float(srgb_to_linear(min(s.color_pass_level / s.full_scale, 1.0))

@@ -352,6 +352,15 @@ def test_reused_buffers_never_leak_one_position_into_another(placed):
         assert np.array_equal(scene.render(i, 0.4, False, lit=lit), frame), (i, lit)
         fresh = VirtualScene(placed.mesh, GEOMETRY, RenderSettings(), albedo=placed.albedo)
         assert np.array_equal(fresh.render(i, 0.4, False, lit=lit), frame), (i, lit)
+    # at one position, in the orders a scan takes them: the lit pass, then the room's light,
+    # of one camera; and a camera's laser-on frame after the other camera's laser-off one
+    interleaved = VirtualScene(placed.mesh, GEOMETRY, RenderSettings(), albedo=placed.albedo)
+    interleaved.render(0, 0.4, False, lit=True)
+    assert np.array_equal(interleaved.render(0, 0.4, False), first[0, False])
+    interleaved.render(1, 0.4, False)
+    interleaved.render(0, 0.4, False)
+    on = VirtualScene(placed.mesh, GEOMETRY, RenderSettings(), albedo=placed.albedo).render(1, 0.4, True)
+    assert np.array_equal(interleaved.render(1, 0.4, True), on)
 
 
 def _reference_window(scene, index, cs):

@@ -400,6 +400,36 @@ def test_line_search_never_raises_the_robust_cost():
                             b_pts)[1] < 0.05
 
 
+def test_a_long_step_the_line_search_refuses_is_not_convergence(monkeypatch):
+    # A refused step (no multiple lowers the robust cost) ends the run; it counts as
+    # converged only where that step was short: started 0.3 mm off, a refinement whose every
+    # step is refused has not converged, started at the answer it has.
+    a_pts, a_nrm, a_true = rest_pose_scan("bunny", 0, n=20_000, seed=1)
+    b_pts, b_nrm, b_true = rest_pose_scan("bunny", 1, n=20_000, seed=2)
+    truth = a_true @ np.linalg.inv(b_true)
+    source, target = registration._Cloud(b_pts, b_nrm), registration._target(a_pts, a_nrm)
+    aligner = registration._Aligner(source, target, True, 1, True)
+    monkeypatch.setattr(registration._Aligner, "_line_search", lambda self, *args: 0.0)
+    floor, tolerance = 1.0, registration._tolerance(1.0)
+    off = aligner.run(truth[:3, :3], truth[:3, 3] + [0.3, 0.0, 0.0], floor, floor, 20, tolerance)
+    assert off[3] == 1 and off[4] is False
+    # the cloud itself as its target: at the identity every residual is 0 and so is the step
+    itself = registration._Aligner(source, registration._target(b_pts, b_nrm), True, 1, True)
+    at_answer = itself.run(np.eye(3), np.zeros(3), floor, floor, 20, tolerance)
+    assert at_answer[3] == 1 and at_answer[4] is True
+
+
+def test_probes_refine_at_most_the_best_few_spins():
+    # a sphere fits as well at every spin about every axis: only PROBE_KEEP are refined
+    points, normals = _sphere(20_000, seed=3)
+    source, target = registration._Cloud(points, normals), registration._target(points, normals)
+    best = (None, None, np.eye(3), np.zeros(3))
+    spins = [(np.eye(3)[k], np.zeros(3)) for k in range(3)]
+    starts = registration._probes(source, target, best, spins, 6.0, 3.0, True,
+                                  np.random.default_rng(0))
+    assert len(starts) == registration.PROBE_KEEP
+
+
 def test_moved_against_numpy():
     rng = np.random.default_rng(1)
     pts = rng.normal(size=(50, 3))

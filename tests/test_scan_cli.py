@@ -120,7 +120,12 @@ def test_scan_color_pass_colours_from_the_lit_frame(tmp_path):
     assert lit.colors.astype(float).mean() > room.colors.astype(float).mean() + 20
 
 
-def test_demo_refuses_a_color_pass_with_poses(capsys):
+@pytest.mark.parametrize("argv, match", [
+    (["demo", "--poses", "2", "--color-pass"], "--color-pass is not available with --poses"),
+    (["scan", "--out", "x", "--port", "/dev/null", "--camera", "0", "--color-pass"],
+     "--color-pass needs a light the scan can switch on"),
+])
+def test_color_pass_refusals(argv, match, capsys):
     with pytest.raises(SystemExit, match="^2$"):
-        main(["demo", "--poses", "2", "--color-pass"])
-    assert "--color-pass is not available with --poses" in capsys.readouterr().err
+        main(argv)
+    assert match in capsys.readouterr().err

@@ -582,6 +582,9 @@ def _scan_conflicts(args) -> str | None:
                 "--force discards it and scans again from the first step")
     if args.platform_deg is not None and not args.resume:
         return "--platform-deg applies to --resume only (a new scan starts where the platform stands)"
+    if args.color_pass and args.port is not None:
+        return ("--color-pass needs a light the scan can switch on, and a rig opened with --port "
+                "has none: in Python, give hardware.Rig(light=...) an object with on() and off()")
     if args.rest_pose != 0 and args.port is not None:
         return ("--rest-pose lays the virtual object down; on a real rig turn the object by hand "
                 "and give each pose its --pose NAME")
