@@ -1,9 +1,13 @@
-"""Shared fixtures: the folder of the bundled test meshes, a Dask cluster per test module."""
+"""Shared fixtures: the folder of the bundled test meshes, a Dask cluster per test module, and
+the bunny cloud that the slab-thread tests split into slabs."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+
+import bpa.pivoting
+from surfaces import bunny_with_radii
 
 MESHES = Path(__file__).resolve().parent.parent / "bpa" / "data" / "meshes"
 
@@ -12,6 +16,17 @@ MESHES = Path(__file__).resolve().parent.parent / "bpa" / "data" / "meshes"
 def mesh_dir() -> Path:
     return MESHES
 
+
+@pytest.fixture(scope="session")
+def slab_cloud():
+    """(points, normals, radii): 40,000 points of the bunny, for the slab threads' tests."""
+    return bunny_with_radii(40_000, seed=5)
+
+
+@pytest.fixture()
+def small_slabs(monkeypatch):
+    """Threads need 50,000 points each by default; let 40,000 points run on two and three."""
+    monkeypatch.setattr(bpa.pivoting, "_MIN_POINTS_PER_WORKER", 5_000)
 
 
 @pytest.fixture(scope="module")

@@ -8,18 +8,11 @@ import bpa
 import bpa.pivoting
 from bpa import _kernels as K
 from bpa import _seam_kernels as S
-from surfaces import bunny_with_radii
 
 
 @pytest.fixture(scope="module")
-def cloud():
-    return bunny_with_radii(40_000, seed=5)
-
-
-@pytest.fixture()
-def small_slabs(monkeypatch):
-    # threads need 50,000 points each by default; let 40,000 points run on two and three
-    monkeypatch.setattr(bpa.pivoting, "_MIN_POINTS_PER_WORKER", 5_000)
+def cloud(slab_cloud):
+    return slab_cloud
 
 
 def _random_rows(rng, ranges, size):

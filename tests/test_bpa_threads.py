@@ -6,19 +6,12 @@ import pytest
 
 import bpa
 import bpa.pivoting
-from surfaces import bunny_with_radii
 from naive import edge_report, empty_ball_violations, normal_disagreements
 
 
 @pytest.fixture(scope="module")
-def cloud():
-    return bunny_with_radii(40_000, seed=5)
-
-
-@pytest.fixture()
-def small_slabs(monkeypatch):
-    # threads need 50,000 points each by default; let 40,000 points run on three
-    monkeypatch.setattr(bpa.pivoting, "_MIN_POINTS_PER_WORKER", 5_000)
+def cloud(slab_cloud):
+    return slab_cloud
 
 
 def _assert_guarantees(points, normals, mesh, radii, seed=1):
