@@ -32,12 +32,13 @@ def empty_small_pages(shape, dtype) -> np.ndarray:
     huge pages (``madvise(MADV_HUGEPAGE)``). Where the first touch of a huge page is slow (a
     virtual machine whose host supplies the 2 MiB at once, direct compaction of fragmented
     memory), that first touch costs more than the work done in the memory. Measured
-    2026-12-16 on the project's 2-core VM (NumPy 2.4.6): ``a = np.empty((7_000_000, 5),
-    np.int32); a[:, 0] = 1`` (140 MB) in a fresh process took 0.36-1.68 s with the advice and
+    2026-12-16 on the project's 2-core VM (NumPy 2.4.6, commit de549a0):
+    ``a = np.empty((7_000_000, 5), np.int32); a[:, 0] = 1`` (140 MB) in a fresh process took 0.36-1.68 s with the advice and
     0.06-0.12 s without it (four alternating pairs); ``bpa.reconstruct`` of the 1 M-point
     bunny on one thread, in a fresh process, spent 0.06, 1.08 and 1.20 s of system time (of
-    2.5-3.9 s of CPU), and 0.30-0.48 s with the front allocated here (docs/bpa.md). A private anonymous mapping gets no advice (the
-    kernel's "madvise" mode then uses small pages); it is unmapped when the array is freed.
+    2.5-3.9 s of CPU), and 0.30-0.48 s with the front allocated here (docs/bpa.md). A
+    private anonymous mapping gets no advice (the kernel's "madvise" mode then uses small
+    pages); it is unmapped when the array is freed.
     Other systems and small arrays get ``np.empty``.
 
     Parameters

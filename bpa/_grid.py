@@ -25,7 +25,8 @@ from bpa._config import NUMBA_LEAF_OPTS, NUMBA_OPTS
 #: half of the passes over the points it would take.
 _MIN_POINTS_PER_THREAD = 100_000
 
-#: Likewise for the sweeps over the cells of the neighbour lists (a cell costs about 0.4 µs).
+#: Likewise for the sweeps over the cells of the neighbour lists (a cell costs about 0.4 µs,
+#: the 1 M-point bunny, 2026-12-16, commit cc3c570).
 _MIN_CELLS_PER_THREAD = 20_000
 
 
@@ -161,10 +162,12 @@ def _first_occurrences(points, table, first, part, parts):
     return repeats
 
 
-def _table(rows):
-    """An empty open-addressing table (-1) of 2 to 4 slots a row (int64 beyond 2^31 rows)."""
+def _table(rows, n):
+    """An empty open-addressing table (-1) of 2 to 4 slots for each of ``rows`` rows, holding
+    row indices of a cloud of ``n`` rows (int64 from 2^31 rows: a thread's table holds global
+    indices)."""
     size = 1 << max(4, (2 * rows).bit_length())
-    return np.full(size, -1, dtype=np.int32 if rows < 2 ** 31 else np.int64)
+    return np.full(size, -1, dtype=np.int32 if n < 2 ** 31 else np.int64)
 
 
 class Distinct(NamedTuple):
@@ -194,19 +197,20 @@ def distinct_rows(points: np.ndarray, threads: int = 1) -> Distinct | None:
     no duplicate and work on the distinct rows when it has. ``threads`` (clouds of 100,000
     points a thread at least) split the rows by their hash, each thread with its own table
     sized for its part's rows: the same result for any number (0.05 s of one core at 1 M
-    points, most of it the table's cache misses).
+    points, most of it the table's cache misses; 2026-12-16, commit 1f703d4).
     """
     n = len(points)
     first = np.empty(n, dtype=np.int64)
     ranges = _ranges(n, threads)
     parts = len(ranges)
     if parts == 1:
-        repeats = _first_occurrences(points, _table(n), first, 0, 1)
+        repeats = _first_occurrences(points, _table(n, n), first, 0, 1)
     else:
         counts = np.sum(side_by_side(lambda w: _part_counts(points, *ranges[w], parts), parts),
                         axis=0)
         repeats = sum(side_by_side(
-            lambda w: _first_occurrences(points, _table(int(counts[w])), first, w, parts), parts))
+            lambda w: _first_occurrences(points, _table(int(counts[w]), n), first, w, parts),
+            parts))
     if repeats == 0:
         return None
     is_first = first == np.arange(n)
@@ -228,7 +232,7 @@ def _neighbour_lists(cell_keys, lin, cell_ijk, dims, threads=1):
     ranges of the cells side by side, once to count each row and once to write it (the same
     lists for any number: a range's cursors start by binary search at or before where the
     sweep from the first cell would have them); 0.085 s of one core for the 193,000 cells of
-    the 1 M-point bunny.
+    the 1 M-point bunny (2026-12-16, commit cc3c570).
     """
     nc = cell_keys.shape[0]
     keys = np.ascontiguousarray(cell_keys[lin])     # ``lin``: the cells in linear-key order

@@ -45,7 +45,9 @@ SC_NFACES = 1     # faces used
 SC_QHEAD = 2      # ring-buffer head of the active queue
 SC_QCOUNT = 3     # entries in the queue
 SC_CURSOR = 4     # next grid cell to look at for a seed
-NSC = 5
+SC_HE_END = 5     # half-edge rows this call may fill up to (0: the whole array)
+SC_FACES_END = 6  # face rows this call may fill up to (0: the whole array)
+NSC = 7
 
 # indices into the int64 counter array (ReconstructionStats reads them by these names)
 C_SEEDS = 0
@@ -632,8 +634,12 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
     near = np.empty(PIVOT_CHUNK, dtype=np.int64)
     work = 0
     sc = f.sc
+    # a slab thread of a later pass sees the whole arrays (its vertices' chains reach rows of
+    # earlier passes anywhere) but appends only to its own room
+    faces_end = sc[SC_FACES_END] if sc[SC_FACES_END] > 0 else f.faces.shape[0]
+    he_end = sc[SC_HE_END] if sc[SC_HE_END] > 0 else f.he.shape[0]
     while True:
-        if (sc[SC_NFACES] + 1 > f.faces.shape[0] or sc[SC_NHE] + 3 > f.he.shape[0]
+        if (sc[SC_NFACES] + 1 > faces_end or sc[SC_NHE] + 3 > he_end
                 or sc[SC_QCOUNT] + 3 > f.queue.shape[0]):
             return STATUS_FULL
         if work >= budget:

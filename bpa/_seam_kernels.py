@@ -4,11 +4,11 @@ The slab threads of :mod:`bpa.pivoting` write their faces and half-edges into th
 regions of one shared faces and one shared half-edge array, and leave them there: closing the
 regions up moved the second thread's rows (2.1 M half-edges of five merged scans at 1 M points)
 onto the first region's untouched capacity, whose first touches made it the largest serial
-cost of two threads (0.1-0.45 s of CPU against 2.2 s per thread). A front then lives in a list
-of live row ranges, taken in the order the passes made them (the order the closed-up front
-had), with unused, never-touched rows between them that nothing reads. These kernels are the
-passes that need that list: they take the ranges as two (r,) int64 arrays of first and end
-rows.
+cost of two threads (0.1-0.45 s of CPU against 2.2 s per thread; 2026-12-16, ef140e4). A
+front then lives in a list of live row ranges, taken in the order the passes made them (the
+order the closed-up front had), with unused, never-touched rows between them that nothing
+reads. These kernels are the passes that need that list: they take the ranges as two (r,)
+int64 arrays of first and end rows.
 """
 from __future__ import annotations
 

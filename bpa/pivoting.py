@@ -321,7 +321,8 @@ def _stitch(f, pts, nrm, rho, grid, owner, threads, progress):
     still be found are picked out first by ``threads`` threads side by side
     (:func:`bpa._seam_kernels.seed_cells`), and only those are searched, in order. (The
     threads searched every cell of their slabs; on five merged scans at 1 M points the serial
-    search tried again the 780 points whose seeds had failed there: 0.05 s of one core.)"""
+    search tried again the 780 points whose seeds had failed there: 0.05 s of one core;
+    2026-12-16, ef140e4.)"""
     f = run(f, pts, nrm, rho, grid, owner, -1, 0, 0, progress)   # the queued edges first
     ncells = len(grid.cell_start) - 1
     cuts = [ncells * w // threads for w in range(threads + 1)]
@@ -378,8 +379,10 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
 
     Each thread re-opens the boundary edges with both ends in its slab
     (:func:`bpa._kernels.reactivate`, into its own queue), pivots them and appends its faces
-    and half-edges to its slab's room; its chain links may point into the rows of the earlier
-    passes (its own vertices' rows). Edges a thread leaves when its room is full are frozen.
+    and half-edges to its slab's room. It sees the whole arrays, since its chain links may point
+    into rows of the earlier passes anywhere (the stitch's rows lie in the last slab's room),
+    and ``SC_HE_END``/``SC_FACES_END`` end its appends at its room. Edges a thread leaves when
+    its room is full are frozen.
     Then the edges between two slabs are re-opened, and the stitch continues them and every
     frozen edge, and looks for seeds anywhere. Deterministic for a given number of slabs.
     """
@@ -393,7 +396,8 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
         queue = np.empty(front_edges + (slab_points[w][1] - slab_points[w][0]) // 8, np.int32)
         sc = np.zeros(K.NSC, np.int64)
         sc[K.SC_NHE], sc[K.SC_NFACES] = he_lo, face_lo
-        fw = K.Front(faces=f.faces[:face_hi], he=f.he[:he_hi], queue=queue,
+        sc[K.SC_HE_END], sc[K.SC_FACES_END] = he_hi, face_hi
+        fw = K.Front(faces=f.faces, he=f.he, queue=queue,
                      v_head=f.v_head, v_used=f.v_used, sc=sc,
                      counters=np.zeros(K.NCOUNTERS, np.int64),
                      nb_ids=np.empty_like(f.nb_ids), nb_d2=np.empty_like(f.nb_d2))
