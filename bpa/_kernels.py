@@ -411,19 +411,15 @@ def _nearest_first(d2, m, k, order):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, nearest, center, cells):
-    """Look for a seed triangle at unused point p; returns (found, b, c) with face (p, b, c).
-
-    ``nearest`` ((SEED_MAX_NEIGHBOURS,) int64) is scratch for the order of the nearest
-    neighbours.
-    """
-    rho2 = rho * rho
-    lim = 4.0 * rho2
+def _seed_neighbours(p, points, rho, g, owner, me, v_used, nb_ids, nb_d2, cells):
+    """The candidates of a seed search at point p: the unused points other than p within 2ρ
+    of it (of slab ``me`` only, when ``me >= 0``), written to ``nb_ids`` with their squared
+    distances in ``nb_d2``, at most as many as they hold; returns how many."""
+    lim = 4.0 * rho * rho
     px = points[p, 0]
     py = points[p, 1]
     pz = points[p, 2]
-    hint = np.int64(g.point_cell[p])
-    ncell = _cells_around(px, py, pz, hint, NO_CELL, g, cells)
+    ncell = _cells_around(px, py, pz, np.int64(g.point_cell[p]), NO_CELL, g, cells)
     m = np.int64(0)   # not the literal 0: Numba would compile _nearest_first for it too
     for t in range(ncell):
         cell = cells[t]
@@ -439,8 +435,29 @@ def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, near
                 nb_ids[m] = q
                 nb_d2[m] = d2
                 m += 1
+    return m
+
+
+@nb.njit(**NUMBA_OPTS)
+def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, nearest, center, cells):
+    """Look for a seed triangle at unused point p; returns (found, b, c) with face (p, b, c).
+
+    ``nearest`` ((SEED_MAX_NEIGHBOURS,) int64) is scratch for the order of the nearest
+    neighbours.
+    """
+    m = _seed_neighbours(p, points, rho, g, owner, me, v_used, nb_ids, nb_d2, cells)
+    return _seed_among(p, m, points, normals, rho, g, nb_ids, nb_d2, nearest, center, cells)
+
+
+@nb.njit(**NUMBA_OPTS)
+def _seed_among(p, m, points, normals, rho, g, nb_ids, nb_d2, nearest, center, cells):
+    """The seed search at p over its ``m`` candidates of :func:`_seed_neighbours`: the first
+    pair of its nearest :data:`SEED_MAX_NEIGHBOURS` whose triangle agrees with the three
+    normals and has an empty ball; (found, b, c) with face (p, b, c)."""
     if m < 2:
         return False, -1, -1
+    rho2 = rho * rho
+    hint = np.int64(g.point_cell[p])
     kmax = _nearest_first(nb_d2, m, min(m, SEED_MAX_NEIGHBOURS), nearest)
     for jj in range(1, kmax):
         for ii in range(jj):

@@ -117,27 +117,6 @@ def compact(he, faces, v_head, he_lo, he_hi, face_lo, face_hi, he_out, faces_out
 
 
 @nb.njit(**NUMBA_OPTS)
-def _seed_candidates(p, rho, g, v_used, cells):
-    """Unused points other than p within 2ρ of point p: the candidates of its seed search."""
-    lim = 4.0 * rho * rho
-    px, py, pz = g.points[p, 0], g.points[p, 1], g.points[p, 2]
-    ncell = K._cells_around(px, py, pz, np.int64(g.point_cell[p]), K.NO_CELL, g, cells)
-    m = 0
-    for t in range(ncell):
-        cell = cells[t]
-        for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
-            q = g.ids[s]
-            if q == p or v_used[q]:
-                continue
-            dx = g.points[s, 0] - px
-            dy = g.points[s, 1] - py
-            dz = g.points[s, 2] - pz
-            if dx * dx + dy * dy + dz * dz < lim:
-                m += 1
-    return m
-
-
-@nb.njit(**NUMBA_OPTS)
 def seed_cells(points, normals, rho, g, owner, v_used, c_lo, c_hi, scratch):
     """(k,) int64: the cells ``c_lo`` to ``c_hi`` where the stitch's seed search may still
     find a seed, in order; ``g`` numbers the points by position (``ids`` the identity).
@@ -170,11 +149,13 @@ def seed_cells(points, normals, rho, g, owner, v_used, c_lo, c_hi, scratch):
         tries = 0
         for s in range(s0, s1):
             p = g.ids[s]
-            if _seed_candidates(p, rho, g, v_used, cells) > SEED_MAX_NEIGHBOURS:
+            m = K._seed_neighbours(p, points, rho, g, owner, np.int64(-1), v_used, nb_ids,
+                                   nb_d2, cells)
+            if m > SEED_MAX_NEIGHBOURS:
                 keep[c - c_lo] = True   # the nearest 100 may change as points get used
                 break
-            ok, _, _ = K._try_seed(p, points, normals, rho, g, owner, np.int64(-1), v_used,
-                                   nb_ids, nb_d2, nearest, center, cells)
+            ok, _, _ = K._seed_among(p, m, points, normals, rho, g, nb_ids, nb_d2, nearest,
+                                     center, cells)
             if ok:
                 keep[c - c_lo] = True
                 break
