@@ -100,7 +100,7 @@ def test_within_reach_keeps_exactly_the_points_within_reach_in_order(seed, n, re
 
 
 @settings(max_examples=20, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), threads=st.integers(2, 4),
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), threads=st.integers(2, 5),
        slabs=st.integers(1, 3))
 def test_a_grid_built_by_several_threads_is_the_grid_of_one(seed, n, threads, slabs):
     import bpa._grid
@@ -108,24 +108,29 @@ def test_a_grid_built_by_several_threads_is_the_grid_of_one(seed, n, threads, sl
     rng = np.random.default_rng(seed)
     points = rng.normal(size=(n, 3)) * rng.uniform(0.1, 3.0, size=3)
     rows = rng.normal(size=(n, 3))
-    cell = float(rng.uniform(0.1, 1.0))
+    cell = float(rng.uniform(0.05, 1.0))
     one, slabs_one = build_grid(points, cell, slabs=slabs)
-    saved = bpa._grid._MIN_POINTS_PER_THREAD
-    bpa._grid._MIN_POINTS_PER_THREAD = 1   # threads for any size (100,000 points each by default)
+    saved = bpa._grid._MIN_POINTS_PER_THREAD, bpa._grid._MIN_CELLS_PER_THREAD
+    # threads for any size (100,000 points and 20,000 cells each by default): the passes over
+    # the points and the sweeps over the cells (neighbour lists, cell rows) both split
+    bpa._grid._MIN_POINTS_PER_THREAD = bpa._grid._MIN_CELLS_PER_THREAD = 1
     try:
         several, slabs_several = build_grid(points, cell, slabs=slabs, threads=threads)
         g2, r2 = bpa._grid.in_cell_order(one, rows, threads=threads)
+        g3, r3 = bpa._grid.in_cell_order(several, rows, threads=threads)
     finally:
-        bpa._grid._MIN_POINTS_PER_THREAD = saved
+        bpa._grid._MIN_POINTS_PER_THREAD, bpa._grid._MIN_CELLS_PER_THREAD = saved
     np.testing.assert_array_equal(slabs_one, slabs_several)
-    for name in one._fields:
+    for name in one._fields:   # the neighbour lists, the cells' rows: every field
         a, b = getattr(one, name), getattr(several, name)
         assert a.dtype == b.dtype, name
         np.testing.assert_array_equal(a, b, err_msg=name)
     g1, r1 = bpa._grid.in_cell_order(one, rows)
     np.testing.assert_array_equal(r1, rows[one.ids])
     np.testing.assert_array_equal(r2, r1)
+    np.testing.assert_array_equal(r3, r1)
     np.testing.assert_array_equal(g2.point_cell, g1.point_cell)
+    np.testing.assert_array_equal(g3.point_cell, g1.point_cell)
 
 
 @settings(max_examples=30, deadline=None)

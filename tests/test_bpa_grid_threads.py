@@ -1,4 +1,5 @@
-"""The neighbour lists of the grid swept by several threads: the lists of one sweep."""
+"""The neighbour lists of the grid swept by several threads, row by row in the sweep's order
+(that several threads build the grid of one is tests/test_bpa_grid.py's)."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,29 +8,6 @@ from hypothesis import given, settings, strategies as st
 
 import bpa._grid
 from bpa._grid import build_grid
-
-
-@settings(max_examples=20, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), threads=st.integers(2, 5),
-       cell=st.floats(0.05, 1.0))
-def test_a_grid_whose_cells_several_threads_share_is_the_grid_of_one(seed, n, threads, cell):
-    rng = np.random.default_rng(seed)
-    points = rng.normal(size=(n, 3)) * rng.uniform(0.1, 3.0, size=3)
-    rows = rng.normal(size=(n, 3))
-    one, _ = build_grid(points, cell)
-    one_ordered, one_rows = bpa._grid.in_cell_order(one, rows)
-    saved = bpa._grid._MIN_CELLS_PER_THREAD
-    bpa._grid._MIN_CELLS_PER_THREAD = 1   # threads for any number of cells
-    try:
-        several, _ = build_grid(points, cell, threads=threads)
-        ordered, moved = bpa._grid.in_cell_order(several, rows, threads=threads)
-    finally:
-        bpa._grid._MIN_CELLS_PER_THREAD = saved
-    for name in one._fields:   # the neighbour lists, the cells' rows: every field
-        np.testing.assert_array_equal(getattr(several, name), getattr(one, name), err_msg=name)
-        assert getattr(several, name).dtype == getattr(one, name).dtype
-    np.testing.assert_array_equal(ordered.point_cell, one_ordered.point_cell)
-    np.testing.assert_array_equal(moved, one_rows)
 
 
 def _naive_rows(g):
