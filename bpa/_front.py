@@ -6,59 +6,15 @@ the same way.
 """
 from __future__ import annotations
 
-import math
-import mmap
-import sys
-
 import numpy as np
 
 from bpa import _kernels as K
 
-__all__ = ["BUDGET", "new_front", "grown", "run", "empty_small_pages"]
-
-#: Arrays of at least this many bytes get their own mapping in :func:`empty_small_pages`: NumPy
-#: gives its huge-page advice from 4 MiB on, and below that a mapping per array is not worth it.
-SMALL_PAGES_FROM = 4 << 20
+__all__ = ["BUDGET", "new_front", "grown", "run"]
 
 # Pivots and seed steps per kernel call: large enough that call overhead is invisible, small
 # enough that a progress bar moves and Ctrl-C is honoured within a fraction of a second.
 BUDGET = 200_000
-
-
-def empty_small_pages(shape, dtype) -> np.ndarray:
-    """``np.empty(shape, dtype)``, C order, in memory of ordinary (4 KiB) pages.
-
-    On Linux, NumPy advises the kernel to back every array of 4 MiB or more with transparent
-    huge pages (``madvise(MADV_HUGEPAGE)``). Where the first touch of a huge page is slow (a
-    virtual machine whose host supplies the 2 MiB at once, direct compaction of fragmented
-    memory), that first touch costs more than the work done in the memory. Measured
-    2026-12-16 on the project's 2-core VM (NumPy 2.4.6, commit de549a0):
-    ``a = np.empty((7_000_000, 5), np.int32); a[:, 0] = 1`` (140 MB) in a fresh process took 0.36-1.68 s with the advice and
-    0.06-0.12 s without it (four alternating pairs); ``bpa.reconstruct`` of the 1 M-point
-    bunny on one thread, in a fresh process, spent 0.06, 1.08 and 1.20 s of system time (of
-    2.5-3.9 s of CPU), and 0.30-0.48 s with the front allocated here (docs/bpa.md). A
-    private anonymous mapping gets no advice (the kernel's "madvise" mode then uses small
-    pages); it is unmapped when the array is freed.
-    Other systems and small arrays get ``np.empty``.
-
-    Parameters
-    ----------
-    shape : tuple of int
-        The array's shape.
-    dtype : numpy dtype
-        Its element type.
-
-    Returns
-    -------
-    numpy.ndarray
-        Uninitialised, writable, C-contiguous; ``arr[a:b].base is arr``, as for ``np.empty``.
-    """
-    dtype = np.dtype(dtype)
-    nbytes = math.prod(shape) * dtype.itemsize
-    if nbytes < SMALL_PAGES_FROM or not sys.platform.startswith("linux"):
-        return np.empty(shape, dtype)
-    buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
-    return np.ndarray(shape, dtype=dtype, buffer=buf)
 
 
 def new_front(v_head, v_used, n_points) -> K.Front:
@@ -75,8 +31,8 @@ def new_front(v_head, v_used, n_points) -> K.Front:
     """
     faces = int(2.1 * n_points) + 1024
     return K.Front(
-        faces=empty_small_pages((faces, 3), np.int32),
-        he=empty_small_pages((3 * faces, 5), np.int32),
+        faces=np.empty((faces, 3), np.int32),
+        he=np.empty((3 * faces, 5), np.int32),
         queue=np.empty(4096 + n_points // 8, np.int32),
         v_head=v_head, v_used=v_used,
         sc=np.zeros(K.NSC, np.int64), counters=np.zeros(K.NCOUNTERS, np.int64),
@@ -89,12 +45,12 @@ def grown(f: K.Front, queue_room: int = 3) -> K.Front:
     sc = f.sc
     changes = {}
     if sc[K.SC_NFACES] + 1 > f.faces.shape[0]:
-        faces = empty_small_pages((2 * f.faces.shape[0], 3), np.int32)
+        faces = np.empty((2 * f.faces.shape[0], 3), np.int32)
         faces[: f.faces.shape[0]] = f.faces
         changes["faces"] = faces
     if sc[K.SC_NHE] + 3 > f.he.shape[0]:
         m = int(sc[K.SC_NHE])
-        he = empty_small_pages((2 * f.he.shape[0], 5), np.int32)
+        he = np.empty((2 * f.he.shape[0], 5), np.int32)
         he[:m] = f.he[:m]
         changes["he"] = he
     if sc[K.SC_QCOUNT] + queue_room > f.queue.shape[0]:

@@ -49,6 +49,7 @@ from bpa import _kernels as K
 from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._front import grown, new_front, run
 from bpa._grid import bounds, build_grid, distinct_rows, in_cell_order, local_origin, translated
+from bpa._pages import in_small_pages
 from bpa.normals import _mst_forest, _orient_toward, _pca_normals, _propagate, _toward_viewpoints
 
 __all__ = ["TileResult", "StitchResult", "TileNormals", "Band", "TileTaskResult", "SeamTaskResult",
@@ -197,6 +198,7 @@ def _check(points, normals, mask, radii, name):
     return pts, nrm, msk, tuple(float(x) for x in r)
 
 
+@in_small_pages
 def reconstruct_tile(points, normals, owned, radii, *, origin=None) -> TileResult:
     """Ball pivoting on one tile: faces among the owned points, frozen edges toward the halo.
 
@@ -249,6 +251,7 @@ def reconstruct_tile(points, normals, owned, radii, *, origin=None) -> TileResul
     )
 
 
+@in_small_pages
 def stitch(points, normals, faces, frozen, editable, radii, *, origin=None) -> StitchResult:
     """Continue the fronts of existing faces across a seam; return only the new faces.
 

@@ -21,10 +21,11 @@ import numpy as np
 from bpa import _kernels as K
 from bpa import _seam_kernels as S
 from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS, NUMBA_OPTS
-from bpa._front import empty_small_pages, grown, new_front, run
+from bpa._front import grown, new_front, run
 from bpa._grid import (bounds, build_grid, distinct_rows, extent_warning, grid_dims,
                        in_cell_order, local_origin, side_by_side, translated)
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
+from bpa._pages import in_small_pages
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
 from bpa._validate import as_normals, as_positive_number, as_radii, as_sigma, checked_cloud
 from bpa.audit import boundary_edge_count
@@ -200,8 +201,8 @@ def _merge(fronts, bases, slab_points):
     n_faces = [int(f.sc[K.SC_NFACES]) for f in fronts]
     total_he, total_faces = sum(n_he), sum(n_faces)
     spare = max(1024, total_faces // 20)
-    faces = empty_small_pages((total_faces + spare, 3), np.int32)
-    he = empty_small_pages((total_he + 3 * spare, 5), np.int32)
+    faces = np.empty((total_faces + spare, 3), np.int32)
+    he = np.empty((total_he + 3 * spare, 5), np.int32)
     v_head = fronts[0].v_head
     pos_he = pos_f = 0
     for w, f in enumerate(fronts):
@@ -281,12 +282,12 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
         clock.lap("pivot_and_seed")
         return f, _Rows.whole(f), owner, slab_points
     # one faces and one half-edge array, a region per thread (untouched capacity costs no
-    # memory), in small pages as the single front's (see bpa._front.empty_small_pages); the
+    # memory; bpa._pages: in ordinary pages, as all of a reconstruction's memory); the
     # regions stay where they are, so that no row is moved onto fresh memory
     caps = [int(_REGION_FACES_PER_POINT * (p1 - p0)) + 1024 for p0, p1 in slab_points]
     face_off = np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
-    faces_all = empty_small_pages((int(face_off[-1]), 3), np.int32)
-    he_all = empty_small_pages((3 * int(face_off[-1]), 5), np.int32)
+    faces_all = np.empty((int(face_off[-1]), 3), np.int32)
+    he_all = np.empty((3 * int(face_off[-1]), 5), np.int32)
 
     def front(w):
         f = new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
@@ -360,8 +361,8 @@ def _with_room(f, rows, slab_points):
     n_he = sum(hi - lo for lo, hi in rows.he_pairs())
     n_faces = rows.faces_made()
     caps = [int(_REGION_FACES_PER_POINT * p) + 1024 for p in points]
-    faces = empty_small_pages((n_faces + sum(caps), 3), np.int32)
-    he = empty_small_pages((n_he + 3 * sum(caps), 5), np.int32)
+    faces = np.empty((n_faces + sum(caps), 3), np.int32)
+    he = np.empty((n_he + 3 * sum(caps), 5), np.int32)
     S.compact(f.he, f.faces, f.v_head, *rows.bounds("he"), *rows.bounds("faces"), he, faces)
     face_off = n_faces + np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
     he_off = n_he + 3 * (face_off - n_faces)
@@ -429,6 +430,7 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
     return f
 
 
+@in_small_pages
 def reconstruct(points, radii=None, *, normals=None, viewpoints=None,
                 radius_factor: float = DEFAULT_RADIUS_FACTOR, workers: int | None = None,
                 max_memory: float | None = None, progress: bool = False, sigma=None,
