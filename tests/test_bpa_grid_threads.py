@@ -46,21 +46,22 @@ def _naive_distinct(points):
     return np.sort(first), rank[inverse.ravel()]
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 2000), threads=st.integers(1, 4),
-       copies=st.floats(0.0, 0.9))
-def test_distinct_rows_by_several_threads_are_those_of_one(seed, n, threads, copies):
+       copies=st.floats(0.0, 0.9), rows_per_bucket=st.sampled_from([1, 5, 64, 16_384]))
+def test_distinct_rows_by_several_threads_are_those_of_one(seed, n, threads, copies,
+                                                           rows_per_bucket):
     rng = np.random.default_rng(seed)
     points = rng.integers(-3, 4, size=(n, 3)).astype(np.float64) * 0.5
     points[rng.random(n) < 0.1] *= -1.0        # -0.0 among the zeros
     take = rng.random(n) < copies
     points[take] = points[rng.integers(0, n, size=int(take.sum()))]
-    saved = bpa._grid._MIN_POINTS_PER_THREAD
-    bpa._grid._MIN_POINTS_PER_THREAD = 1
+    saved = bpa._grid._MIN_POINTS_PER_THREAD, bpa._grid._ROWS_PER_BUCKET
+    bpa._grid._MIN_POINTS_PER_THREAD, bpa._grid._ROWS_PER_BUCKET = 1, rows_per_bucket
     try:
         got = bpa._grid.distinct_rows(points, threads=threads)
     finally:
-        bpa._grid._MIN_POINTS_PER_THREAD = saved
+        bpa._grid._MIN_POINTS_PER_THREAD, bpa._grid._ROWS_PER_BUCKET = saved
     keep, inverse = _naive_distinct(points)
     if len(keep) == n:
         assert got is None
@@ -68,6 +69,20 @@ def test_distinct_rows_by_several_threads_are_those_of_one(seed, n, threads, cop
     np.testing.assert_array_equal(got.keep, keep)
     np.testing.assert_array_equal(got.inverse, inverse)
     np.testing.assert_array_equal(got.counts, np.bincount(inverse, minlength=len(keep)))
+
+
+def test_rows_of_equal_hash_but_different_points_are_told_apart():
+    # a 64-bit hash collision cannot be found by search: the bucket kernel is handed one
+    points = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 2.0], [0.0, 0.0, 1.0], [0.0, 0.0, 2.0],
+                       [3.0, 0.0, 0.0]])
+    by_bucket = np.arange(5, dtype=np.int32)
+    bucket_hash = np.full(5, 12345, dtype=np.uint64)        # every row hashes alike
+    bucket_start = np.array([0, 5], dtype=np.int64)
+    rep_row, rep_first = np.full(5, -7, np.int64), np.full(5, -7, np.int64)
+    k = bpa._grid._bucket_repeats(points, by_bucket, bucket_hash, bucket_start, 0, 1,
+                                  np.empty(16, np.int32), rep_row, rep_first)
+    assert k == 2
+    assert rep_row[:2].tolist() == [2, 3] and rep_first[:2].tolist() == [0, 1]
 
 
 @pytest.mark.parametrize("threads", [2, 3])
