@@ -285,34 +285,49 @@ def _neighbour_lists(cell_keys, lin, cell_ijk, dims, threads=1):
     the cells in that order keeps nine cursors, one per (di, dj) column, and writes each cell's
     row at once. (27 hash lookups a cell were random memory accesses: 6 s of the grid's 6.6 s
     at 5 M points; nine separate sweeps revisited every row nine times.) ``threads`` sweep
-    ranges of the cells side by side, once to count each row and once to write it (the same
-    lists for any number: a range's cursors start by binary search at or before where the
-    sweep from the first cell would have them); 0.085 s of one core for the 193,000 cells of
-    the 1 M-point bunny (2026-12-16, commit cc3c570).
+    ranges of the cells side by side, each writing its rows one after the other, then
+    copying them to their places (the same lists for any number: a range's cursors start by
+    binary search at or before where the sweep from the first cell would have them).
     """
     nc = cell_keys.shape[0]
     keys = np.ascontiguousarray(cell_keys[lin])     # ``lin``: the cells in linear-key order
     ranges = _ranges(nc, threads, _MIN_CELLS_PER_THREAD)
     counts = np.empty(nc, dtype=np.int64)
+    # each range's rows in sweep order (27 a cell at most; pages never written cost nothing),
+    # then copied to their places once the counts give them
+    buffers = [np.empty(27 * (r1 - r0), dtype=np.int32) for r0, r1 in ranges]
+    side_by_side(lambda w: _neighbour_sweep(keys, lin, cell_ijk, dims, *ranges[w], counts,
+                                            buffers[w]), len(ranges))
     start = np.zeros(nc + 1, dtype=np.int64)
-    out = np.empty(0, dtype=np.int32)
-    for write in (False, True):
-        if write:
-            np.cumsum(counts, out=start[1:])
-            out = np.empty(int(start[nc]), dtype=np.int32)
-        side_by_side(lambda w: _neighbour_sweep(keys, lin, cell_ijk, dims, *ranges[w], counts,
-                                                start, out, write), len(ranges))
+    np.cumsum(counts, out=start[1:])
+    out = np.empty(int(start[nc]), dtype=np.int32)
+    side_by_side(lambda w: _neighbour_rows_placed(lin, *ranges[w], counts, buffers[w], start,
+                                                  out), len(ranges))
     return start, out
 
 
 @nb.njit(**NUMBA_OPTS)
-def _neighbour_sweep(keys, lin, cell_ijk, dims, r0, r1, counts, start, out, write):
+def _neighbour_rows_placed(lin, r0, r1, counts, rows, start, out):
+    """The rows of the cells ``lin[r0:r1]``, in sweep order in ``rows``, to their places in
+    ``out`` (from ``start``)."""
+    pos = 0
+    for r in range(r0, r1):
+        c = lin[r]
+        s0 = start[c]
+        for q in range(counts[c]):
+            out[s0 + q] = rows[pos + q]
+        pos += counts[c]
+
+
+@nb.njit(**NUMBA_OPTS)
+def _neighbour_sweep(keys, lin, cell_ijk, dims, r0, r1, counts, rows):
     """The cells ``lin[r0:r1]`` of one sweep of :func:`_neighbour_lists`: each row's length
-    into ``counts`` or, with ``write``, the row into ``out`` from ``start``."""
+    into ``counts`` and the rows one after the other into ``rows``. (A second sweep that wrote
+    them in place, once the counts were known, cost as much as the first: 0.067 s of one core
+    for both at 1 M points, 2026-12-16, commit 2bc0f1c.)"""
     nc = keys.shape[0]
     d12 = dims[1] * dims[2]
     cursor = np.zeros(9, dtype=np.int64)
-    row = np.empty(27, dtype=np.int32)
     if r0 < r1:
         first = keys[r0]
         col = 0
@@ -321,6 +336,7 @@ def _neighbour_sweep(keys, lin, cell_ijk, dims, r0, r1, counts, start, out, writ
                 # no later cell of the range asks column (di, dj) for a smaller key than this
                 cursor[col] = np.searchsorted(keys, first + di * d12 + dj * dims[2] - 1)
                 col += 1
+    pos = 0
     for r in range(r0, r1):
         c = lin[r]
         ci, cj, ck = cell_ijk[c, 0], cell_ijk[c, 1], cell_ijk[c, 2]
@@ -338,16 +354,12 @@ def _neighbour_sweep(keys, lin, cell_ijk, dims, r0, r1, counts, start, out, writ
                         p += 1
                     cursor[col] = p
                     while p < nc and keys[p] <= hi:
-                        row[m] = lin[p]
+                        rows[pos + m] = lin[p]
                         m += 1
                         p += 1
                 col += 1
-        if write:
-            s0 = start[c]
-            for q in range(m):
-                out[s0 + q] = row[q]
-        else:
-            counts[c] = m
+        counts[c] = m
+        pos += m
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
@@ -429,18 +441,20 @@ def _packed_order(packed: np.ndarray, index_bits: int) -> np.ndarray:
     return packed.view(np.int64)
 
 
-def _gather(points, ijk, keys, order, threads=1):
+def _gather(points, ijk, keys, order, rows, threads=1):
     """Everything indexed by sorted position, in one pass over ``order`` that ``threads``
     threads share by ranges of positions (the result does not depend on their number).
 
-    Returns points in order, cell_start, cell keys, cell ijk, and the cell of each point
-    (indexed like ``points``).
+    Returns points in order, ``rows`` ((n, 3) float64, or (0, 3) for none) in order,
+    cell_start, cell keys, cell ijk, and the cell of each point (indexed like ``points``).
     """
     n = order.shape[0]
     gpoints, point_cell, starts = _gather_buffers(n, threads)
+    grows = np.empty((n if rows.shape[0] else 0, 3), dtype=np.float64)
     ranges = _ranges(n, threads)
     counts = side_by_side(lambda w: _gather_range(points, keys, order, *ranges[w], gpoints,
-                                                  point_cell, starts[ranges[w][0] + w:]),
+                                                  point_cell, starts[ranges[w][0] + w:],
+                                                  rows, grows),
                           len(ranges))
     # a cell that straddles two ranges was counted by both: the later range continues it
     parts, offsets, total = [], [], 0
@@ -452,7 +466,7 @@ def _gather(points, ijk, keys, order, threads=1):
     cell_start = np.concatenate(parts + [np.array([n], dtype=np.int64)])
     side_by_side(lambda w: _shift_cells(order, *ranges[w], point_cell, offsets[w]), len(ranges))
     cell_keys, cell_ijk = _cell_rows(keys, ijk, order, cell_start, threads)
-    return gpoints, cell_start, cell_keys, cell_ijk, point_cell
+    return gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -465,17 +479,24 @@ def _gather_buffers(n, parts):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts):
-    """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` into ``gpoints``, the
-    positions where a new key starts into ``starts``, and each point's cell counted from the
-    first cell of the range into ``point_cell``. Returns the number of cells started."""
+def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts, rows, grows):
+    """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` into ``gpoints`` (and
+    its row of ``rows`` into ``grows``, when rows are given), the positions where a new key
+    starts into ``starts``, and each point's cell counted from the first cell of the range
+    into ``point_cell``. Returns the number of cells started. (The rows' own gather, a pass of
+    its own, took 0.025-0.033 s at 1 M points; here their reads overlap the points' misses.)"""
     ncells = 0
     prev = -1
+    carry = grows.shape[0] > 0
     for s in range(s0, s1):
         p = order[s]
         gpoints[s, 0] = points[p, 0]
         gpoints[s, 1] = points[p, 1]
         gpoints[s, 2] = points[p, 2]
+        if carry:
+            grows[s, 0] = rows[p, 0]
+            grows[s, 1] = rows[p, 1]
+            grows[s, 2] = rows[p, 2]
         if s == s0 or keys[p] != prev:
             starts[ncells] = s
             ncells += 1
@@ -708,6 +729,16 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
         Slab ``w`` holds cells ``slab_cells[w]`` to ``slab_cells[w + 1]`` (s <= ``slabs``:
         empty slabs are dropped).
     """
+    grid, slab_cells, _ = _build(points, cell, perm, slabs, threads, _NO_ROWS)
+    return grid, slab_cells
+
+
+_NO_ROWS = np.zeros((0, 3), dtype=np.float64)
+
+
+def _build(points, cell, perm, slabs, threads, rows):
+    """:func:`build_grid`, with ``rows`` ((n, 3) float64, or (0, 3)) gathered into the grid's
+    order in the same pass as the points: (grid, slab_cells, rows in order)."""
     lo, hi = bounds(points, threads)
     lo, hi = lo - 0.5 * cell, hi + 0.5 * cell
     if perm is None:
@@ -744,8 +775,8 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
     else:  # plain key order within slabs
         order = np.lexsort((keys, order_key))
     del order_key
-    gpoints, cell_start, cell_keys, cell_ijk, point_cell = _gather(points, ijk, keys, order,
-                                                                   threads)
+    gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell = _gather(points, ijk, keys, order,
+                                                                          rows, threads)
     del ijk, keys
     cell_slab = np.searchsorted(cuts, cell_ijk[:, 0], side="right")
     slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
@@ -770,18 +801,7 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
         dims=dims.astype(np.int64),
         perm=perm,
     )
-    return grid, slab_cells
-
-
-@nb.njit(**NUMBA_OPTS)
-def _gather_rows(src, order, out):
-    """``out[s] = src[order[s]]`` for the rows of ``order`` (a range of positions may be
-    passed as slices of ``order`` and ``out``)."""
-    for s in range(order.shape[0]):
-        p = order[s]
-        out[s, 0] = src[p, 0]
-        out[s, 1] = src[p, 1]
-        out[s, 2] = src[p, 2]
+    return grid, slab_cells, grows
 
 
 def _cells_by_position(cell_start, threads=1):
@@ -801,27 +821,49 @@ def _cells_by_position_of(cell_start, c0, c1, cells):
             cells[s] = c
 
 
-def in_cell_order(grid: Grid, rows: np.ndarray, threads: int = 1):
-    """``grid`` for points numbered by their sorted position, and ``rows`` in that order.
+class CellOrder(NamedTuple):
+    """A cloud and its rows (the normals) sorted into the cells of its first grid
+    (:func:`in_cell_order`), numbered from here on by sorted position.
 
-    The kernels work on the points in cell order (``grid.points``): there, ``ids`` is the
-    identity and the cell of position s is found from ``cell_start`` sequentially. ``rows``
-    (n, 3) float64 (the normals) are gathered by ``grid.ids`` in one Numba pass (NumPy's fancy
-    indexing took 2.9 s for 20 M rows, against 1.7 s here), ``threads`` of them side by side
-    on ranges of positions.
-
-    Returns
-    -------
+    Attributes
+    ----------
     grid : Grid
-        With ``ids = arange(n)`` and ``point_cell`` by position.
+        The grid of the sorted points: ``ids = arange(n)``, ``point_cell`` by position.
+    points : (n, 3) float64
+        The points in cell order (``grid.points``).
     rows : (n, 3) float64
+        The rows in the same order.
+    order : (n,) int64
+        ``order[s]``: the index, in the arrays given, of sorted position s.
+    perm : (3,) int64
+        The key order of the axes (for the later grids over ``points``).
+    slab_cells : (s + 1,) int64
+        As :func:`build_grid` returns it.
     """
+
+    grid: Grid
+    points: np.ndarray
+    rows: np.ndarray
+    order: np.ndarray
+    perm: np.ndarray
+    slab_cells: np.ndarray
+
+
+def in_cell_order(points: np.ndarray, rows: np.ndarray, cell: float, slabs: int = 1,
+                  threads: int = 1) -> CellOrder:
+    """``points`` (n, 3) float64 and ``rows`` (n, 3) sorted into the grid of side ``cell``
+    (:func:`build_grid`, cut into ``slabs``), renumbered by sorted position.
+
+    The kernels work on the points in cell order: there, ``ids`` is the identity and the cell
+    of position s is found from ``cell_start`` sequentially. ``rows`` ride along in the
+    grid's gather of the points (one pass, their reads overlapping the points' misses), by
+    ``threads`` threads side by side on ranges of positions.
+    """
+    src = np.ascontiguousarray(rows, dtype=np.float64)
+    if src.shape != points.shape:
+        raise ValueError(f"rows must have shape {points.shape}, got {src.shape}")
+    grid, slab_cells, sorted_rows = _build(points, cell, None, slabs, threads, src)
     n = len(grid.ids)
     ordered = grid._replace(ids=np.arange(n, dtype=np.int64),
                             point_cell=_cells_by_position(grid.cell_start, threads))
-    src = np.ascontiguousarray(rows, dtype=np.float64)
-    out = np.empty((n, 3), dtype=np.float64)
-    ranges = _ranges(n, threads)
-    side_by_side(lambda w: _gather_rows(src, grid.ids[ranges[w][0]:ranges[w][1]],
-                                        out[ranges[w][0]:ranges[w][1]]), len(ranges))
-    return ordered, out
+    return CellOrder(ordered, grid.points, sorted_rows, grid.ids, grid.perm, slab_cells)

@@ -158,12 +158,9 @@ def _local(points, origin):
 
 def _internal_order(points, normals, mask, rho0):
     """The cell-sorted internal order of :func:`bpa.reconstruct` for a tile's points."""
-    grid0, _ = build_grid(points, 2.0 * rho0)
-    order = grid0.ids
-    grid, N = in_cell_order(grid0, normals)
-    P = grid0.points
-    m = np.ascontiguousarray(mask[order])
-    return order, grid0.perm, grid, P, N, m
+    first = in_cell_order(points, normals, 2.0 * rho0)
+    m = np.ascontiguousarray(mask[first.order])
+    return first.order, first.perm, first.grid, first.points, first.rows, m
 
 
 def _passes(f, P, N, radii, grid, perm, mine):

@@ -809,19 +809,17 @@ def _in_memory(pts, origin, nrm, radii, workers, update, clock):
     clock.lap("local_origin")
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
-    n = len(pts)
-    grid0, slab_cells = build_grid(work, 2.0 * radii[0], slabs=workers, threads=workers)
+    first = in_cell_order(work, nrm, 2.0 * radii[0], slabs=workers, threads=workers)
     del work
-    order = grid0.ids
-    P = grid0.points
-    grid, N = in_cell_order(grid0, nrm, threads=workers)
+    grid, P, N, order, slab_cells = first.grid, first.points, first.rows, first.order, \
+        first.slab_cells
     clock.lap("grid")
 
     faces_after_pass = []
     f, rows, owner, slab_points = _first_pass(P, N, radii[0], grid, slab_cells, update, clock)
     faces_after_pass.append(rows.faces_made())
     for rho in radii[1:]:
-        grid, _ = build_grid(P, 2.0 * rho, perm=grid0.perm, threads=workers)
+        grid, _ = build_grid(P, 2.0 * rho, perm=first.perm, threads=workers)
         clock.lap("grid")
         if len(slab_points) > 1:
             f = _later_pass(f, rows, P, N, rho, grid, owner, slab_points, update)

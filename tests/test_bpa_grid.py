@@ -116,8 +116,8 @@ def test_a_grid_built_by_several_threads_is_the_grid_of_one(seed, n, threads, sl
     bpa._grid._MIN_POINTS_PER_THREAD = bpa._grid._MIN_CELLS_PER_THREAD = 1
     try:
         several, slabs_several = build_grid(points, cell, slabs=slabs, threads=threads)
-        g2, r2 = bpa._grid.in_cell_order(one, rows, threads=threads)
-        g3, r3 = bpa._grid.in_cell_order(several, rows, threads=threads)
+        sorted_several = bpa._grid.in_cell_order(points, rows, cell, slabs=slabs,
+                                                 threads=threads)
     finally:
         bpa._grid._MIN_POINTS_PER_THREAD, bpa._grid._MIN_CELLS_PER_THREAD = saved
     np.testing.assert_array_equal(slabs_one, slabs_several)
@@ -125,12 +125,17 @@ def test_a_grid_built_by_several_threads_is_the_grid_of_one(seed, n, threads, sl
         a, b = getattr(one, name), getattr(several, name)
         assert a.dtype == b.dtype, name
         np.testing.assert_array_equal(a, b, err_msg=name)
-    g1, r1 = bpa._grid.in_cell_order(one, rows)
-    np.testing.assert_array_equal(r1, rows[one.ids])
-    np.testing.assert_array_equal(r2, r1)
-    np.testing.assert_array_equal(r3, r1)
-    np.testing.assert_array_equal(g2.point_cell, g1.point_cell)
-    np.testing.assert_array_equal(g3.point_cell, g1.point_cell)
+    # the rows sorted with the points, by one thread and by several: the grid's own order
+    sorted_one = bpa._grid.in_cell_order(points, rows, cell, slabs=slabs)
+    for s in (sorted_one, sorted_several):
+        np.testing.assert_array_equal(s.order, one.ids)
+        np.testing.assert_array_equal(s.points, one.points)
+        np.testing.assert_array_equal(s.rows, rows[one.ids])
+        np.testing.assert_array_equal(s.slab_cells, slabs_one)
+        np.testing.assert_array_equal(s.grid.ids, np.arange(n))
+        np.testing.assert_array_equal(s.grid.point_cell, one.point_cell[one.ids])
+        for name in ("cell_start", "cell_ijk", "nbr_start", "nbr_cells", "table_keys"):
+            np.testing.assert_array_equal(getattr(s.grid, name), getattr(one, name), err_msg=name)
 
 
 @settings(max_examples=30, deadline=None)
