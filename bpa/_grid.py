@@ -441,12 +441,13 @@ def _packed_order(packed: np.ndarray, index_bits: int) -> np.ndarray:
     return packed.view(np.int64)
 
 
-def _gather(points, ijk, keys, order, rows, threads=1):
+def _gather(points, ijk, keys, order, rows, by_position, threads=1):
     """Everything indexed by sorted position, in one pass over ``order`` that ``threads``
     threads share by ranges of positions (the result does not depend on their number).
 
     Returns points in order, ``rows`` ((n, 3) float64, or (0, 3) for none) in order,
-    cell_start, cell keys, cell ijk, and the cell of each point (indexed like ``points``).
+    cell_start, cell keys, cell ijk, and the cell of each point (indexed like ``points``, or
+    by sorted position when ``by_position``: then written in order, not scattered).
     """
     n = order.shape[0]
     gpoints, point_cell, starts = _gather_buffers(n, threads)
@@ -454,7 +455,7 @@ def _gather(points, ijk, keys, order, rows, threads=1):
     ranges = _ranges(n, threads)
     counts = side_by_side(lambda w: _gather_range(points, keys, order, *ranges[w], gpoints,
                                                   point_cell, starts[ranges[w][0] + w:],
-                                                  rows, grows),
+                                                  rows, grows, by_position),
                           len(ranges))
     # a cell that straddles two ranges was counted by both: the later range continues it
     parts, offsets, total = [], [], 0
@@ -464,7 +465,8 @@ def _gather(points, ijk, keys, order, rows, threads=1):
         parts.append(starts[s0 + w + int(goes_on):s0 + w + counts[w]])
         total += counts[w] - int(goes_on)
     cell_start = np.concatenate(parts + [np.array([n], dtype=np.int64)])
-    side_by_side(lambda w: _shift_cells(order, *ranges[w], point_cell, offsets[w]), len(ranges))
+    side_by_side(lambda w: _shift_cells(order, *ranges[w], point_cell, offsets[w], by_position),
+                 len(ranges))
     cell_keys, cell_ijk = _cell_rows(keys, ijk, order, cell_start, threads)
     return gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell
 
@@ -479,7 +481,8 @@ def _gather_buffers(n, parts):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts, rows, grows):
+def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts, rows, grows,
+                  by_position):
     """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` into ``gpoints`` (and
     its row of ``rows`` into ``grows``, when rows are given), the positions where a new key
     starts into ``starts``, and each point's cell counted from the first cell of the range
@@ -501,16 +504,16 @@ def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts, rows
             starts[ncells] = s
             ncells += 1
             prev = keys[p]
-        point_cell[p] = ncells - 1
+        point_cell[s if by_position else p] = ncells - 1
     return ncells
 
 
 @nb.njit(**NUMBA_OPTS)
-def _shift_cells(order, s0, s1, point_cell, offset):
+def _shift_cells(order, s0, s1, point_cell, offset, by_position):
     """Add ``offset`` to the cell of the points at positions ``s0`` to ``s1`` (nothing for 0)."""
     if offset != 0:
         for s in range(s0, s1):
-            point_cell[order[s]] += offset
+            point_cell[s if by_position else order[s]] += offset
 
 
 def _cell_rows(keys, ijk, order, cell_start, threads=1):
@@ -729,16 +732,17 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
         Slab ``w`` holds cells ``slab_cells[w]`` to ``slab_cells[w + 1]`` (s <= ``slabs``:
         empty slabs are dropped).
     """
-    grid, slab_cells, _ = _build(points, cell, perm, slabs, threads, _NO_ROWS)
+    grid, slab_cells, _ = _build(points, cell, perm, slabs, threads, _NO_ROWS, False)
     return grid, slab_cells
 
 
 _NO_ROWS = np.zeros((0, 3), dtype=np.float64)
 
 
-def _build(points, cell, perm, slabs, threads, rows):
+def _build(points, cell, perm, slabs, threads, rows, by_position):
     """:func:`build_grid`, with ``rows`` ((n, 3) float64, or (0, 3)) gathered into the grid's
-    order in the same pass as the points: (grid, slab_cells, rows in order)."""
+    order in the same pass as the points, and ``point_cell`` by sorted position when
+    ``by_position``: (grid, slab_cells, rows in order)."""
     lo, hi = bounds(points, threads)
     lo, hi = lo - 0.5 * cell, hi + 0.5 * cell
     if perm is None:
@@ -776,7 +780,8 @@ def _build(points, cell, perm, slabs, threads, rows):
         order = np.lexsort((keys, order_key))
     del order_key
     gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell = _gather(points, ijk, keys, order,
-                                                                          rows, threads)
+                                                                          rows, by_position,
+                                                                          threads)
     del ijk, keys
     cell_slab = np.searchsorted(cuts, cell_ijk[:, 0], side="right")
     slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
@@ -802,23 +807,6 @@ def _build(points, cell, perm, slabs, threads, rows):
         perm=perm,
     )
     return grid, slab_cells, grows
-
-
-def _cells_by_position(cell_start, threads=1):
-    """(n,) int32: the cell of each sorted position, by ``threads`` threads on ranges of the
-    cells."""
-    cells = np.empty(int(cell_start[-1]), dtype=np.int32)
-    ranges = _ranges(cell_start.shape[0] - 1, threads, _MIN_CELLS_PER_THREAD)
-    side_by_side(lambda w: _cells_by_position_of(cell_start, *ranges[w], cells), len(ranges))
-    return cells
-
-
-@nb.njit(**NUMBA_OPTS)
-def _cells_by_position_of(cell_start, c0, c1, cells):
-    """Cells ``c0`` to ``c1`` of :func:`_cells_by_position`."""
-    for c in range(c0, c1):
-        for s in range(cell_start[c], cell_start[c + 1]):
-            cells[s] = c
 
 
 class CellOrder(NamedTuple):
@@ -862,8 +850,6 @@ def in_cell_order(points: np.ndarray, rows: np.ndarray, cell: float, slabs: int 
     src = np.ascontiguousarray(rows, dtype=np.float64)
     if src.shape != points.shape:
         raise ValueError(f"rows must have shape {points.shape}, got {src.shape}")
-    grid, slab_cells, sorted_rows = _build(points, cell, None, slabs, threads, src)
-    n = len(grid.ids)
-    ordered = grid._replace(ids=np.arange(n, dtype=np.int64),
-                            point_cell=_cells_by_position(grid.cell_start, threads))
+    grid, slab_cells, sorted_rows = _build(points, cell, None, slabs, threads, src, True)
+    ordered = grid._replace(ids=np.arange(len(grid.ids), dtype=np.int64))
     return CellOrder(ordered, grid.points, sorted_rows, grid.ids, grid.perm, slab_cells)
