@@ -199,3 +199,31 @@ def test_off_faces_must_index_the_input_points(tmp_path):
     off.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n4 0 1 2 0\n")
     with pytest.raises(ValueError, match="expected 1 triangles"):
         read_off_faces(off, 3)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_warm_up_loads_every_kernel_the_timed_call_runs(workers, monkeypatch):
+    # the thresholds lowered together, so that a small cloud takes the slab threads' path
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    import bpa
+    import bpa._grid
+    import bpa.app.benchmarking as bench
+    import bpa.pivoting
+    monkeypatch.setattr(bpa.pivoting, "_MIN_POINTS_PER_WORKER", 2000)
+    monkeypatch.setattr(bpa._grid, "_MIN_POINTS_PER_THREAD", 2000)
+    monkeypatch.setattr(bpa._grid, "_MIN_CELLS_PER_THREAD", 100)
+    monkeypatch.setattr(bench, "WARM_UP_POINTS_PER_THREAD", 5000)
+    points, normals, radii = make_cloud("bunny-3radii", 30000, seed=2)
+    kernels = [v for m in pkgutil.iter_modules(bpa.__path__) if m.name.startswith("_")
+               and m.name != "__main__"
+               for v in vars(importlib.import_module(f"bpa.{m.name}")).values()
+               if isinstance(v, CPUDispatcher)]
+    bench._warm_up_bpa(points, normals, radii, workers)
+    before = [len(k.overloads) for k in kernels]
+    mesh = bpa.reconstruct(points, radii, normals=normals, workers=workers)
+    assert mesh.stats.workers == workers
+    assert [len(k.overloads) for k in kernels] == before

@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import re
 import resource
@@ -348,13 +349,34 @@ def rss_mb() -> float:
     return float("nan")
 
 
+#: Points a thread of the warm-up call of :func:`_warm_up_bpa`: enough that it takes the path
+#: of the timed call (slab threads, the grid's and the seam stitch's threads need 50,000 to
+#: 100,000 points a thread).
+WARM_UP_POINTS_PER_THREAD = 120_000
+
+
+def _warm_up_bpa(points, normals, radii, workers):
+    """Load the kernels that the timed ``bpa.reconstruct`` call will run, by the same call on
+    an even subsample of the cloud (radii scaled to its spacing). With ``workers`` threads
+    the kernels of the slab threads and of the seam stitch are other kernels than one
+    thread's: a warm-up of 500 points on one thread left four of them (the seam stitch's
+    ``to_absolute``, ``frozen_rows``, ``queue_rows``, ``seed_cells``) to be loaded from the
+    cache inside the timed two-thread call (2026-12-16, commit 6f2d1ed)."""
+    threads = workers or (os.cpu_count() or 1)
+    m = min(len(points), WARM_UP_POINTS_PER_THREAD * threads)
+    step = max(1, len(points) // m)
+    scale = 1.1 * math.sqrt(step)     # a surface sampled 1 in ``step``: spacing * sqrt(step)
+    bpa.reconstruct(points[::step], tuple(r * scale for r in radii), normals=normals[::step],
+                    workers=threads)
+
+
 def _child(args):
     """Entry point of the measuring subprocess: load the cloud, run once, print JSON."""
     impl, case, path, workers = args[0], args[1], args[2], int(args[3])
     data = np.load(path)
     points, normals, radii = data["points"], data["normals"], tuple(data["radii"])
     if impl == "bpa":  # load the compiled kernels before the baseline is taken
-        bpa.reconstruct(points[:500], radii[0] * 10, normals=normals[:500], workers=1)
+        _warm_up_bpa(points, normals, radii, workers)
     else:
         reconstruct_with(impl, points[:500], normals[:500], (radii[0] * 10,), workers)
     base = rss_mb()
