@@ -36,7 +36,7 @@ import numba as nb
 import numpy as np
 
 from bpa import _kernels as K
-from bpa._grid import build_grid, in_cell_order
+from bpa._grid import in_cell_order
 
 
 @nb.njit(cache=True)
@@ -80,10 +80,10 @@ def _candidate_counts(points, rho, g, edges, out):
 
 def candidate_counts(points, normals, radius, faces, sample=20_000, seed=0):
     """Mean (5,) of :func:`_candidate_counts` over the edges of ``sample`` faces of a result."""
-    grid0, _ = build_grid(points, 2.0 * radius)
+    sorted_cloud = in_cell_order(points, normals, 2.0 * radius)
     inv = np.empty(len(points), np.int64)
-    inv[grid0.ids] = np.arange(len(points))
-    grid, _ = in_cell_order(grid0, normals)
+    inv[sorted_cloud.order] = np.arange(len(points))
+    grid = sorted_cloud.grid
     rng = np.random.default_rng(seed)
     f = inv[faces[rng.choice(len(faces), min(sample, len(faces)), replace=False)]]
     edges = np.ascontiguousarray(np.concatenate([f, f[:, [1, 2, 0]], f[:, [2, 0, 1]]]))

@@ -88,6 +88,10 @@ STATUS_FULL = 1      # out of room for faces, half-edges or queue: grow and call
 STATUS_BUDGET = 2    # work budget spent: report progress and call again
 
 
+#: ``Front.settled`` of a front that records no settled cells.
+NO_SETTLED = np.zeros(0, dtype=np.bool_)
+
+
 class Front(NamedTuple):
     """The growable state of one reconstruction (or of one slab's thread)."""
 
@@ -102,6 +106,9 @@ class Front(NamedTuple):
     counters: np.ndarray   # (NCOUNTERS,) int64
     nb_ids: np.ndarray     # scratch for seed neighbours
     nb_d2: np.ndarray
+    # (cells,) bool, or (0,) for none: cells whose seed search failed for a reason that lasts
+    # (set by a slab thread of the first pass, read by the stitch's seed_cells)
+    settled: np.ndarray = NO_SETTLED
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)
@@ -439,17 +446,6 @@ def _seed_neighbours(p, points, rho, g, owner, me, v_used, nb_ids, nb_d2, cells)
 
 
 @nb.njit(**NUMBA_OPTS)
-def _try_seed(p, points, normals, rho, g, owner, me, v_used, nb_ids, nb_d2, nearest, center, cells):
-    """Look for a seed triangle at unused point p; returns (found, b, c) with face (p, b, c).
-
-    ``nearest`` ((SEED_MAX_NEIGHBOURS,) int64) is scratch for the order of the nearest
-    neighbours.
-    """
-    m = _seed_neighbours(p, points, rho, g, owner, me, v_used, nb_ids, nb_d2, cells)
-    return _seed_among(p, m, points, normals, rho, g, nb_ids, nb_d2, nearest, center, cells)
-
-
-@nb.njit(**NUMBA_OPTS)
 def _seed_among(p, m, points, normals, rho, g, nb_ids, nb_d2, nearest, center, cells):
     """The seed search at p over its ``m`` candidates of :func:`_seed_neighbours`: the first
     pair of its nearest :data:`SEED_MAX_NEIGHBOURS` whose triangle agrees with the three
@@ -716,11 +712,15 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
                     break
             if not used:
                 tries = 0
+                lasting = True   # every try failed with at most SEED_MAX_NEIGHBOURS candidates
                 for s in range(s0, s1):
                     p = g.ids[s]
                     f.counters[C_SEED_TRIED] += 1
-                    ok, b, c2 = _try_seed(p, points, normals, rho, g, owner, me, f.v_used,
-                                          f.nb_ids, f.nb_d2, nearest, center, cells)
+                    m = _seed_neighbours(p, points, rho, g, owner, me, f.v_used, f.nb_ids,
+                                         f.nb_d2, cells)
+                    lasting = lasting and m <= SEED_MAX_NEIGHBOURS
+                    ok, b, c2 = _seed_among(p, m, points, normals, rho, g, f.nb_ids, f.nb_d2,
+                                            nearest, center, cells)
                     if ok:
                         f.counters[C_SEEDS] += 1
                         _add_face(p, b, c2, f)
@@ -729,9 +729,24 @@ def advance(points, normals, rho, g, owner, me, cell_lo, cell_hi, f, budget):
                     tries += 1
                     if tries >= SEED_TRIES_PER_CELL:
                         break
+                if not found and lasting and me >= 0 and f.settled.shape[0] > 0 and \
+                        _all_around_owned(c, g, owner, me):
+                    f.settled[c] = True
             sc[SC_CURSOR] = c + 1
         if not found:
             return STATUS_DONE
+
+
+@nb.njit(**NUMBA_LEAF_OPTS)
+def _all_around_owned(c, g, owner, me):
+    """True when every point of the cells around cell c belongs to slab ``me``: a seed search
+    there with ``me`` left out no candidate that a search over every slab would have."""
+    for t in range(g.nbr_start[c], g.nbr_start[c + 1]):
+        cell = g.nbr_cells[t]
+        for s in range(g.cell_start[cell], g.cell_start[cell + 1]):
+            if owner[g.ids[s]] != me:
+                return False
+    return True
 
 
 @nb.njit(**NUMBA_LEAF_OPTS)

@@ -117,7 +117,7 @@ def compact(he, faces, v_head, he_lo, he_hi, face_lo, face_hi, he_out, faces_out
 
 
 @nb.njit(**NUMBA_OPTS)
-def seed_cells(points, normals, rho, g, owner, v_used, c_lo, c_hi, scratch):
+def seed_cells(points, normals, rho, g, owner, v_used, c_lo, c_hi, scratch, settled):
     """(k,) int64: the cells ``c_lo`` to ``c_hi`` where the stitch's seed search may still
     find a seed, in order; ``g`` numbers the points by position (``ids`` the identity).
 
@@ -129,7 +129,11 @@ def seed_cells(points, normals, rho, g, owner, v_used, c_lo, c_hi, scratch):
     after more faces, its candidates are a subset of these, every pair of them failed now, and
     the test of a pair (normals, ball, empty ball) depends on no state, so it fails again.
     ``scratch``: ``nb_ids`` of the front the stitch will use (its length bounds the
-    candidates kept there).
+    candidates kept there). ``settled`` ((cells,) bool, or (0,)): cells that a slab thread
+    already found to fail so, with every point around them its own (``Front.settled``); they
+    are left out without a search. (On five merged scans at 1 M points the search tried again
+    the 780 points whose seeds had failed in the slab threads: 0.03-0.045 s of each of two
+    threads; 2026-12-16, commit ef37223.)
     """
     center = np.empty(3)
     cells = np.empty(27, dtype=np.int64)
@@ -138,6 +142,8 @@ def seed_cells(points, normals, rho, g, owner, v_used, c_lo, c_hi, scratch):
     nb_d2 = np.empty(scratch.shape[0], dtype=np.float64)
     keep = np.zeros(c_hi - c_lo, dtype=np.bool_)
     for c in range(c_lo, c_hi):
+        if settled.shape[0] > 0 and settled[c]:
+            continue
         s0, s1 = g.cell_start[c], g.cell_start[c + 1]
         used = False
         for s in range(s0, s1):

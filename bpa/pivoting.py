@@ -288,11 +288,14 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
     face_off = np.concatenate(([0], np.cumsum(caps))).astype(np.int64)
     faces_all = np.empty((int(face_off[-1]), 3), np.int32)
     he_all = np.empty((3 * int(face_off[-1]), 5), np.int32)
+    # the cells whose seed search failed in a slab thread for a reason that lasts, so that
+    # the stitch does not search them again (each thread writes only its own cells)
+    settled = np.zeros(len(grid.cell_start) - 1, np.bool_)
 
     def front(w):
         f = new_front(v_head, v_used, slab_points[w][1] - slab_points[w][0])
         a, b = int(face_off[w]), int(face_off[w + 1])
-        f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b])
+        f = f._replace(faces=faces_all[a:b], he=he_all[3 * a:3 * b], settled=settled)
         f = run(f, pts, nrm, rho, grid, owner, w, slabs[w][0], slabs[w][1], tick)
         if f.he.base is not he_all or f.faces.base is not faces_all:
             return f, 0, None   # it outgrew its region into private arrays
@@ -310,26 +313,27 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
     else:
         f, rows = _merge(fronts, [d[1] for d in done], slab_points)
     del faces_all, he_all
-    f = _stitch(f, pts, nrm, rho, grid, owner, len(slabs), progress)
+    f = _stitch(f, pts, nrm, rho, grid, owner, len(slabs), progress, settled)
     rows.append(len(slabs) - 1, f, -1)
     clock.lap("seams")
     return f, rows, owner, slab_points
 
 
-def _stitch(f, pts, nrm, rho, grid, owner, threads, progress):
+def _stitch(f, pts, nrm, rho, grid, owner, threads, progress, settled=K.NO_SETTLED):
     """The serial stitch after the slab threads: the queued edges, then a seed search anywhere;
     the same front as ``run(f, ..., -1, 0, ncells, progress)``, but the cells where a seed can
     still be found are picked out first by ``threads`` threads side by side
     (:func:`bpa._seam_kernels.seed_cells`), and only those are searched, in order. (The
     threads searched every cell of their slabs; on five merged scans at 1 M points the serial
     search tried again the 780 points whose seeds had failed there: 0.05 s of one core;
-    2026-12-16, ef140e4.)"""
+    2026-12-16, ef140e4.) ``settled`` (the first pass's ``Front.settled``, or none): cells
+    the slab threads found to fail for good, left out of that picking."""
     f = run(f, pts, nrm, rho, grid, owner, -1, 0, 0, progress)   # the queued edges first
     ncells = len(grid.cell_start) - 1
     cuts = [ncells * w // threads for w in range(threads + 1)]
     cells = np.concatenate(side_by_side(
         lambda w: S.seed_cells(pts, nrm, rho, grid, owner, f.v_used, cuts[w], cuts[w + 1],
-                               f.nb_ids), threads))
+                               f.nb_ids, settled), threads))
     for c in cells:
         f = run(f, pts, nrm, rho, grid, owner, -1, int(c), int(c) + 1, progress)
     return f

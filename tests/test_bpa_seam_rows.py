@@ -171,7 +171,7 @@ def test_the_stitch_searches_only_the_cells_that_can_seed_and_finds_the_same(mon
                         lambda *a: searched.append(seed_cells(*a)) or searched[-1])
     got = bpa.reconstruct(points, radii, normals=normals, workers=2)
 
-    def every_cell(f, pts, nrm, rho, grid, owner, threads, progress):   # the search before
+    def every_cell(f, pts, nrm, rho, grid, owner, threads, progress, settled=None):   # before
         return bpa.pivoting.run(f, pts, nrm, rho, grid, owner, -1, 0, len(grid.cell_start) - 1,
                                 progress)
 

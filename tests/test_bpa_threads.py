@@ -79,3 +79,72 @@ def test_a_full_region_in_a_later_pass_leaves_its_edges_to_the_stitch(cloud, sma
     np.testing.assert_array_equal(small.faces, again.faces)
     assert abs(small.n_faces - ref.n_faces) <= 1e-3 * ref.n_faces
     _assert_guarantees(points, normals, small, radii)
+
+
+@pytest.mark.parametrize("workers", [2, 3])
+def test_cells_the_slab_threads_settled_are_cells_the_stitch_would_not_search(workers,
+                                                                               small_slabs,
+                                                                               monkeypatch):
+    # merged noisy scans: hundreds of seed searches fail in the slab threads
+    from bpa import _seam_kernels as S
+    from bpa import _kernels as K
+    from bpa.app.benchmarking import make_cloud
+
+    points, normals, radii = make_cloud("five-scans", 60_000, seed=3)
+    seen = []
+    real = bpa.pivoting._stitch
+
+    def stitch(f, pts, nrm, rho, grid, owner, threads, progress, settled=K.NO_SETTLED):
+        ncells = len(grid.cell_start) - 1
+        args = (pts, nrm, rho, grid, owner, f.v_used, 0, ncells, f.nb_ids)
+        after = bpa.pivoting.run(f, pts, nrm, rho, grid, owner, -1, 0, 0, None)
+        seen.append((int(settled.sum()), S.seed_cells(*args[:5], after.v_used, *args[6:], settled),
+                     S.seed_cells(*args[:5], after.v_used, *args[6:], K.NO_SETTLED)))
+        return real(after, pts, nrm, rho, grid, owner, threads, progress, settled)
+    monkeypatch.setattr(bpa.pivoting, "_stitch", stitch)
+    with_flags = bpa.reconstruct(points, radii[:1], normals=normals, workers=workers)
+    n_settled, kept, kept_without = seen[0]
+    assert n_settled > 10                      # the flags are set, and so the test can fail
+    np.testing.assert_array_equal(kept, kept_without)
+    monkeypatch.setattr(bpa.pivoting, "_stitch", lambda *a, settled=None: real(*a))
+    plain = bpa.reconstruct(points, radii[:1], normals=normals, workers=workers)
+    np.testing.assert_array_equal(with_flags.faces, plain.faces)
+
+
+def test_a_cell_is_settled_only_when_its_failure_lasts_for_the_stitch():
+    # three isolated groups, searched by "slab" 0 over every cell:
+    #   a triangle with one corner given to slab 1: fails in slab 0, the stitch would find it;
+    #   150 collinear points, each with more than SEED_MAX_NEIGHBOURS candidates: fails, but
+    #   the stitch must look again (its nearest 100 may change);
+    #   a lone pair: fails for good (the control: settled)
+    from bpa import _kernels as K
+    from bpa import _seam_kernels as S
+    from bpa._config import SEED_MAX_NEIGHBOURS
+    from bpa._front import new_front, run
+    from bpa._grid import in_cell_order
+
+    rho = 1.0
+    # cells of side 2 from x = -1 (the cloud's lowest x, 0, less half a cell): the triangle's
+    # apex lies in the cell beside its base's
+    tri = np.array([[0.5, 0.0, 0.0], [0.9, 0.3, 0.0], [1.2, 0.0, 0.0]])
+    line = np.c_[np.linspace(100.0, 100.5, SEED_MAX_NEIGHBOURS + 50), np.zeros((150, 2))]
+    pair = np.array([[0.0, 100.0, 0.0], [0.4, 100.0, 0.0]])
+    assert np.floor((tri[:, 0] + 1.0) / 2.0).tolist() == [0, 0, 1]
+    points = np.vstack([tri, line, pair])
+    normals = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    owner_in = np.zeros(len(points), np.int8)
+    owner_in[2] = 1                                   # the triangle's apex is slab 1's
+    co = in_cell_order(points, normals, 2.0 * rho)
+    owner = np.ascontiguousarray(owner_in[co.order])
+    n = len(points)
+    settled = np.zeros(len(co.grid.cell_start) - 1, np.bool_)
+    f = new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), n)._replace(settled=settled)
+    f = run(f, co.points, co.rows, rho, co.grid, owner, 0, 0, len(settled), None)
+    assert f.sc[K.SC_NFACES] == 0                     # slab 0 alone finds no seed anywhere
+    cell_of = co.grid.point_cell                      # by sorted position
+    position = np.argsort(co.order)
+    assert not settled[cell_of[position[0]]]          # the triangle: a candidate was slab 1's
+    assert not settled[cell_of[position[3]]]          # the line: too many candidates
+    assert settled[cell_of[position[-1]]]             # the pair
+    args = (co.points, co.rows, rho, co.grid, owner, f.v_used, 0, len(settled), f.nb_ids)
+    np.testing.assert_array_equal(S.seed_cells(*args, settled), S.seed_cells(*args, K.NO_SETTLED))

@@ -7,7 +7,7 @@ import pytest
 
 from bpa import _kernels as K
 from bpa._front import new_front
-from bpa._grid import build_grid, in_cell_order
+from bpa._grid import in_cell_order
 from surfaces import bunny_with_radii
 
 
@@ -69,9 +69,8 @@ def half_built():
     """A front of the bunny stopped part way (budget), with its grid and inputs."""
     points, normals, radii = bunny_with_radii(6_000, seed=2)
     rho = radii[0]
-    g0, slab_cells = build_grid(points, 2.0 * rho, slabs=1, threads=1)
-    pts = g0.points
-    g, nrm = in_cell_order(g0, normals / np.linalg.norm(normals, axis=1)[:, None], threads=1)
+    co = in_cell_order(points, normals / np.linalg.norm(normals, axis=1)[:, None], 2.0 * rho)
+    pts, g, nrm, slab_cells = co.points, co.grid, co.rows, co.slab_cells
     n = len(pts)
     f = new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), n)
     owner = np.zeros(n, np.int8)
