@@ -441,9 +441,12 @@ def _packed_order(packed: np.ndarray, index_bits: int) -> np.ndarray:
     return packed.view(np.int64)
 
 
-def _gather(points, ijk, keys, order, rows, by_position, threads=1):
+def _gather(points, ijk, keys, order, packed, index_bits, rows, by_position, threads=1):
     """Everything indexed by sorted position, in one pass over ``order`` that ``threads``
     threads share by ranges of positions (the result does not depend on their number).
+    With ``index_bits`` > 0, ``order`` is the int64 view of ``packed`` (n,) uint64, the sorted
+    ``code << index_bits | index`` values: each position's cell is told by its code, and its
+    index is left in its place (``order`` then holds the permutation).
 
     Returns points in order, ``rows`` ((n, 3) float64, or (0, 3) for none) in order,
     cell_start, cell keys, cell ijk, and the cell of each point (indexed like ``points``, or
@@ -453,17 +456,22 @@ def _gather(points, ijk, keys, order, rows, by_position, threads=1):
     gpoints, point_cell, starts = _gather_buffers(n, threads)
     grows = np.empty((n if rows.shape[0] else 0, 3), dtype=np.float64)
     ranges = _ranges(n, threads)
-    counts = side_by_side(lambda w: _gather_range(points, keys, order, *ranges[w], gpoints,
-                                                  point_cell, starts[ranges[w][0] + w:],
+    shift = np.uint64(index_bits)
+    # a cell that straddles two ranges is counted by both: the later range continues it
+    # (told before the gather, which overwrites the codes)
+    goes_on = [w > 0 and (packed[s0] >> shift == packed[s0 - 1] >> shift if index_bits else
+                          keys[order[s0]] == keys[order[s0 - 1]])
+               for w, (s0, _) in enumerate(ranges)]
+    counts = side_by_side(lambda w: _gather_range(points, keys, order, packed, shift, *ranges[w],
+                                                  gpoints, point_cell, starts[ranges[w][0] + w:],
                                                   rows, grows, by_position),
                           len(ranges))
-    # a cell that straddles two ranges was counted by both: the later range continues it
     parts, offsets, total = [], [], 0
     for w, (s0, _) in enumerate(ranges):
-        goes_on = w > 0 and keys[order[s0]] == keys[order[s0 - 1]]
-        offsets.append(total - int(goes_on))
-        parts.append(starts[s0 + w + int(goes_on):s0 + w + counts[w]])
-        total += counts[w] - int(goes_on)
+        goes_on_w = goes_on[w]
+        offsets.append(total - int(goes_on_w))
+        parts.append(starts[s0 + w + int(goes_on_w):s0 + w + counts[w]])
+        total += counts[w] - int(goes_on_w)
     cell_start = np.concatenate(parts + [np.array([n], dtype=np.int64)])
     side_by_side(lambda w: _shift_cells(order, *ranges[w], point_cell, offsets[w], by_position),
                  len(ranges))
@@ -481,18 +489,29 @@ def _gather_buffers(n, parts):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts, rows, grows,
-                  by_position):
+def _gather_range(points, keys, order, packed, shift, s0, s1, gpoints, point_cell, starts, rows,
+                  grows, by_position):
     """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` into ``gpoints`` (and
     its row of ``rows`` into ``grows``, when rows are given), the positions where a new key
     starts into ``starts``, and each point's cell counted from the first cell of the range
     into ``point_cell``. Returns the number of cells started. (The rows' own gather, a pass of
-    its own, took 0.025-0.033 s at 1 M points; here their reads overlap the points' misses.)"""
+    its own, took 0.025-0.033 s at 1 M points; here their reads overlap the points' misses.)
+    ``shift`` > 0: a new cell starts where the code ``packed[s] >> shift`` changes, and
+    ``order[s]`` (the same memory) is set to the index, ``packed[s]``'s low bits; else where
+    ``keys[order[s]]`` changes."""
     ncells = 0
     prev = -1
     carry = grows.shape[0] > 0
+    mask = (np.uint64(1) << shift) - np.uint64(1)
     for s in range(s0, s1):
-        p = order[s]
+        if shift > 0:
+            value = packed[s]
+            key = np.int64(value >> shift)
+            p = np.int64(value & mask)
+            order[s] = p
+        else:
+            p = order[s]
+            key = keys[p]
         gpoints[s, 0] = points[p, 0]
         gpoints[s, 1] = points[p, 1]
         gpoints[s, 2] = points[p, 2]
@@ -500,10 +519,10 @@ def _gather_range(points, keys, order, s0, s1, gpoints, point_cell, starts, rows
             grows[s, 0] = rows[p, 0]
             grows[s, 1] = rows[p, 1]
             grows[s, 2] = rows[p, 2]
-        if s == s0 or keys[p] != prev:
+        if s == s0 or key != prev:
             starts[ncells] = s
             ncells += 1
-            prev = keys[p]
+            prev = key
         point_cell[s if by_position else p] = ncells - 1
     return ncells
 
@@ -773,15 +792,18 @@ def _build(points, cell, perm, slabs, threads, rows, by_position):
     side_by_side(lambda w: _sort_keys_of(ijk, dims, cuts, axis_bits, index_bits if packed else 0,
                                          *ranges[w], keys, order_key), len(ranges))
     if packed:
-        order = _packed_order(order_key, index_bits)
+        # sorted, not yet masked: the gather reads each position's cell code off its high bits
+        # (sequentially) and leaves the index in its place, instead of reading keys[p] at random
+        order_key.sort()
+        order = order_key.view(np.int64)
     elif morton:
         order = np.argsort(order_key, kind="stable")
     else:  # plain key order within slabs
         order = np.lexsort((keys, order_key))
+    gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell = _gather(
+        points, ijk, keys, order, order_key, index_bits if packed else 0, rows, by_position,
+        threads)
     del order_key
-    gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell = _gather(points, ijk, keys, order,
-                                                                          rows, by_position,
-                                                                          threads)
     del ijk, keys
     cell_slab = np.searchsorted(cuts, cell_ijk[:, 0], side="right")
     slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
