@@ -13,6 +13,7 @@ import numba as nb
 import numpy as np
 
 from bpa._config import NUMBA_OPTS
+from bpa._grid import _ranges, side_by_side
 
 #: Largest coordinate magnitude the public functions accept. The kernels multiply up to the
 #: sixth power of lengths (circumcentres, ball centres, empty-ball tests): at 1e65 a cloud that
@@ -296,15 +297,25 @@ def _first_bad_row(arr, limit):
     return -1
 
 
-def as_normals(normals, n: int, name: str = "normals") -> np.ndarray:
-    """Unit-length float64 (n, 3) normals (a new array), after checking them."""
+def as_normals(normals, n: int, name: str = "normals", threads: int = 1) -> np.ndarray:
+    """Unit-length float64 (n, 3) normals (a new array), after checking them (``threads``
+    threads side by side on ranges of the rows, 100,000 rows a thread at least; the first bad
+    row is named whatever their number)."""
     arr = np.asarray(normals)
     if arr.dtype.kind not in "iuf":
         raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
     if arr.shape != (n, 3):
         raise ValueError(f"{name} must have shape ({n}, 3) to match points, got {arr.shape}")
     out = np.empty((n, 3), dtype=np.float64)
-    bad_kind, bad_row = _unit_rows(np.ascontiguousarray(arr, dtype=np.float64), out)
+    src = np.ascontiguousarray(arr, dtype=np.float64)
+    ranges = _ranges(n, threads)
+    found = side_by_side(lambda w: _unit_rows(src[ranges[w][0]:ranges[w][1]],
+                                              out[ranges[w][0]:ranges[w][1]]), len(ranges))
+    bad_kind, bad_row = 0, -1
+    for (lo, _), (kind, row) in zip(ranges, found):
+        if kind:   # the first range with a bad row holds the first bad row
+            bad_kind, bad_row = kind, lo + row
+            break
     if bad_kind == 1:
         raise ValueError(f"{name} contain NaN or infinite values (first at row {bad_row})")
     if bad_kind == 2:

@@ -763,7 +763,7 @@ def _checked(points, radii, normals, radius_factor, workers, max_memory, sigma=N
         grid_dims(lo - radii[0], hi + radii[0], 2.0 * radii[0])
     if normals is None:
         normals = cloud.normals  # the normals the object carried, if any
-    nrm = as_normals(normals, len(pts)) if normals is not None else None
+    nrm = as_normals(normals, len(pts), threads=workers) if normals is not None else None
     return _Checked(caller_points, pts, nrm, radii, workers, threads, max_memory, cloud.colors,
                     keep)
 

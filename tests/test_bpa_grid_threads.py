@@ -102,3 +102,21 @@ def test_bounds_and_translation_by_several_threads_are_those_of_one(threads, mon
     moved = bpa._grid.translated(points, origin, threads=threads)
     np.testing.assert_array_equal(moved, points - origin)
     assert moved.flags.c_contiguous and moved is not points
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_normals_checked_by_several_threads_name_the_first_bad_row(threads, monkeypatch):
+    from bpa._validate import as_normals
+    monkeypatch.setattr(bpa._grid, "_MIN_POINTS_PER_THREAD", 1)
+    rng = np.random.default_rng(8)
+    normals = rng.normal(size=(900, 3)) * 3.0
+    np.testing.assert_array_equal(as_normals(normals, 900, threads=threads),
+                                  as_normals(normals, 900))
+    bad = normals.copy()
+    bad[[650, 820], 1] = np.nan                  # in the later ranges
+    bad[400] = 0.0                               # and an earlier, other kind of fault
+    with pytest.raises(ValueError, match="row 400 has zero length"):
+        as_normals(bad, 900, threads=threads)
+    bad[400] = 1.0
+    with pytest.raises(ValueError, match=r"NaN or infinite values \(first at row 650\)"):
+        as_normals(bad, 900, threads=threads)
