@@ -111,12 +111,13 @@ def lookup_cell(key, table_keys, table_cells):
 
 @nb.njit(**NUMBA_LEAF_OPTS)
 def _row_hash(x, y, z):
-    # + 0.0 turns -0.0 into 0.0: rows that compare equal hash equal. The three bit patterns
-    # are combined by odd multipliers and mixed once: a chain of three mixes took 11 ns a row,
-    # this 4 (2026-12-16, 1 M rows, one core); rows that collide only cost a comparison.
-    return _mix(np.float64(x + 0.0).view(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-                + np.float64(y + 0.0).view(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
-                + np.float64(z + 0.0).view(np.uint64) * np.uint64(0x165667B19E3779F9))
+    # + 0.0 turns -0.0 into 0.0: rows that compare equal hash equal. Each coordinate is mixed
+    # in before the next: the bit patterns of small integers and halves have their low 40 or
+    # more bits zero, and a sum of their products by odd constants, mixed once, gave 750,000
+    # equal hashes among the 1,000,000 rows of a 100^3 lattice (2026-12-16; this chain: none)
+    h = _mix(np.float64(x + 0.0).view(np.uint64))
+    h = _mix(h ^ np.float64(y + 0.0).view(np.uint64))
+    return _mix(h ^ np.float64(z + 0.0).view(np.uint64))
 
 
 #: Rows per bucket of :func:`distinct_rows`, about: its table (two int32 slots a row) then fits

@@ -120,3 +120,18 @@ def test_normals_checked_by_several_threads_name_the_first_bad_row(threads, monk
     bad[400] = 1.0
     with pytest.raises(ValueError, match=r"NaN or infinite values \(first at row 650\)"):
         as_normals(bad, 900, threads=threads)
+
+
+def test_rows_of_a_lattice_hash_apart():
+    # quantised coordinates (small integers, halves) have the low 40 bits of their patterns
+    # zero: a hash that does not mix each coordinate in collides there by the hundred thousand
+    from bpa._grid import _hash_rows
+    axis = np.arange(50.0)
+    for scale in (1.0, 0.5, 1024.0):
+        g = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3) * scale
+        hashes = np.empty(len(g), np.uint64)
+        _hash_rows(np.ascontiguousarray(g), 0, len(g), np.uint64(63), hashes, np.zeros(2, np.int64))
+        assert len(np.unique(hashes)) == len(g)
+        slots = 2**18                               # the low bits, which pick a table slot
+        random_like = slots * (1.0 - np.exp(-len(g) / slots))
+        assert len(np.unique(hashes & np.uint64(slots - 1))) > 0.97 * random_like
