@@ -16,9 +16,11 @@ C++ implementations (std::vector, malloc) get no such advice either.
 was when the last such call in the process ends (a lock and a count make that hold for calls
 in several threads at once). The setting is NumPy's, for the whole process: arrays that other
 threads of the caller allocate meanwhile get ordinary pages too, which changes their speed and
-nothing else. NumPy's switch (``numpy._core.multiarray._set_madvise_hugepage``, the run-time
-form of ``NUMPY_MADVISE_HUGEPAGE``, documented with that variable) is looked up once; without
-it, :func:`small_pages` changes nothing.
+nothing else. Memory that the allocator hands out again keeps the advice it was given before
+(heap memory below glibc's mmap threshold, at most 32 MiB an array), and has usually had its
+first touch already. NumPy's switch (``numpy._core.multiarray._set_madvise_hugepage``, the
+run-time form of ``NUMPY_MADVISE_HUGEPAGE``, documented with that variable) is looked up
+once; without it, :func:`small_pages` changes nothing.
 """
 from __future__ import annotations
 

@@ -16,7 +16,10 @@ from bpa._front import grown, new_front
 from bpa._pages import in_small_pages, numpy_advises_huge_pages, small_pages
 
 THP_MODE = Path("/sys/kernel/mm/transparent_hugepage/enabled")
-LARGE = 16 << 20          # NumPy advises huge pages for arrays of 4 MiB or more
+# NumPy advises huge pages for arrays of 4 MiB or more; above glibc's largest mmap threshold
+# (32 MiB) every array is a fresh mapping, never heap memory that an earlier array's advice
+# still covers (which made a 16 MiB array of this test THP-eligible inside, once in CI)
+LARGE = 64 << 20
 
 needs_switch = pytest.mark.skipif(numpy_advises_huge_pages() is None,
                                   reason="this NumPy has no huge-page switch")
