@@ -53,8 +53,11 @@ def small_pages():
         yield
         return
     with _lock:
+        # turned off at every entry, not only the first: the caller (or a test) may have
+        # turned it on again while another call in another thread was inside
+        before = bool(_set_madvise_hugepage(False))
         if _depth == 0:
-            _saved = bool(_set_madvise_hugepage(False))
+            _saved = before
         _depth += 1
     try:
         yield

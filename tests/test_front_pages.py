@@ -2,8 +2,12 @@
 and given back as it was found."""
 from __future__ import annotations
 
+import ast
+import subprocess
 import sys
+import textwrap
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,10 +20,7 @@ from bpa._front import grown, new_front
 from bpa._pages import in_small_pages, numpy_advises_huge_pages, small_pages
 
 THP_MODE = Path("/sys/kernel/mm/transparent_hugepage/enabled")
-# NumPy advises huge pages for arrays of 4 MiB or more; above glibc's largest mmap threshold
-# (32 MiB) every array is a fresh mapping, never heap memory that an earlier array's advice
-# still covers (which made a 16 MiB array of this test THP-eligible inside, once in CI)
-LARGE = 64 << 20
+LARGE = 64 << 20          # NumPy advises huge pages for arrays of 4 MiB or more
 
 needs_switch = pytest.mark.skipif(numpy_advises_huge_pages() is None,
                                   reason="this NumPy has no huge-page switch")
@@ -27,16 +28,18 @@ needs_switch = pytest.mark.skipif(numpy_advises_huge_pages() is None,
 
 def _thp_eligible(arr):
     """The ``THPeligible`` flag of the mapping that holds ``arr``'s middle byte (smaps; NumPy
-    advises only the 2 MiB-aligned part of an array, which splits its mapping)."""
+    advises only the 2 MiB-aligned part of an array, which splits its mapping), and whether
+    that mapping is the heap."""
     addr = arr.ctypes.data + arr.nbytes // 2
-    inside = False
+    inside = heap = False
     for line in Path("/proc/self/smaps").read_text().splitlines():
         head = line.split()[0]
         if "-" in head and not head.endswith(":"):
             lo, hi = (int(x, 16) for x in head.split("-"))
             inside = lo <= addr < hi
+            heap = inside and line.rstrip().endswith("[heap]")
         elif inside and head == "THPeligible:":
-            return int(line.split()[1])
+            return int(line.split()[1]), heap
     raise AssertionError("no THPeligible line for the array's mapping")
 
 
@@ -45,6 +48,13 @@ def advice_on():
     """NumPy's advice on for the test (the default), and put back as it was after it."""
     if _pages._set_madvise_hugepage is None:
         pytest.skip("this NumPy has no huge-page switch")
+    # a reconstruction an earlier test left running in a thread (a distributed client's
+    # worker, say) holds the advice off until it ends: wait for it
+    deadline = time.monotonic() + 30.0
+    while _pages._depth and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if _pages._depth:
+        pytest.skip("a reconstruction is still running in another thread of this process")
     before = _pages._set_madvise_hugepage(True)
     yield
     _pages._set_madvise_hugepage(before)
@@ -53,13 +63,26 @@ def advice_on():
 @pytest.mark.skipif(not sys.platform.startswith("linux") or not THP_MODE.exists()
                     or "[madvise]" not in THP_MODE.read_text(),
                     reason="needs Linux with transparent huge pages in 'madvise' mode")
-def test_large_arrays_get_no_huge_page_advice_inside_where_they_do_outside(advice_on):
-    before = np.empty(LARGE // 4, np.int32)
-    with small_pages():
-        inside = np.empty(LARGE // 4, np.int32)
-    after = np.empty(LARGE // 4, np.int32)
-    assert _thp_eligible(before) == 1 and _thp_eligible(after) == 1   # the controls
-    assert _thp_eligible(inside) == 0
+def test_large_arrays_get_no_huge_page_advice_inside_where_they_do_outside():
+    # in a fresh process: after other tests the allocator may serve a large array from heap
+    # memory that an earlier array's advice still covers (bpa._pages says so), and then smaps
+    # cannot tell what NumPy did
+    script = textwrap.dedent("""
+        import numpy as np
+        from bpa._pages import small_pages
+        from test_front_pages import LARGE, _thp_eligible
+        before = np.empty(LARGE // 4, np.int32)
+        with small_pages():
+            inside = np.empty(LARGE // 4, np.int32)
+        after = np.empty(LARGE // 4, np.int32)
+        print([_thp_eligible(a) for a in (before, inside, after)])
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         cwd=Path(__file__).parent, timeout=120, check=True)
+    (before, _), (inside, heap), (after, _) = ast.literal_eval(out.stdout.strip())
+    assert not heap
+    assert before == 1 and after == 1      # the controls: NumPy advises huge pages
+    assert inside == 0
 
 
 @needs_switch
@@ -73,6 +96,17 @@ def test_the_setting_is_given_back_after_nesting_and_after_an_exception(advice_o
     with pytest.raises(KeyError):
         with small_pages():
             raise KeyError("x")
+    assert numpy_advises_huge_pages() is True
+
+
+@needs_switch
+def test_an_entry_turns_the_advice_off_even_while_another_call_is_inside(advice_on):
+    # another thread's call inside, and the caller turns the advice on meanwhile (what the
+    # fixture does when an earlier test left a reconstruction running in a thread)
+    with small_pages():
+        _pages._set_madvise_hugepage(True)
+        with small_pages():
+            assert numpy_advises_huge_pages() is False
     assert numpy_advises_huge_pages() is True
 
 
