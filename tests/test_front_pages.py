@@ -93,7 +93,7 @@ def test_the_setting_is_given_back_after_nesting_and_after_an_exception(advice_o
             assert numpy_advises_huge_pages() is False
         assert numpy_advises_huge_pages() is False   # the outer call still runs
     assert numpy_advises_huge_pages() is True
-    with pytest.raises(KeyError):
+    with pytest.raises(KeyError, match="x"):
         with small_pages():
             raise KeyError("x")
     assert numpy_advises_huge_pages() is True
@@ -179,7 +179,7 @@ def test_reconstruct_and_a_tile_run_without_the_advice_and_give_it_back(advice_o
     assert numpy_advises_huge_pages() is True
     _tiles.reconstruct_tile(p, p, np.ones(len(p), np.bool_), (0.3,))
     assert numpy_advises_huge_pages() is True
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="radii must be > 0"):
         bpa.reconstruct(p, -1.0, normals=p)        # refused: the setting is given back too
     assert numpy_advises_huge_pages() is True
     assert seen == [("reconstruct", False), ("tile", False)]
