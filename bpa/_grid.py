@@ -192,13 +192,11 @@ def _bucket_repeats(points, by_bucket, bucket_hash, bucket_start, b0, b1, table,
 
 def _bucket_ranges(bucket_start, parts):
     """[(first, end)] bucket of ``parts`` ranges with about equal rows."""
-    nb_ = bucket_start.shape[0] - 1
-    total = int(bucket_start[-1])
-    cuts = [0] + [int(np.searchsorted(bucket_start, total * w // parts, side="left"))
-                  for w in range(1, parts)] + [nb_]
-    cuts = [min(max(c, 0), nb_) for c in cuts]
-    for w in range(1, len(cuts)):
-        cuts[w] = max(cuts[w], cuts[w - 1])
+    buckets = bucket_start.shape[0] - 1
+    targets = int(bucket_start[-1]) * np.arange(1, parts, dtype=np.int64) // parts
+    # ascending targets give ascending cuts; a target past the last start gives `buckets`
+    inner = np.minimum(np.searchsorted(bucket_start, targets, side="left"), buckets)
+    cuts = [0] + inner.tolist() + [buckets]
     return list(zip(cuts[:-1], cuts[1:]))
 
 

@@ -15,12 +15,11 @@ import time
 import warnings
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
 from bpa import _kernels as K
 from bpa import _seam_kernels as S
-from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS, NUMBA_OPTS
+from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS
 from bpa._front import grown, new_front, run
 from bpa._grid import (bounds, build_grid, distinct_rows, extent_warning, grid_dims,
                        in_cell_order, local_origin, side_by_side, translated)

@@ -19,7 +19,7 @@ def cloud():
 
 
 @pytest.fixture()
-def small_slabs(monkeypatch):
+def small_sweep_slabs(monkeypatch):
     # the sweep's smallest slab is 100,000 points; these tests cut 60,000 into ~10,000-point slabs
     monkeypatch.setattr(bpa.pivoting, "_MIN_SLAB_POINTS", 5_000)
 
@@ -31,7 +31,7 @@ def _tight(n, slab_points=10_000, threads=2):
     return n * SWEEP_BYTES_PER_POINT + threads * slab_points * IN_MEMORY_BYTES_PER_POINT
 
 
-def test_sweep_gives_a_valid_mesh_close_to_the_in_memory_one(cloud, small_slabs):
+def test_sweep_gives_a_valid_mesh_close_to_the_in_memory_one(cloud, small_sweep_slabs):
     points, normals, radii = cloud
     before = points.copy()
     ref = bpa.reconstruct(points, radii, normals=normals, workers=2)
@@ -55,7 +55,7 @@ def test_sweep_gives_a_valid_mesh_close_to_the_in_memory_one(cloud, small_slabs)
         assert len(empty_ball_violations(points, mesh.faces[pick], r)) == 0
 
 
-def test_sweep_is_deterministic_and_reads_a_memmap(cloud, small_slabs, tmp_path):
+def test_sweep_is_deterministic_and_reads_a_memmap(cloud, small_sweep_slabs, tmp_path):
     points, normals, radii = cloud
     path = tmp_path / "cloud.npy"
     np.save(path, points)
@@ -66,7 +66,7 @@ def test_sweep_is_deterministic_and_reads_a_memmap(cloud, small_slabs, tmp_path)
     np.testing.assert_array_equal(a.face_radius, b.face_radius)
 
 
-def test_sweep_with_default_radius_and_one_thread(cloud, small_slabs):
+def test_sweep_with_default_radius_and_one_thread(cloud, small_sweep_slabs):
     points, normals, _ = cloud
     mesh = bpa.reconstruct(points, normals=normals, workers=1, max_memory=_tight(len(points), threads=1))
     ref = bpa.reconstruct(points, normals=normals, workers=1)
