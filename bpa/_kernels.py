@@ -60,7 +60,8 @@ C_SEED_TRIED = 6       # points tried as seeds
 C_REACTIVATED = 7      # boundary edges re-opened by a larger radius
 C_DEGENERATE = 8       # edges whose ball centre lies on the edge (cannot pivot)
 C_FROZEN = 9           # pivots handed to the stitch pass
-NCOUNTERS = 10
+C_GLUED = 10           # glues: each turned two front half-edges interior (none turns back)
+NCOUNTERS = 11
 
 # columns of Front.he
 HE_FROM = 0
@@ -270,6 +271,7 @@ def _add_half_edge_twin(u, w, o, twin, f):
         # glue: the two coincident front edges of opposite direction leave the front
         he[e, HE_STATE] = INTERIOR
         he[twin, HE_STATE] = INTERIOR
+        f.counters[C_GLUED] += 1
     else:
         he[e, HE_STATE] = ACTIVE
         _push(e, f)
@@ -802,19 +804,5 @@ def thaw(f):
         if f.he[e, HE_STATE] == FROZEN:
             f.he[e, HE_STATE] = ACTIVE
             _push(e, f)
-            m += 1
-    return m
-
-
-@nb.njit(**NUMBA_OPTS)
-def count_front(he, n_he):
-    """Half-edges that are not interior: the boundary edges of the mesh.
-
-    The same number as :func:`bpa.audit.boundary_edge_count` of the faces, read off the front
-    instead: that walk over the faces would add 0.46 s to an 11 s reconstruction of 1 M points.
-    """
-    m = 0
-    for e in range(n_he):
-        if he[e, HE_STATE] != INTERIOR:
             m += 1
     return m

@@ -18,38 +18,38 @@ import numpy as np
 from bpa import _kernels as K
 from bpa._config import NUMBA_OPTS, SEED_MAX_NEIGHBOURS, SEED_TRIES_PER_CELL
 
-__all__ = ["to_absolute", "frozen_rows", "queue_rows", "caller_faces", "compact", "seed_cells"]
+__all__ = ["to_absolute", "queue_rows", "caller_faces", "compact", "seed_cells"]
 
 
 @nb.njit(**NUMBA_OPTS)
-def to_absolute(he, count, offset, v_head, v_lo, v_hi):
-    """Add ``offset`` to the chain links of the first ``count`` rows of ``he`` ((E, 5) int32,
-    a thread's region, which numbered them from its own first row) and to the chain heads of
-    its vertices ``v_lo`` to ``v_hi``, so that they number rows of the whole array."""
-    if offset == 0:
-        return
+def to_absolute(he, count, offset, v_head, v_lo, v_hi, frozen_bound):
+    """Number the first ``count`` rows of ``he`` ((E, 5) int32, a thread's region, which
+    numbered them from its own first row) as rows of the whole array, which starts ``offset``
+    rows before it: ``offset`` is added to their chain links and to the chain heads of the
+    thread's vertices ``v_lo`` to ``v_hi``. Returns the rows among them that are FROZEN
+    ((k,) int64, ascending, numbered in the whole array), found in the same pass; the thread
+    froze ``frozen_bound`` edges (``C_FROZEN``), at least k.
+
+    One pass over the rows, not two: the second thread's links and the frozen rows of a slab
+    were two reads of its 57 MB of half-edges (1 M bunny), 11 and 16 ms after its pivots.
+    """
+    out = np.empty(max(frozen_bound, 16), dtype=np.int64)
+    m = 0
     for e in range(count):
-        if he[e, K.HE_NEXT] >= 0:
+        if offset != 0 and he[e, K.HE_NEXT] >= 0:
             he[e, K.HE_NEXT] += offset
-    for v in range(v_lo, v_hi):
-        if v_head[v] >= 0:
-            v_head[v] += offset
-
-
-@nb.njit(**NUMBA_OPTS)
-def frozen_rows(he, lo, hi):
-    """(k,) int64: the rows ``lo`` to ``hi`` of ``he`` that are FROZEN, ascending."""
-    m = 0
-    for e in range(lo, hi):
         if he[e, K.HE_STATE] == K.FROZEN:
+            if m == out.shape[0]:   # a bound that was short: never, but not out of bounds
+                wider = np.empty(2 * m, dtype=np.int64)
+                wider[:m] = out
+                out = wider
+            out[m] = e + offset
             m += 1
-    out = np.empty(m, dtype=np.int64)
-    m = 0
-    for e in range(lo, hi):
-        if he[e, K.HE_STATE] == K.FROZEN:
-            out[m] = e
-            m += 1
-    return out
+    if offset != 0:
+        for v in range(v_lo, v_hi):
+            if v_head[v] >= 0:
+                v_head[v] += offset
+    return out[:m]
 
 
 @nb.njit(**NUMBA_OPTS)

@@ -146,12 +146,13 @@ def _on_ranges(f, ranges, kernel, he=None):
     return f
 
 
-def _front_edges(f, rows, threads=1):
-    """Half-edges of ``f`` that are not interior (the boundary of the mesh so far), counted
-    by ``threads`` threads side by side."""
-    parts = _split(rows.he_pairs(), threads)
-    return sum(side_by_side(lambda w: sum(int(K.count_front(f.he[lo:hi], hi - lo))
-                                          for lo, hi in parts[w]), len(parts)))
+def _front_edges(f, rows):
+    """Half-edges of ``f`` that are not interior (the boundary of the mesh so far): its rows
+    less the two that each glue turned interior (``C_GLUED``, summed over every front that
+    made them; no interior row ever leaves that state). The same number as counting the
+    rows whose state is not INTERIOR, which read 115 MB of half-edges at 1 M points (10 ms
+    of two threads, 20 ms of one, 2026-12-16, commit cc6adc2)."""
+    return sum(hi - lo for lo, hi in rows.he_pairs()) - 2 * int(f.counters[K.C_GLUED])
 
 
 def _split(ranges, parts):
@@ -299,9 +300,9 @@ def _first_pass(pts, nrm, rho, grid, slab_cells, progress, clock):
         if f.he.base is not he_all or f.faces.base is not faces_all:
             return f, 0, None   # it outgrew its region into private arrays
         # in its thread, not after the join: number the rows as rows of the whole arrays
-        n_he = int(f.sc[K.SC_NHE])
-        S.to_absolute(f.he, n_he, 3 * a, v_head, slab_points[w][0], slab_points[w][1])
-        return f, 3 * a, S.frozen_rows(he_all, 3 * a, 3 * a + n_he)
+        return f, 3 * a, S.to_absolute(f.he, int(f.sc[K.SC_NHE]), 3 * a, v_head,
+                                       slab_points[w][0], slab_points[w][1],
+                                       int(f.counters[K.C_FROZEN]))
 
     tick = _locked(progress)
     done = side_by_side(front, len(slabs))
@@ -392,7 +393,7 @@ def _later_pass(f, rows, pts, nrm, rho, grid, owner, slab_points, progress):
     """
     f = _with_room(f, rows, slab_points)
     earlier = list(rows.he)
-    front_edges = _front_edges(f, rows, len(slab_points)) + 4096
+    front_edges = _front_edges(f, rows) + 4096
     ncells = len(grid.cell_start) - 1
 
     def front(w):
@@ -706,7 +707,7 @@ def _reconstruct_distinct(pts, nrm, radii, rule, arg, spacing, clock, progress):
     per_radius = np.diff(np.concatenate(([0], faces_after_pass)))
     face_radius = np.repeat(np.asarray(radii, dtype=np.float64), per_radius)
     stats = ReconstructionStats(
-        radii=radii, radius_rule=rule, boundary_edge_count=_front_edges(f, rows, used_workers),
+        radii=radii, radius_rule=rule, boundary_edge_count=_front_edges(f, rows),
         timings=clock.timings, faces_per_radius=tuple(int(x) for x in per_radius),
         workers=used_workers, seam_pivots=int(f.counters[K.C_FROZEN]),
         **counter_fields(f.counters),

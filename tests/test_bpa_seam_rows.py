@@ -53,7 +53,7 @@ def test_compact_copies_the_ranges_in_order_and_renumbers_every_link():
     np.testing.assert_array_equal(he, before)    # the source is left as it was
 
 
-def test_caller_faces_and_frozen_rows_against_numpy():
+def test_caller_faces_against_numpy():
     rng = np.random.default_rng(1)
     faces = rng.integers(0, 50, size=(40, 3)).astype(np.int32)
     order = rng.permutation(50).astype(np.int64)
@@ -62,17 +62,35 @@ def test_caller_faces_and_frozen_rows_against_numpy():
     S.caller_faces(faces, lo, hi, order, got[1:])
     np.testing.assert_array_equal(got[1:], order[np.concatenate([faces[20:30], faces[0:5]])])
     assert (got[0] == -1).all()
-    he, _ = _random_rows(rng, [(0, 60)], 60)
-    np.testing.assert_array_equal(S.frozen_rows(he, 10, 50),
-                                  10 + np.flatnonzero(he[10:50, K.HE_STATE] == K.FROZEN))
 
 
 def test_to_absolute_shifts_the_links_and_the_heads_of_its_own_vertices_only():
-    he = np.array([[0, 1, -1, 1, 2], [1, 2, 0, 1, 0], [2, 0, 1, 2, 1]], np.int32)
+    he = np.array([[0, 1, -1, 1, 2], [1, 2, 0, 3, 0], [2, 0, 1, 3, 1]], np.int32)
     v_head = np.array([5, 1, -1, 2, 0], np.int32)
-    S.to_absolute(he, 2, 100, v_head, 1, 3)
+    frozen = S.to_absolute(he, 2, 100, v_head, 1, 3, 1)
     np.testing.assert_array_equal(he[:, K.HE_NEXT], [-1, 100, 1])   # the third row is not its
     np.testing.assert_array_equal(v_head, [5, 101, -1, 2, 0])
+    np.testing.assert_array_equal(frozen, [101])                     # nor is its FROZEN row
+
+
+@pytest.mark.parametrize("offset", [0, 37])
+@pytest.mark.parametrize("bound", [0, 1, 1000])
+def test_to_absolute_finds_the_frozen_rows_of_its_region_against_numpy(offset, bound):
+    # a bound short of the frozen rows (0, 1) still finds them all
+    rng = np.random.default_rng(offset + bound)
+    he, _ = _random_rows(rng, [(0, 60)], 60)
+    he[rng.choice(60, 25, replace=False), K.HE_STATE] = K.FROZEN
+    links = he[:, K.HE_NEXT].copy()
+    v_head = rng.integers(-1, 60, size=20).astype(np.int32)
+    heads = v_head.copy()
+    got = S.to_absolute(he, 50, offset, v_head, 5, 15, bound)
+    np.testing.assert_array_equal(got, offset + np.flatnonzero(he[:50, K.HE_STATE] == K.FROZEN))
+    moved = links[:50] + np.where(links[:50] >= 0, offset, 0)
+    np.testing.assert_array_equal(he[:50, K.HE_NEXT], moved)
+    np.testing.assert_array_equal(he[50:, K.HE_NEXT], links[50:])
+    expect = heads.copy()
+    expect[5:15] += np.where(heads[5:15] >= 0, offset, 0).astype(np.int32)
+    np.testing.assert_array_equal(v_head, expect)
 
 
 def _front(he, queue_len=8):

@@ -47,6 +47,8 @@ def test_a_thread_that_outgrows_its_region_gives_the_same_mesh(cloud, small_slab
     grown = bpa.reconstruct(points, radii[:1], normals=normals, workers=2)
     np.testing.assert_array_equal(grown.faces, ref.faces)
     np.testing.assert_array_equal(grown.face_radius, ref.face_radius)
+    # read off the glues of the copied fronts: the boundary of the faces
+    assert grown.stats.boundary_edge_count == edge_report(grown.faces)["boundary"]
 
 
 def test_later_radii_run_in_the_slab_threads(cloud, small_slabs, monkeypatch):
@@ -78,6 +80,7 @@ def test_a_full_region_in_a_later_pass_leaves_its_edges_to_the_stitch(cloud, sma
     again = bpa.reconstruct(points, radii, normals=normals, workers=2)
     np.testing.assert_array_equal(small.faces, again.faces)
     assert abs(small.n_faces - ref.n_faces) <= 1e-3 * ref.n_faces
+    assert small.stats.boundary_edge_count == edge_report(small.faces)["boundary"]
     _assert_guarantees(points, normals, small, radii)
 
 
