@@ -735,13 +735,16 @@ def grid_dims(lo, hi, cell: float) -> np.ndarray:
     return np.maximum(np.floor(span).astype(np.int64) + 1, 1)
 
 
-def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threads: int = 1):
+def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threads: int = 1,
+               box=None):
     """Bucket-sort ``points`` (n, 3) float64 into cubic cells of side ``cell``.
 
     ``perm`` fixes the key order of the axes (default: longest extent first). ``slabs`` cuts
     the cells into that many slabs along ``perm[0]`` with about equal numbers of points.
     ``threads`` share the passes over the points by ranges (clouds of at least 100,000 points
-    a thread); the grid is the same for any number.
+    a thread); the grid is the same for any number. ``box``: ``bounds(points)`` when the
+    caller has it (exactly those values: the grid is laid from them), so that it is not
+    computed again.
 
     Returns
     -------
@@ -750,18 +753,18 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
         Slab ``w`` holds cells ``slab_cells[w]`` to ``slab_cells[w + 1]`` (s <= ``slabs``:
         empty slabs are dropped).
     """
-    grid, slab_cells, _ = _build(points, cell, perm, slabs, threads, _NO_ROWS, False)
+    grid, slab_cells, _ = _build(points, cell, perm, slabs, threads, _NO_ROWS, False, box)
     return grid, slab_cells
 
 
 _NO_ROWS = np.zeros((0, 3), dtype=np.float64)
 
 
-def _build(points, cell, perm, slabs, threads, rows, by_position):
+def _build(points, cell, perm, slabs, threads, rows, by_position, box=None):
     """:func:`build_grid`, with ``rows`` ((n, 3) float64, or (0, 3)) gathered into the grid's
     order in the same pass as the points, and ``point_cell`` by sorted position when
     ``by_position``: (grid, slab_cells, rows in order)."""
-    lo, hi = bounds(points, threads)
+    lo, hi = bounds(points, threads) if box is None else box
     lo, hi = lo - 0.5 * cell, hi + 0.5 * cell
     if perm is None:
         perm = np.argsort(-(hi - lo), kind="stable")
@@ -859,18 +862,20 @@ class CellOrder(NamedTuple):
 
 
 def in_cell_order(points: np.ndarray, rows: np.ndarray, cell: float, slabs: int = 1,
-                  threads: int = 1) -> CellOrder:
+                  threads: int = 1, box=None) -> CellOrder:
     """``points`` (n, 3) float64 and ``rows`` (n, 3) sorted into the grid of side ``cell``
     (:func:`build_grid`, cut into ``slabs``), renumbered by sorted position.
 
     The kernels work on the points in cell order: there, ``ids`` is the identity and the cell
     of position s is found from ``cell_start`` sequentially. ``rows`` ride along in the
     grid's gather of the points (one pass, their reads overlapping the points' misses), by
-    ``threads`` threads side by side on ranges of positions.
+    ``threads`` threads side by side on ranges of positions. ``box``: as for
+    :func:`build_grid`.
     """
     src = np.ascontiguousarray(rows, dtype=np.float64)
     if src.shape != points.shape:
         raise ValueError(f"rows must have shape {points.shape}, got {src.shape}")
-    grid, slab_cells, sorted_rows = _build(points, cell, None, slabs, threads, src, True)
+    grid, slab_cells, sorted_rows = _build(points, cell, None, slabs, threads, src, True,
+                                           box)
     ordered = grid._replace(ids=np.arange(len(grid.ids), dtype=np.int64))
     return CellOrder(ordered, grid.points, sorted_rows, grid.ids, grid.perm, slab_cells)

@@ -685,7 +685,8 @@ def _reconstruct_distinct(pts, nrm, radii, rule, arg, spacing, clock, progress):
     """Every radius pass over points without exact duplicates: (faces (m, 3) int64 into
     ``pts``, face radius (m,), stats), in memory or (beyond the memory budget) in slabs."""
     n = len(pts)
-    lo, hi = bounds(pts, threads=arg.workers)
+    # the checked cloud's box is that of its distinct points (duplicates are exact copies)
+    lo, hi = arg.box if arg.box is not None and arg.keep is None else bounds(pts, arg.workers)
     message = extent_warning(lo, hi, min(radii))
     if message:
         warnings.warn(message, RuntimeWarning, stacklevel=3)
@@ -696,8 +697,8 @@ def _reconstruct_distinct(pts, nrm, radii, rule, arg, spacing, clock, progress):
 
     bar, update = _progress_bar(progress, n)
     try:
-        f, rows, order, faces_after_pass, used_workers = _in_memory(pts, local_origin(lo, hi), nrm,
-                                                              radii, arg.workers, update, clock)
+        f, rows, order, faces_after_pass, used_workers = _in_memory(pts, (lo, hi), nrm, radii,
+                                                                    arg.workers, update, clock)
     finally:
         if bar is not None:
             bar.close()
@@ -729,6 +730,7 @@ class _Checked(NamedTuple):
     max_memory: float | None    # bytes the reconstruction may use, None: 80 % of what is free
     colors: np.ndarray | None   # (n, 3) RGB in [0, 1] that the cloud object carried, or None
     keep: np.ndarray | None     # (k,) int64 rows with sigma <= max_sigma, None: every row
+    box: tuple | None           # bounds(points) where the check needed them, else None
 
 
 def _checked(points, radii, normals, radius_factor, workers, max_memory, sigma=None,
@@ -750,6 +752,7 @@ def _checked(points, radii, normals, radius_factor, workers, max_memory, sigma=N
     if max_memory is not None and not (isinstance(max_memory, (int, float, np.integer, np.floating))
                                        and not isinstance(max_memory, bool) and max_memory > 0):
         raise ValueError(f"max_memory must be a positive number of bytes, got {max_memory!r}")
+    box = None
     if isinstance(radii, str):
         if radii != "auto":
             raise TypeError(f"radii must be a positive number or a sequence of them (or 'auto'), "
@@ -759,13 +762,13 @@ def _checked(points, radii, normals, radius_factor, workers, max_memory, sigma=N
         radii = as_radii(radii)
         # the grid of the smallest ball, as build_grid will lay it: refused now, not after
         # the normals and the spacing were paid for
-        lo, hi = bounds(pts, threads=workers)
-        grid_dims(lo - radii[0], hi + radii[0], 2.0 * radii[0])
+        box = bounds(pts, threads=workers)
+        grid_dims(box[0] - radii[0], box[1] + radii[0], 2.0 * radii[0])
     if normals is None:
         normals = cloud.normals  # the normals the object carried, if any
     nrm = as_normals(normals, len(pts), threads=workers) if normals is not None else None
     return _Checked(caller_points, pts, nrm, radii, workers, threads, max_memory, cloud.colors,
-                    keep)
+                    keep, box)
 
 
 def _confident_rows(sigma, max_sigma, n):
@@ -801,19 +804,24 @@ def _radii(pts, radii, radius_factor):
     return (radius_factor * spacing,), rule, spacing
 
 
-def _in_memory(pts, origin, nrm, radii, workers, update, clock):
-    """All radius passes on the whole cloud: (front, where its rows lie (:class:`_Rows`),
-    internal order, faces after each pass, threads of the first pass). Laps ``clock`` for the
-    phases ``local_origin``, ``grid``, ``pivot_and_seed`` (the slab threads of the first
-    radius), ``seams`` (their fronts continued across the seams) and ``later_radii``.
+def _in_memory(pts, box, nrm, radii, workers, update, clock):
+    """All radius passes on the whole cloud ``pts``, whose ``bounds`` are ``box``: (front,
+    where its rows lie (:class:`_Rows`), internal order, faces after each pass, threads of
+    the first pass). Laps ``clock`` for the phases ``local_origin``, ``grid``,
+    ``pivot_and_seed`` (the slab threads of the first radius), ``seams`` (their fronts
+    continued across the seams) and ``later_radii``.
     """
     # The kernels work in coordinates relative to the cloud's local origin: the same geometry
     # exactly (see local_origin), but a far-off cloud no longer pays its offset in rounding.
+    origin = local_origin(*box)
     work = translated(pts, origin, threads=workers)
+    # x - origin rounds monotonically in x: the translated box is the box translated, exactly
+    work_box = (box[0] - origin, box[1] - origin)
     clock.lap("local_origin")
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
-    first = in_cell_order(work, nrm, 2.0 * radii[0], slabs=workers, threads=workers)
+    first = in_cell_order(work, nrm, 2.0 * radii[0], slabs=workers, threads=workers,
+                          box=work_box)
     del work
     grid, P, N, order, slab_cells = first.grid, first.points, first.rows, first.order, \
         first.slab_cells
@@ -823,7 +831,7 @@ def _in_memory(pts, origin, nrm, radii, workers, update, clock):
     f, rows, owner, slab_points = _first_pass(P, N, radii[0], grid, slab_cells, update, clock)
     faces_after_pass.append(rows.faces_made())
     for rho in radii[1:]:
-        grid, _ = build_grid(P, 2.0 * rho, perm=first.perm, threads=workers)
+        grid, _ = build_grid(P, 2.0 * rho, perm=first.perm, threads=workers, box=work_box)
         clock.lap("grid")
         if len(slab_points) > 1:
             f = _later_pass(f, rows, P, N, rho, grid, owner, slab_points, update)

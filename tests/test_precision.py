@@ -13,7 +13,7 @@ import pytest
 
 import bpa
 import bpa.pivoting
-from bpa._grid import GUARANTEED_EXTENT_RADII, local_origin, translated
+from bpa._grid import GUARANTEED_EXTENT_RADII, bounds, local_origin, translated
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT
 from bpa._tiles import reconstruct_tile
 from bpa.audit import empty_ball_check
@@ -51,6 +51,23 @@ def test_local_origin_translation_is_exact_and_leaves_clouds_at_the_origin_alone
         assert not local_origin(np.array(lo), np.array(hi)).any()
     p = np.ones((4, 3))
     assert translated(p, np.zeros(3)) is p
+
+
+def test_the_translated_box_is_the_box_translated():
+    # bpa.reconstruct lays its grids from bounds(points) - origin, not from the bounds of the
+    # translated cloud: the same values, since x - origin rounds monotonically in x
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        offset = rng.choice([-1.0, 0.0, 1.0], 3) * 10.0 ** rng.uniform(-300, 300, 3)
+        spread = 10.0 ** rng.uniform(-300, 300, 3)
+        cloud = offset + spread * rng.uniform(-1.0, 1.0, (40, 3))
+        cloud[rng.integers(0, 40, 5), rng.integers(0, 3, 5)] *= -0.0   # signed zeros
+        lo, hi = bounds(cloud)
+        for origin in (local_origin(lo, hi), rng.choice(cloud)):
+            moved = translated(cloud, origin)
+            mlo, mhi = bounds(moved)
+            np.testing.assert_array_equal(mlo, lo - origin)
+            np.testing.assert_array_equal(mhi, hi - origin)
 
 
 @pytest.mark.parametrize("radius, offset", [
