@@ -33,18 +33,22 @@ def to_absolute(he, count, offset, v_head, v_lo, v_hi, frozen_bound):
     One pass over the rows, not two: the second thread's links and the frozen rows of a slab
     were two reads of its 57 MB of half-edges (1 M bunny), 11 and 16 ms after its pivots.
     """
-    out = np.empty(max(frozen_bound, 16), dtype=np.int64)
+    out = np.empty(frozen_bound, dtype=np.int64)
     m = 0
     for e in range(count):
         if offset != 0 and he[e, K.HE_NEXT] >= 0:
             he[e, K.HE_NEXT] += offset
         if he[e, K.HE_STATE] == K.FROZEN:
-            if m == out.shape[0]:   # a bound that was short: never, but not out of bounds
-                wider = np.empty(2 * m, dtype=np.int64)
-                wider[:m] = out
-                out = wider
-            out[m] = e + offset
+            if m < frozen_bound:
+                out[m] = e + offset
             m += 1
+    if m > frozen_bound:   # a bound that was short (never): the rows again, all of them
+        out = np.empty(m, dtype=np.int64)
+        m = 0
+        for e in range(count):
+            if he[e, K.HE_STATE] == K.FROZEN:
+                out[m] = e + offset
+                m += 1
     if offset != 0:
         for v in range(v_lo, v_hi):
             if v_head[v] >= 0:
