@@ -374,19 +374,37 @@ def _spread21(v):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _cell_coordinates(points, lo, inv_cell, perm, dims, ijk):
-    """Integer cell coordinates, in key-axis order and clipped to the grid, into ``ijk`` (n, 3).
+def _cell_coordinates(points, lo, inv_cell, perm, dims, ijk, layer_counts):
+    """Integer cell coordinates, in key-axis order and clipped to the grid, into ``ijk`` (n, 3),
+    and the points of each layer of cells along the major axis added to ``layer_counts``
+    ((dims[0],) int64, or (0,) for none: the slab cuts' histogram, in the same pass).
 
     ``ijk`` is int32 when every axis has fewer than 2^31 cells (half the memory of int64 for
     the largest temporary of the build), int64 otherwise (a long thin cloud: a stray point
     5e8 away from a patch with ρ = 0.1 is 2.5e9 cells along one axis).
     """
     n = points.shape[0]
+    count = layer_counts.shape[0] > 0
     for p in range(n):
         for axis in range(3):
             c = perm[axis]
             v = int(math.floor((points[p, c] - lo[c]) * inv_cell))
             ijk[p, axis] = min(max(v, 0), dims[axis] - 1)
+        if count:
+            layer_counts[ijk[p, 0]] += 1
+
+
+@nb.njit(**NUMBA_OPTS)
+def _rows_in_layers(ijk, layers, p0, p1, counts):
+    """Add the points ``p0`` to ``p1`` of each major-axis layer ``layers[m]`` (ascending) to
+    ``counts[m, j]``, j their second coordinate: the rows of cells of the layers a slab
+    cut falls in."""
+    for p in range(p0, p1):
+        i = ijk[p, 0]
+        for m in range(layers.shape[0]):
+            if layers[m] == i:
+                counts[m, ijk[p, 1]] += 1
+                break
 
 
 def _sort_keys(ijk, dims, cuts, axis_bits, index_bits):
@@ -413,10 +431,10 @@ def _sort_keys_of(ijk, dims, cuts, axis_bits, index_bits, p0, p1, keys, order_ke
     shift = np.uint64(index_bits)
     for p in range(p0, p1):
         i = ijk[p, 0]
-        key = (i * dims[1] + ijk[p, 1]) * dims[2] + ijk[p, 2]
-        keys[p] = key
+        row = i * dims[1] + ijk[p, 1]
+        keys[p] = row * dims[2] + ijk[p, 2]
         slab = 0
-        while slab < cuts.shape[0] and i >= cuts[slab]:
+        while slab < cuts.shape[0] and row >= cuts[slab]:
             slab += 1
         if axis_bits > 0:
             code = (np.uint64(slab) << morton_bits) | (_spread21(i) << np.uint64(2)) | \
@@ -693,27 +711,45 @@ def _linear_order(cell_keys):
 _INT32_MAX = 2 ** 31 - 1
 
 
-def _slab_cuts(major, dims0, slabs):
-    """First major-axis cell of slabs 1 .. s-1: where the cumulative point count passes
-    w / ``slabs`` of the cloud; (s - 1,) int64, empty slabs dropped.
+def _slab_cuts(ijk, dims, slabs, layer_counts=None, threads=1):
+    """The first row of cells of slabs 1 .. s-1, a row ``i * dims[1] + j`` being the cells of
+    major-axis layer i and second coordinate j: slab w starts at the row of the point of rank
+    floor(n w / ``slabs``) in the order of rows. (s - 1,) int64, empty slabs dropped.
 
-    A histogram over the major axis when it has at most a few cells per point; otherwise the
-    same cuts by selection (``np.partition``), so that a long thin cloud (2.5e9 cells along
-    one axis) does not allocate a histogram of 20 GB.
+    A slab is the rows from its cut to the next: the layers between two cuts whole, and part
+    of the layer a cut falls in. Whole layers alone left the two slabs of five merged scans
+    (118 layers) 2.8 % apart in points, and each point is about two faces of pivots; a row
+    holds some tens of points.
+
+    ``layer_counts`` ((dims[0],) int64, the points of each layer, or None): the cut's layer is
+    found on it and its row by one pass of ``threads`` threads over the points of those layers;
+    without it (a long thin cloud, more layers than points), by selection on every point's
+    row (``np.partition``), so that 2.5e9 layers need no histogram of 20 GB.
     """
     if slabs <= 1:
         return np.zeros(0, dtype=np.int64)
-    n = len(major)
-    targets = n * np.arange(1, slabs) / slabs
-    if dims0 <= 4 * n + 1024:
-        counts = np.cumsum(np.bincount(major, minlength=dims0))
-        cuts = np.searchsorted(counts, targets, side="right").astype(np.int64)
+    n = len(ijk)
+    d1 = int(dims[1])
+    # the first row r with count(rows <= r) > t is the row of the point of rank floor(t)
+    rank = np.floor(n * np.arange(1, slabs) / slabs).astype(np.int64)
+    if layer_counts is None:
+        rows = ijk[:, 0].astype(np.int64) * d1 + ijk[:, 1]
+        cuts = np.partition(rows, rank)[rank].astype(np.int64)
     else:
-        # the first cell c with count(major <= c) > t is the (floor(t) + 1)-th smallest value
-        kth = np.floor(targets).astype(np.int64)
-        cuts = np.partition(major, kth)[kth].astype(np.int64)
+        before = np.cumsum(layer_counts)
+        layer = np.searchsorted(before, rank, side="right")
+        layers = np.unique(layer)
+        counts = np.zeros((max(1, threads), len(layers), d1), dtype=np.int64)
+        ranges = _ranges(n, threads)
+        side_by_side(lambda w: _rows_in_layers(ijk, layers, *ranges[w], counts[w]), len(ranges))
+        in_layer = np.cumsum(counts.sum(axis=0), axis=1)
+        m = np.searchsorted(layers, layer)
+        j = np.array([np.searchsorted(in_layer[m[c]], rank[c] - (before[layer[c]] -
+                                                                  layer_counts[layer[c]]),
+                                      side="right") for c in range(len(rank))], dtype=np.int64)
+        cuts = layer.astype(np.int64) * d1 + j
     cuts = np.unique(cuts)
-    return cuts[(cuts > 0) & (cuts < dims0)]
+    return cuts[(cuts > 0) & (cuts < int(dims[0]) * d1)]
 
 
 def grid_dims(lo, hi, cell: float) -> np.ndarray:
@@ -740,7 +776,8 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
     """Bucket-sort ``points`` (n, 3) float64 into cubic cells of side ``cell``.
 
     ``perm`` fixes the key order of the axes (default: longest extent first). ``slabs`` cuts
-    the cells into that many slabs along ``perm[0]`` with about equal numbers of points.
+    the cells into that many slabs along ``perm[0]`` with about equal numbers of points (at
+    rows of cells: a slab may end part way through a layer, see :func:`_slab_cuts`).
     ``threads`` share the passes over the points by ranges (clouds of at least 100,000 points
     a thread); the grid is the same for any number. ``box``: ``bounds(points)`` when the
     caller has it (exactly those values: the grid is laid from them), so that it is not
@@ -773,10 +810,15 @@ def _build(points, cell, perm, slabs, threads, rows, by_position, box=None):
     wide = int(dims.max()) > _INT32_MAX
     ijk = np.empty((len(points), 3), dtype=np.int64 if wide else np.int32)
     ranges = _ranges(len(points), threads)
+    # each range's histogram of the major axis for the slab cuts, when it is small (at most a
+    # layer a point); else the cuts select among the points' rows
+    dense = slabs > 1 and int(dims[0]) <= len(points) + 1024
+    layer_counts = np.zeros((len(ranges), int(dims[0]) if dense else 0), dtype=np.int64)
     side_by_side(lambda w: _cell_coordinates(points[ranges[w][0]:ranges[w][1]], lo, 1.0 / cell,
-                                             perm, dims, ijk[ranges[w][0]:ranges[w][1]]),
+                                             perm, dims, ijk[ranges[w][0]:ranges[w][1]],
+                                             layer_counts[w]),
                  len(ranges))
-    cuts = _slab_cuts(ijk[:, 0], int(dims[0]), slabs)
+    cuts = _slab_cuts(ijk, dims, slabs, layer_counts.sum(axis=0) if dense else None, threads)
     # Memory order: slab, then Morton code, then input index (a stable sort). The index rides
     # in the low bits of the key when everything fits in 64 bits, so one sort of the keys
     # gives the permutation; otherwise an argsort does.
@@ -807,7 +849,7 @@ def _build(points, cell, perm, slabs, threads, rows, by_position, box=None):
         threads)
     del order_key
     del ijk, keys
-    cell_slab = np.searchsorted(cuts, cell_ijk[:, 0], side="right")
+    cell_slab = np.searchsorted(cuts, cell_ijk[:, 0] * dims[1] + cell_ijk[:, 1], side="right")
     slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
                                  [len(cell_keys)])).astype(np.int64)
     size = 1 << int(max(4, int(np.ceil(np.log2(2 * len(cell_keys) + 1)))))

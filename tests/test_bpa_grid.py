@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from bpa._grid import build_grid, lookup_cell
 
@@ -28,13 +28,40 @@ def test_grid_cells_hash_and_neighbour_lists_match_brute_force(seed, n, cell, sl
         near = np.flatnonzero(np.abs(g.cell_ijk - g.cell_ijk[c]).max(axis=1) <= 1)
         got = np.sort(g.nbr_cells[g.nbr_start[c]:g.nbr_start[c + 1]])
         np.testing.assert_array_equal(got, near)
-    # slabs are contiguous, ordered along the major axis and cover every cell
+    # slabs are contiguous, ordered by rows of cells (major, then second axis), cover every
+    # cell, and hold equal points but for the points of one row
     assert slab_cells[0] == 0 and slab_cells[-1] == len(g.cell_start) - 1
+    rows = g.cell_ijk[:, 0] * g.dims[1] + g.cell_ijk[:, 1]
     for w in range(len(slab_cells) - 2):
-        left = g.cell_ijk[slab_cells[w]:slab_cells[w + 1], 0].max()
-        right = g.cell_ijk[slab_cells[w + 1]:slab_cells[w + 2], 0].min()
-        assert left < right
+        assert rows[slab_cells[w]:slab_cells[w + 1]].max() < \
+            rows[slab_cells[w + 1]:slab_cells[w + 2]].min()
+    if len(slab_cells) - 1 == slabs:
+        row_points = np.bincount(ijk[:, 0] * g.dims[1] + ijk[:, 1])
+        held = np.diff(g.cell_start[slab_cells])
+        assert np.abs(held - n / slabs).max() <= row_points.max()
     assert lookup_cell(-5, g.table_keys, g.table_cells) == -1
+
+
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])   # the same value each time
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), slabs=st.integers(2, 5),
+       threads=st.integers(1, 3), layers=st.integers(1, 40), across=st.integers(1, 30))
+def test_slab_cuts_by_layer_histogram_equal_those_by_selection(seed, n, slabs, threads,
+                                                                 layers, across, monkeypatch):
+    from bpa import _grid
+
+    monkeypatch.setattr(_grid, "_MIN_POINTS_PER_THREAD", 10)
+    rng = np.random.default_rng(seed)
+    dims = np.array([layers, across, 7], np.int64)
+    ijk = np.column_stack([rng.integers(0, layers, n), rng.integers(0, across, n),
+                           rng.integers(0, 7, n)]).astype(np.int32)
+    counts = np.bincount(ijk[:, 0], minlength=layers).astype(np.int64)
+    dense = _grid._slab_cuts(ijk, dims, slabs, counts, threads)
+    np.testing.assert_array_equal(dense, _grid._slab_cuts(ijk, dims, slabs))
+    # against sorting every point's row: slab w starts at the row of rank floor(n w / slabs)
+    rows = np.sort(ijk[:, 0].astype(np.int64) * across + ijk[:, 1])
+    naive = np.unique(rows[np.floor(n * np.arange(1, slabs) / slabs).astype(np.int64)])
+    np.testing.assert_array_equal(dense, naive[(naive > 0) & (naive < layers * across)])
 
 
 def test_grid_with_too_many_cells_for_morton_codes_keeps_slabs_in_key_order():
