@@ -849,15 +849,27 @@ def _build(points, cell, perm, slabs, threads, rows, by_position, box=None):
         threads)
     del order_key
     del ijk, keys
-    cell_slab = np.searchsorted(cuts, cell_ijk[:, 0] * dims[1] + cell_ijk[:, 1], side="right")
-    slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
-                                 [len(cell_keys)])).astype(np.int64)
-    size = 1 << int(max(4, int(np.ceil(np.log2(2 * len(cell_keys) + 1)))))
-    table_keys = np.full(size, -1, dtype=np.int64)
-    table_cells = np.full(size, -1, dtype=np.int64)
-    _fill_table(cell_keys, table_keys, table_cells)
-    nbr_start, nbr_cells = _neighbour_lists(cell_keys, _linear_order(cell_keys), cell_ijk, dims,
-                                            threads)
+    if len(cuts):
+        cell_slab = np.searchsorted(cuts, cell_ijk[:, 0] * dims[1] + cell_ijk[:, 1],
+                                    side="right")
+        slab_cells = np.concatenate(([0], np.flatnonzero(np.diff(cell_slab)) + 1,
+                                     [len(cell_keys)])).astype(np.int64)
+    else:
+        slab_cells = np.array([0, len(cell_keys)], dtype=np.int64)
+
+    def table():
+        size = 1 << int(max(4, int(np.ceil(np.log2(2 * len(cell_keys) + 1)))))
+        table_keys = np.full(size, -1, dtype=np.int64)
+        table_cells = np.full(size, -1, dtype=np.int64)
+        _fill_table(cell_keys, table_keys, table_cells)
+        return table_keys, table_cells
+
+    # the hash table (serial, read only by the pivots) beside the linear order's sort that the
+    # neighbour lists need (serial too): 7 ms of one core each on the 1 M bunny's 193,000 cells
+    (table_keys, table_cells), lin = side_by_side(
+        lambda w: table() if w == 0 else _linear_order(cell_keys), 2) \
+        if threads > 1 else (table(), _linear_order(cell_keys))
+    nbr_start, nbr_cells = _neighbour_lists(cell_keys, lin, cell_ijk, dims, threads)
     grid = Grid(
         points=gpoints,
         ids=order.astype(np.int64, copy=False),
