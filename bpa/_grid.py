@@ -5,8 +5,8 @@ cell's linear key to its index. A dense 3-D array of cells would waste memory wh
 against the bounding box; the hash keeps memory O(n). Each cell also lists its non-empty
 neighbour cells (CSR), so that the hot loops rarely touch the hash table at all.
 
-Memory order: cells are sorted by slab (cuts along the cloud's longest axis, ``perm[0]``, one
-slab per thread), then along a Morton (Z-order) curve, so that the 27 cells around any query lie
+Memory order: cells are sorted by slab (cuts along the cloud's longest axis, ``perm[0]``, at
+rows of cells, one slab per thread), then along a Morton (Z-order) curve, so that the 27 cells around any query lie
 close together in memory and consecutive pivots find their points in cache. The Morton order
 alone made the pivot scan 2-3x faster than the plain linear key order on a 1 M point cloud.
 """
@@ -18,6 +18,9 @@ from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from bpa._config import NUMBA_LEAF_OPTS, NUMBA_OPTS
 
@@ -28,6 +31,36 @@ _MIN_POINTS_PER_THREAD = 100_000
 #: Likewise for the sweeps over the cells of the neighbour lists (a cell costs about 0.4 µs,
 #: the 1 M-point bunny, 2026-12-16, commit cc3c570).
 _MIN_CELLS_PER_THREAD = 20_000
+
+
+#: Positions ahead that the gather asks the memory for the point it will read (see _prefetch).
+_PREFETCH_AHEAD = 16
+
+
+@intrinsic
+def _prefetch_row(typingctx, array, row):
+    """Ask the cache for row ``row`` of a C-contiguous 2-D ``array`` (LLVM's prefetch: a hint,
+    for reading, into every cache level; it never faults). Numba has no prefetch of its own,
+    and a load whose value is unused is removed by the compiler."""
+    if not (isinstance(array, nb.types.Array) and array.ndim == 2
+            and isinstance(row, nb.types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        arr = context.make_array(signature.args[0])(context, builder, args[0])
+        zero = context.get_constant(nb.types.intp, 0)
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], arr,
+                                       [args[1], zero], wraparound=False, boundscheck=False)
+        byte_ptr = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [byte_ptr, i32, i32, i32]),
+            "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, byte_ptr), ir.Constant(i32, 0),
+                          ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return nb.types.void(array, row), codegen
 
 
 class Grid(NamedTuple):
@@ -521,6 +554,14 @@ def _gather_range(points, keys, order, packed, shift, s0, s1, gpoints, point_cel
     carry = grows.shape[0] > 0
     mask = (np.uint64(1) << shift) - np.uint64(1)
     for s in range(s0, s1):
+        # the reads of points and rows are at random (the cloud's own order): their misses
+        # are asked for ahead, so that several are under way at once
+        if s + _PREFETCH_AHEAD < s1:
+            ahead = np.int64(packed[s + _PREFETCH_AHEAD] & mask) if shift > 0 else \
+                order[s + _PREFETCH_AHEAD]
+            _prefetch_row(points, ahead)
+            if carry:
+                _prefetch_row(rows, ahead)
         if shift > 0:
             value = packed[s]
             key = np.int64(value >> shift)
