@@ -6,9 +6,10 @@ against the bounding box; the hash keeps memory O(n). Each cell also lists its n
 neighbour cells (CSR), so that the hot loops rarely touch the hash table at all.
 
 Memory order: cells are sorted by slab (cuts along the cloud's longest axis, ``perm[0]``, at
-rows of cells, one slab per thread), then along a Morton (Z-order) curve, so that the 27 cells around any query lie
-close together in memory and consecutive pivots find their points in cache. The Morton order
-alone made the pivot scan 2-3x faster than the plain linear key order on a 1 M point cloud.
+rows of cells, one slab per thread), then along a Morton (Z-order) curve, so that the 27 cells
+around any query lie close together in memory and consecutive pivots find their points in cache.
+The Morton order alone made the pivot scan 2-3x faster than the plain linear key order on a 1 M
+point cloud.
 """
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ _MIN_POINTS_PER_THREAD = 100_000
 _MIN_CELLS_PER_THREAD = 20_000
 
 
-#: Positions ahead that the gather asks the memory for the point it will read (see _prefetch).
+#: Positions ahead that the gather asks the memory for the point it will read (_prefetch_row).
 _PREFETCH_AHEAD = 16
 
 
