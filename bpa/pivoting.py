@@ -150,8 +150,8 @@ def _front_edges(f, rows):
     """Half-edges of ``f`` that are not interior (the boundary of the mesh so far): its rows
     less the two that each glue turned interior (``C_GLUED``, summed over every front that
     made them; no interior row ever leaves that state). The same number as counting the
-    rows whose state is not INTERIOR, which read 115 MB of half-edges at 1 M points (10 ms
-    of two threads, 20 ms of one, 2026-12-16, commit cc6adc2)."""
+    rows whose state is not INTERIOR, which read 115 MB of half-edges at 1 M points (8-10 ms
+    on two threads, 12 ms on one; 2026-12-16, commit cc6adc2)."""
     return sum(hi - lo for lo, hi in rows.he_pairs()) - 2 * int(f.counters[K.C_GLUED])
 
 
