@@ -73,7 +73,7 @@ def radix_sort(values, lo_bit, nbits):
 def packed_keys(points, radius):
     """The packed (code << index_bits | index) uint64 keys of ``build_grid`` on two slabs:
     (keys (n,) uint64, index_bits, code_bits)."""
-    from bpa._grid import _cell_coordinates, _slab_cuts, _sort_keys, bounds, grid_dims
+    from bpa._grid import _NO_ORIGIN, _cell_coordinates, _slab_cuts, _sort_keys, bounds, grid_dims
 
     cell = 2.0 * radius
     lo, hi = bounds(points)
@@ -81,8 +81,9 @@ def packed_keys(points, radius):
     perm = np.argsort(-(hi - lo), kind="stable")
     dims = grid_dims(lo, hi, cell)[perm]
     ijk = np.empty((len(points), 3), dtype=np.int32)
-    _cell_coordinates(points, lo, 1.0 / cell, perm, dims, ijk)
-    cuts = _slab_cuts(ijk[:, 0], int(dims[0]), 2)
+    _cell_coordinates(points, _NO_ORIGIN, lo, 1.0 / cell, perm, dims, ijk,
+                      np.zeros(0, dtype=np.int64))
+    cuts = _slab_cuts(ijk, dims, 2)
     axis_bits = max(1, int(dims.max() - 1).bit_length())
     slab_bits = max(0, len(cuts)).bit_length()
     index_bits = max(1, (len(points) - 1).bit_length())

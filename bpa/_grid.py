@@ -408,9 +408,9 @@ def _spread21(v):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _cell_coordinates(points, lo, inv_cell, perm, dims, ijk, layer_counts):
-    """Integer cell coordinates, in key-axis order and clipped to the grid, into ``ijk`` (n, 3),
-    and the points of each layer of cells along the major axis added to ``layer_counts``
+def _cell_coordinates(points, origin, lo, inv_cell, perm, dims, ijk, layer_counts):
+    """Integer cell coordinates of ``points - origin``, in key-axis order and clipped to the
+    grid, into ``ijk`` (n, 3), and the points of each layer of cells along the major axis added to ``layer_counts``
     ((dims[0],) int64, or (0,) for none: the slab cuts' histogram, in the same pass).
 
     ``ijk`` is int32 when every axis has fewer than 2^31 cells (half the memory of int64 for
@@ -422,7 +422,7 @@ def _cell_coordinates(points, lo, inv_cell, perm, dims, ijk, layer_counts):
     for p in range(n):
         for axis in range(3):
             c = perm[axis]
-            v = int(math.floor((points[p, c] - lo[c]) * inv_cell))
+            v = int(math.floor((points[p, c] - origin[c] - lo[c]) * inv_cell))
             ijk[p, axis] = min(max(v, 0), dims[axis] - 1)
         if count:
             layer_counts[ijk[p, 0]] += 1
@@ -492,14 +492,14 @@ def _packed_order(packed: np.ndarray, index_bits: int) -> np.ndarray:
     return packed.view(np.int64)
 
 
-def _gather(points, ijk, keys, order, packed, index_bits, rows, by_position, threads=1):
+def _gather(points, origin, ijk, keys, order, packed, index_bits, rows, by_position, threads=1):
     """Everything indexed by sorted position, in one pass over ``order`` that ``threads``
     threads share by ranges of positions (the result does not depend on their number).
     With ``index_bits`` > 0, ``order`` is the int64 view of ``packed`` (n,) uint64, the sorted
     ``code << index_bits | index`` values: each position's cell is told by its code, and its
     index is left in its place (``order`` then holds the permutation).
 
-    Returns points in order, ``rows`` ((n, 3) float64, or (0, 3) for none) in order,
+    Returns points in order (less ``origin``, (3,) float64), ``rows`` ((n, 3) float64, or (0, 3) for none) in order,
     cell_start, cell keys, cell ijk, and the cell of each point (indexed like ``points``, or
     by sorted position when ``by_position``: then written in order, not scattered).
     """
@@ -513,7 +513,8 @@ def _gather(points, ijk, keys, order, packed, index_bits, rows, by_position, thr
     goes_on = [w > 0 and (packed[s0] >> shift == packed[s0 - 1] >> shift if index_bits else
                           keys[order[s0]] == keys[order[s0 - 1]])
                for w, (s0, _) in enumerate(ranges)]
-    counts = side_by_side(lambda w: _gather_range(points, keys, order, packed, shift, *ranges[w],
+    counts = side_by_side(lambda w: _gather_range(points, origin, keys, order, packed, shift,
+                                                  *ranges[w],
                                                   gpoints, point_cell, starts[ranges[w][0] + w:],
                                                   rows, grows, by_position),
                           len(ranges))
@@ -540,9 +541,10 @@ def _gather_buffers(n, parts):
 
 
 @nb.njit(**NUMBA_OPTS)
-def _gather_range(points, keys, order, packed, shift, s0, s1, gpoints, point_cell, starts, rows,
-                  grows, by_position):
-    """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` into ``gpoints`` (and
+def _gather_range(points, origin, keys, order, packed, shift, s0, s1, gpoints, point_cell,
+                  starts, rows, grows, by_position):
+    """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` less ``origin`` into
+    ``gpoints`` (and
     its row of ``rows`` into ``grows``, when rows are given), the positions where a new key
     starts into ``starts``, and each point's cell counted from the first cell of the range
     into ``point_cell``. Returns the number of cells started. (The rows' own gather, a pass of
@@ -571,9 +573,9 @@ def _gather_range(points, keys, order, packed, shift, s0, s1, gpoints, point_cel
         else:
             p = order[s]
             key = keys[p]
-        gpoints[s, 0] = points[p, 0]
-        gpoints[s, 1] = points[p, 1]
-        gpoints[s, 2] = points[p, 2]
+        gpoints[s, 0] = points[p, 0] - origin[0]
+        gpoints[s, 1] = points[p, 1] - origin[1]
+        gpoints[s, 2] = points[p, 2] - origin[2]
         if carry:
             grows[s, 0] = rows[p, 0]
             grows[s, 1] = rows[p, 1]
@@ -832,18 +834,28 @@ def build_grid(points: np.ndarray, cell: float, perm=None, slabs: int = 1, threa
         Slab ``w`` holds cells ``slab_cells[w]`` to ``slab_cells[w + 1]`` (s <= ``slabs``:
         empty slabs are dropped).
     """
-    grid, slab_cells, _ = _build(points, cell, perm, slabs, threads, _NO_ROWS, False, box)
+    grid, slab_cells, _ = _build(points, cell, perm, slabs, threads, _NO_ROWS, False, box,
+                                 _NO_ORIGIN)
     return grid, slab_cells
 
 
 _NO_ROWS = np.zeros((0, 3), dtype=np.float64)
 
+#: The origin of a grid over the points as they are (x - 0.0 is x, bit for bit).
+_NO_ORIGIN = np.zeros(3, dtype=np.float64)
 
-def _build(points, cell, perm, slabs, threads, rows, by_position, box=None):
-    """:func:`build_grid`, with ``rows`` ((n, 3) float64, or (0, 3)) gathered into the grid's
-    order in the same pass as the points, and ``point_cell`` by sorted position when
-    ``by_position``: (grid, slab_cells, rows in order)."""
-    lo, hi = bounds(points, threads) if box is None else box
+
+def _build(points, cell, perm, slabs, threads, rows, by_position, box, origin):
+    """:func:`build_grid` of ``points - origin`` ((3,) float64; ``box`` their bounds, or None),
+    with ``rows`` ((n, 3) float64, or (0, 3)) gathered into the grid's order in the same pass
+    as the points, and ``point_cell`` by sorted position when ``by_position``: (grid,
+    slab_cells, rows in order)."""
+    if box is None:
+        # x - origin rounds monotonically in x: the translated box is the box translated
+        lo, hi = bounds(points, threads)
+        lo, hi = lo - origin, hi - origin
+    else:
+        lo, hi = box
     lo, hi = lo - 0.5 * cell, hi + 0.5 * cell
     if perm is None:
         perm = np.argsort(-(hi - lo), kind="stable")
@@ -856,9 +868,9 @@ def _build(points, cell, perm, slabs, threads, rows, by_position, box=None):
     # layer a point); else the cuts select among the points' rows
     dense = slabs > 1 and int(dims[0]) <= len(points) + 1024
     layer_counts = np.zeros((len(ranges), int(dims[0]) if dense else 0), dtype=np.int64)
-    side_by_side(lambda w: _cell_coordinates(points[ranges[w][0]:ranges[w][1]], lo, 1.0 / cell,
-                                             perm, dims, ijk[ranges[w][0]:ranges[w][1]],
-                                             layer_counts[w]),
+    side_by_side(lambda w: _cell_coordinates(points[ranges[w][0]:ranges[w][1]], origin, lo,
+                                             1.0 / cell, perm, dims,
+                                             ijk[ranges[w][0]:ranges[w][1]], layer_counts[w]),
                  len(ranges))
     cuts = _slab_cuts(ijk, dims, slabs, layer_counts.sum(axis=0) if dense else None, threads)
     # Memory order: slab, then Morton code, then input index (a stable sort). The index rides
@@ -887,7 +899,7 @@ def _build(points, cell, perm, slabs, threads, rows, by_position, box=None):
     else:  # plain key order within slabs
         order = np.lexsort((keys, order_key))
     gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell = _gather(
-        points, ijk, keys, order, order_key, index_bits if packed else 0, rows, by_position,
+        points, origin, ijk, keys, order, order_key, index_bits if packed else 0, rows, by_position,
         threads)
     del order_key
     del ijk, keys
@@ -958,20 +970,24 @@ class CellOrder(NamedTuple):
 
 
 def in_cell_order(points: np.ndarray, rows: np.ndarray, cell: float, slabs: int = 1,
-                  threads: int = 1, box=None) -> CellOrder:
+                  threads: int = 1, box=None, origin=None) -> CellOrder:
     """``points`` (n, 3) float64 and ``rows`` (n, 3) sorted into the grid of side ``cell``
     (:func:`build_grid`, cut into ``slabs``), renumbered by sorted position.
 
     The kernels work on the points in cell order: there, ``ids`` is the identity and the cell
     of position s is found from ``cell_start`` sequentially. ``rows`` ride along in the
     grid's gather of the points (one pass, their reads overlapping the points' misses), by
-    ``threads`` threads side by side on ranges of positions. ``box``: as for
-    :func:`build_grid`.
+    ``threads`` threads side by side on ranges of positions. ``origin`` ((3,) float64, or
+    None for 0): the points are sorted as ``translated(points, origin)``, and that is what
+    ``points`` of the result hold, bit for bit, without the translated copy (the gather
+    subtracts it; 24 MB fewer first touches at 1 M points); ``box``: the bounds of those
+    translated points, when known.
     """
     src = np.ascontiguousarray(rows, dtype=np.float64)
     if src.shape != points.shape:
         raise ValueError(f"rows must have shape {points.shape}, got {src.shape}")
+    shift = _NO_ORIGIN if origin is None else np.ascontiguousarray(origin, dtype=np.float64)
     grid, slab_cells, sorted_rows = _build(points, cell, None, slabs, threads, src, True,
-                                           box)
+                                           box, shift)
     ordered = grid._replace(ids=np.arange(len(grid.ids), dtype=np.int64))
     return CellOrder(ordered, grid.points, sorted_rows, grid.ids, grid.perm, slab_cells)

@@ -22,7 +22,7 @@ from bpa import _seam_kernels as S
 from bpa._config import DEFAULT_RADIUS_FACTOR, NORMAL_NEIGHBOURS
 from bpa._front import grown, new_front, run
 from bpa._grid import (bounds, build_grid, distinct_rows, extent_warning, grid_dims,
-                       in_cell_order, local_origin, side_by_side, translated)
+                       in_cell_order, local_origin, side_by_side)
 from bpa._mesh import Mesh, ReconstructionStats, counter_fields
 from bpa._pages import in_small_pages
 from bpa._sweep import IN_MEMORY_BYTES_PER_POINT, SWEEP_BYTES_PER_POINT, available_memory, sweep
@@ -813,16 +813,15 @@ def _in_memory(pts, box, nrm, radii, workers, update, clock):
     """
     # The kernels work in coordinates relative to the cloud's local origin: the same geometry
     # exactly (see local_origin), but a far-off cloud no longer pays its offset in rounding.
+    # The grid's gather subtracts it as it sorts the points: no translated copy is made.
     origin = local_origin(*box)
-    work = translated(pts, origin, threads=workers)
     # x - origin rounds monotonically in x: the translated box is the box translated, exactly
     work_box = (box[0] - origin, box[1] - origin)
     clock.lap("local_origin")
     # One internal order for all passes: sorted by the first grid's cells (slab-major), so that
     # neighbours are neighbours in memory and each slab is a contiguous range of vertices.
-    first = in_cell_order(work, nrm, 2.0 * radii[0], slabs=workers, threads=workers,
-                          box=work_box)
-    del work
+    first = in_cell_order(pts, nrm, 2.0 * radii[0], slabs=workers, threads=workers,
+                          box=work_box, origin=origin)
     grid, P, N, order, slab_cells = first.grid, first.points, first.rows, first.order, \
         first.slab_cells
     clock.lap("grid")
