@@ -410,8 +410,9 @@ def _spread21(v):
 @nb.njit(**NUMBA_OPTS)
 def _cell_coordinates(points, origin, lo, inv_cell, perm, dims, ijk, layer_counts):
     """Integer cell coordinates of ``points - origin``, in key-axis order and clipped to the
-    grid, into ``ijk`` (n, 3), and the points of each layer of cells along the major axis added to ``layer_counts``
-    ((dims[0],) int64, or (0,) for none: the slab cuts' histogram, in the same pass).
+    grid, into ``ijk`` (n, 3), and the points of each layer of cells along the major axis
+    added to ``layer_counts`` ((dims[0],) int64, or (0,) for none: the slab cuts' histogram,
+    in the same pass).
 
     ``ijk`` is int32 when every axis has fewer than 2^31 cells (half the memory of int64 for
     the largest temporary of the build), int64 otherwise (a long thin cloud: a stray point
@@ -499,9 +500,10 @@ def _gather(points, origin, ijk, keys, order, packed, index_bits, rows, by_posit
     ``code << index_bits | index`` values: each position's cell is told by its code, and its
     index is left in its place (``order`` then holds the permutation).
 
-    Returns points in order (less ``origin``, (3,) float64), ``rows`` ((n, 3) float64, or (0, 3) for none) in order,
-    cell_start, cell keys, cell ijk, and the cell of each point (indexed like ``points``, or
-    by sorted position when ``by_position``: then written in order, not scattered).
+    Returns points in order (less ``origin``, (3,) float64), ``rows`` ((n, 3) float64, or
+    (0, 3) for none) in order, cell_start, cell keys, cell ijk, and the cell of each point
+    (indexed like ``points``, or by sorted position when ``by_position``: then written in
+    order, not scattered).
     """
     n = order.shape[0]
     gpoints, point_cell, starts = _gather_buffers(n, threads)
@@ -514,9 +516,9 @@ def _gather(points, origin, ijk, keys, order, packed, index_bits, rows, by_posit
                           keys[order[s0]] == keys[order[s0 - 1]])
                for w, (s0, _) in enumerate(ranges)]
     counts = side_by_side(lambda w: _gather_range(points, origin, keys, order, packed, shift,
-                                                  *ranges[w],
-                                                  gpoints, point_cell, starts[ranges[w][0] + w:],
-                                                  rows, grows, by_position),
+                                                  *ranges[w], gpoints, point_cell,
+                                                  starts[ranges[w][0] + w:], rows, grows,
+                                                  by_position),
                           len(ranges))
     parts, offsets, total = [], [], 0
     for w, (s0, _) in enumerate(ranges):
@@ -544,11 +546,11 @@ def _gather_buffers(n, parts):
 def _gather_range(points, origin, keys, order, packed, shift, s0, s1, gpoints, point_cell,
                   starts, rows, grows, by_position):
     """Positions ``s0`` to ``s1`` in one pass: the point of ``order[s]`` less ``origin`` into
-    ``gpoints`` (and
-    its row of ``rows`` into ``grows``, when rows are given), the positions where a new key
-    starts into ``starts``, and each point's cell counted from the first cell of the range
-    into ``point_cell``. Returns the number of cells started. (The rows' own gather, a pass of
-    its own, took 0.025-0.033 s at 1 M points; here their reads overlap the points' misses.)
+    ``gpoints`` (and its row of ``rows`` into ``grows``, when rows are given), the positions
+    where a new key starts into ``starts``, and each point's cell counted from the first cell
+    of the range into ``point_cell``. Returns the number of cells started. (The rows' own
+    gather, a pass of its own, took 0.025-0.033 s at 1 M points; here their reads overlap the
+    points' misses.)
     ``shift`` > 0: a new cell starts where the code ``packed[s] >> shift`` changes, and
     ``order[s]`` (the same memory) is set to the index, ``packed[s]``'s low bits; else where
     ``keys[order[s]]`` changes."""
@@ -899,8 +901,8 @@ def _build(points, cell, perm, slabs, threads, rows, by_position, box, origin):
     else:  # plain key order within slabs
         order = np.lexsort((keys, order_key))
     gpoints, grows, cell_start, cell_keys, cell_ijk, point_cell = _gather(
-        points, origin, ijk, keys, order, order_key, index_bits if packed else 0, rows, by_position,
-        threads)
+        points, origin, ijk, keys, order, order_key, index_bits if packed else 0, rows,
+        by_position, threads)
     del order_key
     del ijk, keys
     if len(cuts):

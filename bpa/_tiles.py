@@ -48,7 +48,7 @@ from scipy.spatial import cKDTree
 from bpa import _kernels as K
 from bpa._config import NORMAL_NEIGHBOURS, NUMBA_OPTS
 from bpa._front import grown, new_front, run
-from bpa._grid import bounds, build_grid, distinct_rows, in_cell_order, local_origin, translated
+from bpa._grid import bounds, build_grid, distinct_rows, in_cell_order, local_origin
 from bpa._pages import in_small_pages
 from bpa.normals import _mst_forest, _orient_toward, _pca_normals, _propagate, _toward_viewpoints
 
@@ -145,20 +145,22 @@ def _open_frozen(frozen, editable, f):
     return m
 
 
-def _local(points, origin):
-    """``points`` measured from ``origin`` (None: their own local origin), exactly; see
-    :func:`bpa._grid.local_origin` for why the translation is exact and when it applies."""
+def _local_origin(points, origin):
+    """The point ((3,) float64) that a tile's kernels measure ``points`` from: ``origin``,
+    checked, or (None) their own local origin; see :func:`bpa._grid.local_origin` for why the
+    translation is exact and when it applies."""
     if origin is None:
         origin = local_origin(*bounds(points))
     origin = np.asarray(origin, dtype=np.float64)
     if origin.shape != (3,) or not np.isfinite(origin).all():
         raise ValueError(f"origin must be one finite (3,) point, got {origin!r}")
-    return translated(points, origin)
+    return origin
 
 
-def _internal_order(points, normals, mask, rho0):
-    """The cell-sorted internal order of :func:`bpa.reconstruct` for a tile's points."""
-    first = in_cell_order(points, normals, 2.0 * rho0)
+def _internal_order(points, normals, mask, rho0, origin):
+    """The cell-sorted internal order of :func:`bpa.reconstruct` for a tile's points, measured
+    from ``origin`` (the grid's gather translates them, as in :func:`bpa.reconstruct`)."""
+    first = in_cell_order(points, normals, 2.0 * rho0, origin=origin)
     m = np.ascontiguousarray(mask[first.order])
     return first.order, first.perm, first.grid, first.points, first.rows, m
 
@@ -234,7 +236,8 @@ def reconstruct_tile(points, normals, owned, radii, *, origin=None) -> TileResul
         return r._replace(faces=dup.keep[r.faces], frozen=dup.keep[r.frozen],
                           duplicates=int(own.sum() - own[dup.keep].sum()))
     n = len(pts)
-    order, perm, grid, P, N, mine = _internal_order(_local(pts, origin), nrm, own, radii[0])
+    order, perm, grid, P, N, mine = _internal_order(pts, nrm, own, radii[0],
+                                                    _local_origin(pts, origin))
     f = new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
     f, counts = _passes(f, P, N, radii, grid, perm, mine)
     nf = int(f.sc[K.SC_NFACES])
@@ -297,7 +300,8 @@ def stitch(points, normals, faces, frozen, editable, radii, *, origin=None) -> S
         s = stitch(pts[dup.keep], nrm[dup.keep], dup.inverse[fc], dup.inverse[fz],
                    edit[dup.keep], radii, origin=origin)
         return s._replace(faces=dup.keep[s.faces])
-    order, perm, grid, P, N, mine = _internal_order(_local(pts, origin), nrm, edit, radii[0])
+    order, perm, grid, P, N, mine = _internal_order(pts, nrm, edit, radii[0],
+                                                    _local_origin(pts, origin))
     inv = np.empty(n, dtype=np.int64)
     inv[order] = np.arange(n)
     f = new_front(np.full(n, -1, np.int32), np.zeros(n, np.bool_), int(mine.sum()))
